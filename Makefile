@@ -1,0 +1,36 @@
+# Every target creates what it needs in a virtual environment inside the checkout.
+PYTHON ?= python3
+VENV ?= .venv
+PY := $(VENV)/bin/python
+PIP := $(PY) -m pip
+# torch wheels that pip takes from this project's build machines' local disk; other versions download gigabytes.
+TORCH_PINS ?= torch==2.14.1 torchvision==0.29.1
+DEMO_OUT ?= demo-output
+
+.PHONY: demo test bench env env-all clean
+
+$(VENV)/.core: pyproject.toml
+	$(PYTHON) -m venv $(VENV)
+	$(PIP) install --quiet --upgrade pip
+	$(PIP) install --quiet -e .
+	touch $@
+
+$(VENV)/.all: $(VENV)/.core
+	$(PIP) install --quiet $(TORCH_PINS)
+	$(PIP) install --quiet -e '.[models,dev]'
+	touch $@
+
+env: $(VENV)/.core
+env-all: $(VENV)/.all
+
+demo: $(VENV)/.core
+	$(VENV)/bin/ul14 demo --out $(DEMO_OUT)
+
+test: $(VENV)/.all
+	$(PY) -m pytest
+
+bench: $(VENV)/.core
+	$(PY) benchmarks/bench_score.py
+
+clean:
+	rm -rf $(VENV) $(DEMO_OUT) build *.egg-info

@@ -1,0 +1,41 @@
+"""Exceptions that carry a list of precise problems (file, item, what is wrong)."""
+from __future__ import annotations
+
+#: How many problems a message lists before it summarises the rest.
+SHOWN_PROBLEMS = 20
+
+
+class ProblemsError(ValueError):
+    """An input failed validation; ``problems`` holds one human-readable line per problem."""
+
+    what = "invalid input"
+
+    def __init__(self, problems: list[str], what: str | None = None,
+                 counts: dict[str, int] | None = None):
+        self.problems = list(problems)
+        self.counts = dict(counts or {})
+        if what is not None:
+            self.what = what
+        super().__init__(self._format())
+
+    def _format(self) -> str:
+        shown = self.problems[:SHOWN_PROBLEMS]
+        lines = [f"{self.what}: {len(self.problems)} problem(s)"]
+        if self.counts:
+            lines.append("  by kind: " + ", ".join(f"{k}: {n}" for k, n in self.counts.items()))
+        lines += [f"  {p}" for p in shown]
+        if len(self.problems) > len(shown):
+            lines.append(f"  ... and {len(self.problems) - len(shown)} more")
+        return "\n".join(lines)
+
+
+class LayoutError(ProblemsError):
+    """The UL14 folder layout or its JSON files are malformed."""
+
+    what = "invalid UL14 data"
+
+
+class SubmissionError(ProblemsError):
+    """A predictions file cannot be scored."""
+
+    what = "invalid submission"

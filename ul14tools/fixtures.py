@@ -1,0 +1,122 @@
+"""Tiny fake UL14 test splits with exactly known ground truth, for tests, demos and benchmarks.
+
+The images are flat noise (scoring only needs their size); what matters is that labels, corners
+and UAV positions agree the way a correct builder makes them, or disagree the way the authors'
+published generator does (``swap_offsets=True``: row offset applied to longitude and column
+offset to latitude).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from . import atomic, geo
+from .layout import Query, SatelliteView, TestSplit, write_query_json
+from .manifest import write_manifest
+
+UL14_MAP_SIZES = tuple(range(700, 1900, 100))
+#: Places at real latitudes; the names are ours.
+DEFAULT_PLACES = (("Alder", 30.2650, 120.1210), ("Birch", 31.0240, 121.4330),
+                  ("Cedar", 22.5400, 113.9360), ("Dogwood", 39.9990, 116.3260))
+METRES_PER_SOURCE_PX = 0.26  # UL14 orthophotos at half resolution
+_DEG_PER_M_LAT = 180.0 / (math.pi * geo.UL14_EARTH_RADIUS_M)
+
+
+@dataclass(frozen=True)
+class FixtureSpec:
+    queries_per_group: int = 2  # per place and UAV height
+    places: tuple = DEFAULT_PLACES[:2]
+    heights: tuple = (80, 90, 100)
+    map_sizes: tuple = UL14_MAP_SIZES
+    image_size: int = 64
+    cover_rate: float = 0.9
+    swap_offsets: bool = False
+    #: Where the UAV sits relative to its label: 0.0 at the pixel index (the UL14 convention),
+    #: 0.5 at the pixel centre.
+    label_offset: float = 0.0
+    write_manifest: bool = True
+
+
+def _jpeg(rng: np.random.Generator, size: int) -> bytes:
+    img = rng.integers(0, 256, size=(size, size, 3), dtype=np.uint8)
+    ok, buf = cv2.imencode(".jpg", img, [cv2.IMWRITE_JPEG_QUALITY, 70])
+    assert ok
+    return buf.tobytes()
+
+
+def _view(rng, name, path, uav_lat, uav_lon, map_size, spec) -> SatelliteView:
+    """A view whose crop centre is drawn within the cover rate, as the UL14 generator does.
+
+    The crop is then shifted by under a pixel so that the integer label, mapped through the
+    corners with ``spec.label_offset``, lands exactly on the UAV: fixtures are exactly consistent.
+    """
+    s = spec.image_size
+    half = spec.cover_rate / 2 * map_size
+    d_row, d_col = rng.uniform(-half, half, size=2)  # crop centre minus UAV, source px
+    scale = map_size / s  # source px per output px
+    label_row = int(np.clip(round((map_size / 2 - d_row) / scale - spec.label_offset), 0, s - 1))
+    label_col = int(np.clip(round((map_size / 2 - d_col) / scale - spec.label_offset), 0, s - 1))
+    # UAV position inside the crop, in source px from the crop's top-left corner.
+    uav_row_src = (label_row + spec.label_offset) * scale
+    uav_col_src = (label_col + spec.label_offset) * scale
+    m_lat = _DEG_PER_M_LAT * METRES_PER_SOURCE_PX
+    m_lon = m_lat / math.cos(math.radians(uav_lat))
+    row_off, col_off = (uav_col_src, uav_row_src) if spec.swap_offsets else (uav_row_src, uav_col_src)
+    tl_lat = uav_lat + row_off * m_lat
+    tl_lon = uav_lon - col_off * m_lon
+    corners = geo.Corners(tl_lon=tl_lon, tl_lat=tl_lat,
+                          br_lon=tl_lon + map_size * m_lon, br_lat=tl_lat - map_size * m_lat)
+    centre_minus_uav = (map_size / 2 - uav_row_src, map_size / 2 - uav_col_src)
+    return SatelliteView(name, path, s, s, label_row, label_col, corners, float(map_size),
+                         (centre_minus_uav[0] / map_size * 2, centre_minus_uav[1] / map_size * 2))
+
+
+def make_test_split(dest: str | Path, seed: int = 0, spec: FixtureSpec = FixtureSpec()) -> TestSplit:
+    """Write a fake test split under ``dest`` (which must not exist yet) and return it."""
+    dest = Path(dest)
+    if dest.exists():
+        raise FileExistsError(f"{dest}: already exists; refusing to overwrite")
+    rng = np.random.default_rng(seed)
+    sat_bytes = [_jpeg(rng, spec.image_size) for _ in range(4)]
+    uav_bytes = _jpeg(rng, 32)
+    queries = []
+    tmp = dest.with_name(f".{dest.name}.partial")
+    for place, lat0, lon0 in spec.places:
+        for height in spec.heights:
+            for index in range(spec.queries_per_group):
+                name = f"{place}_{height}_{index}"
+                folder = tmp / name
+                (folder / "UAV").mkdir(parents=True)
+                (folder / "Satellite").mkdir()
+                (folder / "UAV" / "0.JPG").write_bytes(uav_bytes)
+                # UAV within about 300 m of the place centre.
+                lat = lat0 + rng.uniform(-1, 1) * 300 * _DEG_PER_M_LAT
+                lon = lon0 + rng.uniform(-1, 1) * 300 * _DEG_PER_M_LAT / math.cos(math.radians(lat0))
+                views = []
+                for i, m in enumerate(spec.map_sizes):
+                    vname = f"{i}.jpg"
+                    vpath = dest / name / "Satellite" / vname
+                    (folder / "Satellite" / vname).write_bytes(sat_bytes[i % len(sat_bytes)])
+                    views.append(_view(rng, vname, vpath, lat, lon, m, spec))
+                query = Query(name, place, height, index, dest / name / "UAV" / "0.JPG",
+                              lat, lon, tuple(views))
+                write_query_json(folder, query)
+                queries.append(query)
+    tmp.rename(dest)
+    split = TestSplit(dest, tuple(queries))
+    if spec.write_manifest:
+        write_manifest(split)
+    return split
+
+
+def write_predictions_csv(path: str | Path, split: TestSplit, rows, cols) -> None:
+    """Write a pixel submission in ground-truth order (one value per view)."""
+    lines = ["query,satellite,row,col"]
+    keys = [(q.name, v.name) for q in split.queries for v in q.views]
+    for (q, s), r, c in zip(keys, rows, cols, strict=True):
+        lines.append(f"{q},{s},{float(r)!r},{float(c)!r}")
+    atomic.write_text(path, "\n".join(lines) + "\n")

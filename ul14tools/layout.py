@@ -1,0 +1,317 @@
+"""Reading and writing the UL14 folder layout; nothing else parses its JSON files.
+
+Test and val splits::
+
+    <split>/<Place>_<Height>_<Index>/UAV/0.JPG
+                                     Satellite/0.jpg ... 11.jpg
+                                     labels.json      {"0.jpg": [row, col], ...}
+                                     GPS_info.json    {"UAV": {"E", "N"}, "Satellite": {...}}
+
+Train split: the same query folders with ``UAV/`` and ``Satellite/`` only.
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import re
+from dataclasses import dataclass
+from pathlib import Path
+
+from . import atomic
+from .errors import LayoutError
+from .geo import Corners
+from .manifest import ImageSizes
+
+LABELS_FILE = "labels.json"
+GPS_FILE = "GPS_info.json"
+IMAGE_SUFFIXES = {".jpg", ".jpeg", ".png", ".tif", ".tiff"}
+FINGERPRINT_FORMAT = "ul14tools-groundtruth/1"
+_QUERY_NAME = re.compile(r"^(?P<place>.+)_(?P<height>\d+)_(?P<index>\d+)$")
+_CORNER_FIELDS = ("tl_E", "tl_N", "br_E", "br_N")
+_VIEW_FIELDS = _CORNER_FIELDS + ("center_distribute_X", "center_distribute_Y", "map_size")
+
+
+@dataclass(frozen=True)
+class SatelliteView:
+    """One satellite image of a test query and where the UAV is in it."""
+
+    name: str
+    path: Path
+    height: int
+    width: int
+    label_row: float
+    label_col: float
+    corners: Corners
+    map_size: float
+    center_distribute: tuple[float, float]
+
+
+@dataclass(frozen=True)
+class Query:
+    """One UAV image, its GPS position and its satellite views."""
+
+    name: str
+    place: str
+    uav_height: int
+    index: int
+    uav_path: Path
+    lat: float
+    lon: float
+    views: tuple[SatelliteView, ...]
+
+
+@dataclass(frozen=True)
+class TrainPair:
+    """A training query: a UAV image and the satellite window(s) centred on it."""
+
+    name: str
+    place: str
+    uav_height: int
+    index: int
+    uav_path: Path
+    satellite_paths: tuple[Path, ...]
+
+
+@dataclass(frozen=True)
+class TestSplit:
+    """A test or val split: every query with its labelled, georeferenced views."""
+
+    root: Path
+    queries: tuple[Query, ...]
+
+    @property
+    def n_views(self) -> int:
+        return sum(len(q.views) for q in self.queries)
+
+    def fingerprint(self) -> str:
+        """sha256 of the canonical ground truth (positions, labels, corners, image sizes)."""
+        return fingerprint(self.queries)
+
+
+def parse_query_name(name: str) -> tuple[str, int, int]:
+    """``"<Place>_<Height>_<Index>"`` -> (place, height in metres, index)."""
+    match = _QUERY_NAME.match(name)
+    if match is None:
+        raise ValueError(f"query folder name {name!r} is not <Place>_<Height>_<Index>")
+    return match["place"], int(match["height"]), int(match["index"])
+
+
+def natural_key(name: str):
+    """Sort ``2.jpg`` before ``10.jpg``."""
+    return [int(t) if t.isdigit() else t for t in re.split(r"(\d+)", name)]
+
+
+def query_dirs(split_root: Path) -> list[Path]:
+    root = Path(split_root)
+    if not root.is_dir():
+        raise LayoutError([f"{root}: not a folder"])
+    dirs = sorted((p for p in root.iterdir() if p.is_dir() and not p.name.startswith(".")),
+                  key=lambda p: natural_key(p.name))
+    if not dirs:
+        raise LayoutError([f"{root}: holds no query folders"])
+    return dirs
+
+
+def _load_json(path: Path, problems: list[str]):
+    try:
+        return json.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        problems.append(f"{path}: missing")
+    except (OSError, UnicodeDecodeError) as exc:
+        problems.append(f"{path}: unreadable: {exc}")
+    except ValueError as exc:
+        problems.append(f"{path}: malformed JSON: {exc}")
+    return None
+
+
+def _number(value, where: str, problems: list[str]) -> float | None:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        try:
+            value = float(value)  # the authors store some fields as numeric strings
+        except (TypeError, ValueError):
+            problems.append(f"{where}: expected a number, got {value!r}")
+            return None
+    if not math.isfinite(value):
+        problems.append(f"{where}: not finite ({value!r})")
+        return None
+    return float(value)
+
+
+def _uav_image(folder: Path, problems: list[str]) -> Path | None:
+    uav_dir = folder / "UAV"
+    images = sorted(p for p in uav_dir.glob("*") if p.suffix.lower() in IMAGE_SUFFIXES) \
+        if uav_dir.is_dir() else []
+    if not images:
+        problems.append(f"{uav_dir}: no UAV image")
+        return None
+    return images[0]
+
+
+def read_query(folder: Path, sizes: ImageSizes, problems: list[str]) -> Query | None:
+    """Read one test/val query folder; append problems instead of raising."""
+    start = len(problems)
+    try:
+        place, height, index = parse_query_name(folder.name)
+    except ValueError as exc:
+        problems.append(f"{folder}: {exc}")
+        return None
+    uav_path = _uav_image(folder, problems)
+    labels = _load_json(folder / LABELS_FILE, problems)
+    gps = _load_json(folder / GPS_FILE, problems)
+    if labels is None or gps is None:
+        return None
+    labels_file, gps_file = folder / LABELS_FILE, folder / GPS_FILE
+    if not isinstance(labels, dict):
+        problems.append(f"{labels_file}: expected an object of view name -> [row, col]")
+        return None
+    if not isinstance(gps, dict) or not isinstance(gps.get("UAV"), dict) \
+            or not isinstance(gps.get("Satellite"), dict):
+        problems.append(f"{gps_file}: expected an object with 'UAV' and 'Satellite' objects")
+        return None
+    lon = _number(gps["UAV"].get("E"), f"{gps_file}: UAV.E", problems)
+    lat = _number(gps["UAV"].get("N"), f"{gps_file}: UAV.N", problems)
+    sat_info = gps["Satellite"]
+    for name in sorted(set(labels) - set(sat_info), key=natural_key):
+        problems.append(f"{labels_file}: view {name!r} has no entry in {GPS_FILE}")
+    for name in sorted(set(sat_info) - set(labels), key=natural_key):
+        problems.append(f"{gps_file}: view {name!r} has no label in {LABELS_FILE}")
+    views = []
+    for name in sorted(set(labels) & set(sat_info), key=natural_key):
+        view = _read_view(folder, name, labels[name], sat_info[name], sizes, problems)
+        if view is not None:
+            views.append(view)
+    if not labels and not sat_info:
+        problems.append(f"{labels_file}: lists no views")
+    if len(problems) > start:
+        return None
+    return Query(folder.name, place, height, index, uav_path, lat, lon, tuple(views))
+
+
+def _read_view(folder, name, label, info, sizes, problems) -> SatelliteView | None:
+    start = len(problems)
+    labels_where = f"{folder / LABELS_FILE}: {name}"
+    gps_where = f"{folder / GPS_FILE}: Satellite.{name}"
+    row = col = None
+    if not isinstance(label, (list, tuple)) or len(label) != 2:
+        problems.append(f"{labels_where}: expected [row, col], got {label!r}")
+    else:
+        row = _number(label[0], f"{labels_where}: row", problems)
+        col = _number(label[1], f"{labels_where}: col", problems)
+    fields = {}
+    if not isinstance(info, dict):
+        problems.append(f"{gps_where}: expected an object")
+    else:
+        for field in _VIEW_FIELDS:
+            if field not in info:
+                problems.append(f"{gps_where}: missing field {field!r}")
+            else:
+                fields[field] = _number(info[field], f"{gps_where}.{field}", problems)
+    if len(problems) > start:
+        return None
+    corners = Corners(fields["tl_E"], fields["tl_N"], fields["br_E"], fields["br_N"])
+    if not corners.tl_lat > corners.br_lat:
+        problems.append(f"{gps_where}: tl_N {corners.tl_lat} must be north of br_N {corners.br_lat}")
+    if not corners.br_lon > corners.tl_lon:
+        problems.append(f"{gps_where}: br_E {corners.br_lon} must be east of tl_E {corners.tl_lon}")
+    if not fields["map_size"] > 0:
+        problems.append(f"{gps_where}.map_size: must be positive, got {fields['map_size']}")
+    path = folder / "Satellite" / name
+    if not path.is_file():
+        problems.append(f"{path}: missing satellite image listed in {LABELS_FILE}")
+        return None
+    try:
+        height, width = sizes.size(path)
+    except OSError as exc:
+        problems.append(str(exc))
+        return None
+    if not (0 <= row < height and 0 <= col < width):
+        problems.append(f"{labels_where}: label [{row:g}, {col:g}] is outside the "
+                        f"{height} x {width} image")
+    if len(problems) > start:
+        return None
+    return SatelliteView(name, path, height, width, row, col, corners, fields["map_size"],
+                         (fields["center_distribute_X"], fields["center_distribute_Y"]))
+
+
+def read_test_split(split_root: str | Path) -> TestSplit:
+    """Read every query of a test/val split; raise :class:`LayoutError` listing all problems."""
+    root = Path(split_root)
+    dirs = query_dirs(root)
+    sizes = ImageSizes(root)
+    problems: list[str] = []
+    queries = [q for q in (read_query(d, sizes, problems) for d in dirs) if q is not None]
+    if problems:
+        raise LayoutError(problems)
+    return TestSplit(root, tuple(queries))
+
+
+def read_train_split(split_root: str | Path) -> list[TrainPair]:
+    """Read the query folders of a train split (UAV image and satellite window(s))."""
+    problems: list[str] = []
+    pairs = []
+    for folder in query_dirs(Path(split_root)):
+        try:
+            place, height, index = parse_query_name(folder.name)
+        except ValueError as exc:
+            problems.append(f"{folder}: {exc}")
+            continue
+        uav = _uav_image(folder, problems)
+        sat_dir = folder / "Satellite"
+        sats = sorted((p for p in sat_dir.glob("*") if p.suffix.lower() in IMAGE_SUFFIXES),
+                      key=lambda p: natural_key(p.name)) if sat_dir.is_dir() else []
+        if not sats:
+            problems.append(f"{sat_dir}: no satellite image")
+        if uav is not None and sats:
+            pairs.append(TrainPair(folder.name, place, height, index, uav, tuple(sats)))
+    if problems:
+        raise LayoutError(problems)
+    return pairs
+
+
+def _json_number(value: float):
+    return int(value) if float(value).is_integer() else float(value)
+
+
+def query_json(query: Query) -> tuple[dict, dict]:
+    """The (labels.json, GPS_info.json) contents of a query, in the authors' field names."""
+    labels = {v.name: [_json_number(v.label_row), _json_number(v.label_col)] for v in query.views}
+    satellite = {
+        v.name: {
+            "tl_E": v.corners.tl_lon, "tl_N": v.corners.tl_lat,
+            "br_E": v.corners.br_lon, "br_N": v.corners.br_lat,
+            "center_distribute_X": v.center_distribute[0],
+            "center_distribute_Y": v.center_distribute[1],
+            "map_size": _json_number(v.map_size),
+        }
+        for v in query.views
+    }
+    return labels, {"UAV": {"E": query.lon, "N": query.lat}, "Satellite": satellite}
+
+
+def write_query_json(folder: Path, query: Query) -> None:
+    """Write a query's labels.json and GPS_info.json into ``folder`` (each atomically)."""
+    labels, gps = query_json(query)
+    atomic.write_text(Path(folder) / LABELS_FILE, json.dumps(labels, indent=2) + "\n")
+    atomic.write_text(Path(folder) / GPS_FILE, json.dumps(gps, indent=2) + "\n")
+
+
+def fingerprint(queries) -> str:
+    """sha256 over a canonical JSON form of the ground truth, independent of paths and order."""
+    canonical = {
+        "format": FINGERPRINT_FORMAT,
+        "queries": [
+            {
+                "name": q.name, "lat": float(q.lat), "lon": float(q.lon),
+                "views": [
+                    [v.name, v.height, v.width, float(v.label_row), float(v.label_col),
+                     v.corners.tl_lat, v.corners.tl_lon, v.corners.br_lat, v.corners.br_lon,
+                     float(v.map_size)]
+                    for v in sorted(q.views, key=lambda v: natural_key(v.name))
+                ],
+            }
+            for q in sorted(queries, key=lambda q: q.name)
+        ],
+    }
+    text = json.dumps(canonical, sort_keys=True, separators=(",", ":"), allow_nan=False)
+    return "sha256:" + hashlib.sha256(text.encode("utf-8")).hexdigest()

@@ -1,0 +1,63 @@
+"""Score files end to end: what ``ul14 score`` does, callable from Python."""
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+from .. import atomic
+from ..errors import ProblemsError
+from ..layout import read_test_split
+from . import report as reporting
+from .evaluate import PairResults, evaluate
+from .protocol import DEFAULT_THRESHOLDS_M, get_protocol
+from .submission import align, read_predictions
+from .summary import Report, summarize
+from .truth import GroundTruth
+
+
+def score(truth: GroundTruth, pred_path, protocol="ul14", thresholds=DEFAULT_THRESHOLDS_M,
+          allow_missing=False) -> tuple[PairResults, Report]:
+    """Validate a predictions file against ``truth`` and score it."""
+    proto = get_protocol(protocol)
+    aligned = align(read_predictions(pred_path), truth, proto, allow_missing=allow_missing)
+    results = evaluate(truth, aligned, proto)
+    return results, summarize(results, thresholds)
+
+
+def _check_outputs(pred_path: Path, outputs: list[Path | None]) -> None:
+    chosen = [Path(p) for p in outputs if p is not None]
+    problems = []
+    resolved = [p.resolve() for p in chosen]
+    if Path(pred_path).resolve() in resolved:
+        problems.append(f"{pred_path}: an output path names the predictions file; "
+                        "refusing to overwrite it")
+    if len(set(resolved)) != len(resolved):
+        problems.append("two outputs name the same file: " + ", ".join(map(str, chosen)))
+    if problems:
+        raise ProblemsError(problems, what="invalid output paths")
+
+
+def score_files(data, pred, protocol="ul14", thresholds=DEFAULT_THRESHOLDS_M,
+                allow_missing=False, json_path=None, csv_path=None, plot_path=None,
+                out=sys.stdout) -> Report:
+    """Read a split and a predictions file, print Markdown, write the requested outputs.
+
+    Every output is rendered before any is written, and each is written atomically, so a
+    failure leaves no output file behind.
+    """
+    _check_outputs(pred, [json_path, csv_path, plot_path])
+    truth = GroundTruth.from_split(read_test_split(data))
+    results, report = score(truth, pred, protocol, thresholds, allow_missing)
+    markdown = reporting.to_markdown(report)
+    rendered = {}
+    if json_path is not None:
+        rendered[json_path] = reporting.to_json(report, submission=str(pred))
+    if csv_path is not None:
+        rendered[csv_path] = reporting.to_csv(report)
+    for path, text in rendered.items():
+        atomic.write_text(path, text)
+    if plot_path is not None:
+        reporting.write_plot(results, report, plot_path)
+    if out is not None:
+        out.write(markdown + "\n")
+    return report

@@ -1,0 +1,66 @@
+"""Scoring protocols: what a predicted pixel means and how far apart two positions are.
+
+Formulas and the differences between public scripts are documented in ``docs/metrics.md``.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from .. import geo
+
+DEFAULT_THRESHOLDS_M = (3.0, 5.0, 10.0, 20.0, 30.0, 40.0, 50.0)
+
+
+@dataclass(frozen=True)
+class Protocol:
+    """How predictions are turned into metre errors and relative distance scores."""
+
+    name: str
+    description: str
+    #: Added to (row, col) before mapping through the corners: 0 = pixel index, 0.5 = centre.
+    pixel_offset: float
+    #: "haversine" (sphere of ``earth_radius_m``) or "geodesic" (WGS84 ellipsoid).
+    distance: str
+    earth_radius_m: float | None = None
+    #: MA@K counts a pair when error <= K (True) or error < K (False).
+    inclusive: bool = True
+    rds_k: float = 10.0
+
+    def distance_m(self, lat1, lon1, lat2, lon2):
+        if self.distance == "haversine":
+            return geo.haversine_m(lat1, lon1, lat2, lon2, radius=self.earth_radius_m)
+        if self.distance == "geodesic":
+            return geo.geodesic_m(lat1, lon1, lat2, lon2)
+        raise ValueError(f"unknown distance {self.distance!r}")
+
+    def as_dict(self) -> dict:
+        return {
+            "name": self.name, "description": self.description,
+            "pixel_offset": self.pixel_offset, "distance": self.distance,
+            "earth_radius_m": self.earth_radius_m,
+            "threshold_test": "error <= K" if self.inclusive else "error < K",
+            "rds_k": self.rds_k,
+        }
+
+
+PROTOCOLS = {
+    "ul14": Protocol(
+        name="ul14",
+        description="UL14 authors' newest script: pixel index through the corners, "
+                    "haversine R = 6378.137 km, MA@K counts error <= K, RDS k = 10",
+        pixel_offset=0.0, distance="haversine", earth_radius_m=geo.UL14_EARTH_RADIUS_M,
+    ),
+    "geodesic": Protocol(
+        name="geodesic",
+        description="pixel centres (row + 0.5, col + 0.5) through the corners, WGS84 geodesic "
+                    "distance, MA@K counts error <= K, RDS k = 10",
+        pixel_offset=0.5, distance="geodesic",
+    ),
+}
+
+
+def get_protocol(name: str) -> Protocol:
+    try:
+        return PROTOCOLS[name]
+    except KeyError:
+        raise ValueError(f"unknown protocol {name!r}; choose from {', '.join(PROTOCOLS)}") from None
