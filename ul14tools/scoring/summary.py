@@ -10,8 +10,9 @@ from .truth import DEFAULT_TOLERANCE_PX
 
 
 def threshold_key(k: float) -> str:
-    """JSON/CSV key of a threshold: ``3`` for 3.0, ``2.5`` for 2.5."""
-    return f"{k:g}"
+    """JSON/CSV key of a threshold: ``3`` for 3.0, ``2.5`` for 2.5 (exact, never rounded)."""
+    k = float(k)
+    return str(int(k)) if k.is_integer() else repr(k)
 
 
 @dataclass(frozen=True)

@@ -1,0 +1,62 @@
+"""Shared fixtures: every test generates its own tiny UL14 splits (no real data needed)."""
+from __future__ import annotations
+
+import csv
+import shutil
+from dataclasses import replace
+from pathlib import Path
+
+import pytest
+
+from ul14tools.fixtures import FixtureSpec, make_test_split, write_predictions_csv
+from ul14tools.layout import read_test_split
+from ul14tools.scoring.truth import GroundTruth
+
+SMALL = FixtureSpec(queries_per_group=2, image_size=64)
+
+
+@pytest.fixture(scope="session")
+def small_split_dir(tmp_path_factory) -> Path:
+    """2 places x 3 heights x 2 queries x 12 views = 144 pairs; read-only for tests."""
+    return make_test_split(tmp_path_factory.mktemp("small") / "test", seed=1, spec=SMALL).root
+
+
+@pytest.fixture(scope="session")
+def small_truth(small_split_dir) -> GroundTruth:
+    return GroundTruth.from_split(read_test_split(small_split_dir))
+
+
+@pytest.fixture
+def split_copy(small_split_dir, tmp_path) -> Path:
+    """A private copy of the small split, for tests that break it."""
+    dest = tmp_path / "test"
+    shutil.copytree(small_split_dir, dest)
+    return dest
+
+
+@pytest.fixture
+def make_split(tmp_path):
+    """Factory: make_split(seed=..., **FixtureSpec fields) -> TestSplit in a fresh folder."""
+    counter = iter(range(10**6))
+
+    def make(seed=0, **fields):
+        return make_test_split(tmp_path / f"split{next(counter)}", seed=seed,
+                               spec=replace(SMALL, **fields))
+    return make
+
+
+def write_rows(path: Path, header, rows) -> Path:
+    """Write a CSV file with the given header and rows (rows are written verbatim)."""
+    with open(path, "w", newline="", encoding="utf-8") as f:
+        w = csv.writer(f)
+        w.writerow(header)
+        w.writerows(rows)
+    return path
+
+
+@pytest.fixture
+def oracle_csv(small_split_dir, small_truth, tmp_path) -> Path:
+    path = tmp_path / "oracle.csv"
+    split = read_test_split(small_split_dir)
+    write_predictions_csv(path, split, small_truth.label_row, small_truth.label_col)
+    return path

@@ -1,0 +1,175 @@
+import json
+import shutil
+
+import pytest
+
+from ul14tools import layout
+from ul14tools.errors import LayoutError
+from ul14tools.manifest import MANIFEST_NAME, ImageSizes, write_manifest
+
+
+def _edit_json(path, change):
+    data = json.loads(path.read_text())
+    change(data)
+    path.write_text(json.dumps(data))
+
+
+def _problems(split_dir) -> str:
+    with pytest.raises(LayoutError) as info:
+        layout.read_test_split(split_dir)
+    return str(info.value)
+
+
+def test_reads_fixture_split(small_split_dir):
+    split = layout.read_test_split(small_split_dir)
+    assert len(split.queries) == 12 and split.n_views == 144
+    q = split.queries[0]
+    assert (q.place, q.uav_height, q.index) == ("Alder", 80, 0)
+    assert [v.name for v in q.views] == [f"{i}.jpg" for i in range(12)]
+    assert [v.map_size for v in q.views] == [float(m) for m in range(700, 1900, 100)]
+    v = q.views[0]
+    assert (v.height, v.width) == (64, 64)
+    assert v.corners.tl_lat > v.corners.br_lat and v.corners.br_lon > v.corners.tl_lon
+
+
+def test_parse_query_name():
+    assert layout.parse_query_name("Some_Place_90_17") == ("Some_Place", 90, 17)
+    with pytest.raises(ValueError, match="not <Place>_<Height>_<Index>"):
+        layout.parse_query_name("nonsense")
+
+
+def test_round_trip_through_write_query_json(small_split_dir, tmp_path):
+    split = layout.read_test_split(small_split_dir)
+    dest = tmp_path / "copy"
+    shutil.copytree(small_split_dir, dest)
+    (dest / MANIFEST_NAME).unlink()
+    for q in split.queries:
+        (dest / q.name / "labels.json").unlink()
+        layout.write_query_json(dest / q.name, q)
+    again = layout.read_test_split(dest)
+    assert again.fingerprint() == split.fingerprint()
+    assert [v.label_row for v in again.queries[3].views] == [v.label_row for v in split.queries[3].views]
+
+
+def test_fingerprint_ignores_location_but_not_ground_truth(split_copy, small_split_dir):
+    original = layout.read_test_split(small_split_dir).fingerprint()
+    assert layout.read_test_split(split_copy).fingerprint() == original
+    _edit_json(split_copy / "Alder_80_0" / "labels.json", lambda d: d.__setitem__("3.jpg", [d["3.jpg"][0] + 1, d["3.jpg"][1]]))
+    assert layout.read_test_split(split_copy).fingerprint() != original
+
+
+def test_fingerprint_changes_with_corners(split_copy, small_split_dir):
+    original = layout.read_test_split(small_split_dir).fingerprint()
+    _edit_json(split_copy / "Birch_90_1" / "GPS_info.json",
+               lambda d: d["Satellite"]["0.jpg"].__setitem__("tl_N", d["Satellite"]["0.jpg"]["tl_N"] + 1e-9))
+    assert layout.read_test_split(split_copy).fingerprint() != original
+
+
+def test_missing_satellite_image_is_named(split_copy):
+    (split_copy / "Alder_90_1" / "Satellite" / "5.jpg").unlink()
+    msg = _problems(split_copy)
+    assert "Alder_90_1/Satellite/5.jpg: missing satellite image" in msg
+
+
+def test_missing_uav_image_is_named(split_copy):
+    (split_copy / "Birch_80_0" / "UAV" / "0.JPG").unlink()
+    assert "Birch_80_0/UAV: no UAV image" in _problems(split_copy)
+
+
+def test_malformed_json_is_named(split_copy):
+    (split_copy / "Alder_80_1" / "GPS_info.json").write_text("{not json")
+    msg = _problems(split_copy)
+    assert "Alder_80_1/GPS_info.json: malformed JSON" in msg
+
+
+def test_missing_json_is_named(split_copy):
+    (split_copy / "Alder_80_1" / "labels.json").unlink()
+    assert "Alder_80_1/labels.json: missing" in _problems(split_copy)
+
+
+def test_label_outside_image(split_copy):
+    _edit_json(split_copy / "Alder_100_0" / "labels.json", lambda d: d.__setitem__("2.jpg", [64, 10]))
+    msg = _problems(split_copy)
+    assert "Alder_100_0/labels.json: 2.jpg: label [64, 10] is outside the 64 x 64 image" in msg
+
+
+def test_view_in_one_file_only(split_copy):
+    _edit_json(split_copy / "Birch_100_1" / "labels.json", lambda d: d.pop("7.jpg"))
+    _edit_json(split_copy / "Birch_100_0" / "GPS_info.json", lambda d: d["Satellite"].pop("4.jpg"))
+    msg = _problems(split_copy)
+    assert "Birch_100_1/GPS_info.json: view '7.jpg' has no label in labels.json" in msg
+    assert "Birch_100_0/labels.json: view '4.jpg' has no entry in GPS_info.json" in msg
+
+
+def test_missing_and_bad_fields(split_copy):
+    _edit_json(split_copy / "Alder_80_0" / "GPS_info.json", lambda d: d["Satellite"]["1.jpg"].pop("map_size"))
+    _edit_json(split_copy / "Alder_80_0" / "GPS_info.json", lambda d: d["Satellite"]["2.jpg"].__setitem__("tl_E", "east"))
+    _edit_json(split_copy / "Alder_80_1" / "GPS_info.json", lambda d: d["UAV"].__setitem__("N", None))
+    msg = _problems(split_copy)
+    assert "Alder_80_0/GPS_info.json: Satellite.1.jpg: missing field 'map_size'" in msg
+    assert "Alder_80_0/GPS_info.json: Satellite.2.jpg.tl_E: expected a number, got 'east'" in msg
+    assert "Alder_80_1/GPS_info.json: UAV.N: expected a number, got None" in msg
+
+
+def test_swapped_corners_are_refused(split_copy):
+    def swap(d):
+        s = d["Satellite"]["0.jpg"]
+        s["tl_N"], s["br_N"] = s["br_N"], s["tl_N"]
+    _edit_json(split_copy / "Alder_90_0" / "GPS_info.json", swap)
+    assert "Satellite.0.jpg: tl_N" in _problems(split_copy)
+
+
+def test_bad_query_folder_name(split_copy):
+    (split_copy / "Alder_80_0").rename(split_copy / "not-a-query")
+    assert "not-a-query: query folder name 'not-a-query' is not <Place>_<Height>_<Index>" in _problems(split_copy)
+
+
+def test_unreadable_image(split_copy):
+    (split_copy / "Birch_90_0" / "Satellite" / "3.jpg").write_bytes(b"this is not an image")
+    (split_copy / MANIFEST_NAME).unlink()
+    assert "Birch_90_0/Satellite/3.jpg" in _problems(split_copy)
+
+
+def test_empty_or_missing_split(tmp_path):
+    with pytest.raises(LayoutError, match="not a folder"):
+        layout.read_test_split(tmp_path / "nowhere")
+    with pytest.raises(LayoutError, match="holds no query folders"):
+        layout.read_test_split(tmp_path)
+
+
+def test_manifest_is_used_only_while_file_sizes_match(split_copy):
+    sizes = ImageSizes(split_copy)
+    img = split_copy / "Alder_80_0" / "Satellite" / "0.jpg"
+    assert sizes.size(img) == (64, 64) and sizes.hits == 1
+    # Replace the image by a bigger one: the stale entry must not be trusted.
+    import cv2
+    import numpy as np
+    cv2.imwrite(str(img), np.zeros((50, 70, 3), np.uint8))
+    assert sizes.size(img) == (50, 70) and sizes.misses == 1
+
+
+def test_manifest_round_trip(split_copy):
+    (split_copy / MANIFEST_NAME).unlink()
+    split = layout.read_test_split(split_copy)
+    write_manifest(split)
+    data = json.loads((split_copy / MANIFEST_NAME).read_text())
+    assert data["fingerprint"] == split.fingerprint() and len(data["images"]) == 144
+    sizes = ImageSizes(split_copy)
+    layout.read_query(split_copy / "Alder_80_0", sizes, [])
+    assert sizes.hits == 12 and sizes.misses == 0
+
+
+def test_reads_train_split(tmp_path):
+    for name in ("PlaceA_80_0", "PlaceA_90_3"):
+        (tmp_path / name / "UAV").mkdir(parents=True)
+        (tmp_path / name / "Satellite").mkdir()
+        (tmp_path / name / "UAV" / "0.JPG").write_bytes(b"x")
+        (tmp_path / name / "Satellite" / "0.tif").write_bytes(b"x")
+        (tmp_path / name / "Satellite" / "1.tif").write_bytes(b"x")
+    pairs = layout.read_train_split(tmp_path)
+    assert [(p.place, p.uav_height, p.index, len(p.satellite_paths)) for p in pairs] == \
+        [("PlaceA", 80, 0, 2), ("PlaceA", 90, 3, 2)]
+    (tmp_path / "PlaceA_90_3" / "Satellite" / "0.tif").unlink()
+    (tmp_path / "PlaceA_90_3" / "Satellite" / "1.tif").unlink()
+    with pytest.raises(LayoutError, match="PlaceA_90_3/Satellite: no satellite image"):
+        layout.read_train_split(tmp_path)
