@@ -51,6 +51,58 @@ def _cmd_manifest(args) -> int:
     return 0
 
 
+def _int_list(text: str) -> tuple[int, ...]:
+    try:
+        values = tuple(int(t) for t in text.split(",") if t.strip())
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected integers separated by commas: {text!r}")
+    if not values:
+        raise argparse.ArgumentTypeError("expected at least one value")
+    return values
+
+
+def _cmd_build(args) -> int:
+    from .build import BuildOptions, build_split
+    from .build.runner import parse_shard
+    from .build.options import UL14_MAP_SIZES
+
+    if bool(args.places) == args.all_places:
+        print("ul14 build: name the places of this split with --places A,B, or give --all-places",
+              file=sys.stderr)
+        return EXIT_INPUT
+    try:
+        shard = parse_shard(args.shard)
+        opts = BuildOptions(
+            kind=args.kind, places=("*",) if args.all_places else tuple(args.places.split(",")),
+            seed=args.seed, map_sizes=args.map_sizes or UL14_MAP_SIZES, cover_rate=args.cover_rate,
+            out_size=args.out_size, downsample=args.downsample, train_window=args.train_window,
+            train_format=args.train_format, uav_size=args.uav_size, uav_source=args.uav_source,
+            positions_csv=str(args.positions) if args.positions else None, year=args.year)
+    except ValueError as exc:
+        print(f"ul14 build: {exc}", file=sys.stderr)
+        return EXIT_INPUT
+    result = build_split(args.src, args.dest, opts, workers=args.workers, shard=shard,
+                         show_progress=not args.no_progress)
+    for problem in result.problems:
+        print(f"ul14 build: {problem}", file=sys.stderr)
+    print(f"{result.split_dir}: built {result.built}, kept {result.kept} from an earlier run, "
+          f"skipped {len(result.problems)} item(s) (report: {result.split_dir}/build-report*.json)")
+    if result.complete:
+        print(f"complete: {result.planned} queries, fingerprint {result.fingerprint}")
+    else:
+        print(f"incomplete: {result.planned} queries planned over all shards; run the other "
+              "shards (or run again to resume) to finish and write the manifest")
+    return 1 if result.problems and not args.keep_going else 0
+
+
+def _cmd_validate(args) -> int:
+    from .validate import validate_split
+
+    report = validate_split(args.data, views=args.views, tolerance_px=args.tolerance)
+    print(report.summary())
+    return 0 if report.ok else 1
+
+
 def _cmd_demo(args) -> int:
     from .demo import run_demo
 
@@ -99,6 +151,46 @@ def build_parser() -> argparse.ArgumentParser:
                        description="Write DATA/manifest.json so that scoring skips image headers.")
     p.add_argument("data", type=Path, help="the folder holding the query folders")
     p.set_defaults(func=_cmd_manifest)
+
+    p = sub.add_parser("build", help="build a UL14-style train or test split from sources",
+                       description="Cut a UL14-style split from orthophotos and geotagged UAV "
+                                   "images (see docs/building.md).")
+    p.add_argument("kind", choices=("train", "test"))
+    p.add_argument("src", type=Path, help="source tree (satellite/<year>/, uav/, flights/)")
+    p.add_argument("dest", type=Path, help="data set root; the split goes to DEST/<kind>/")
+    p.add_argument("--seed", type=int, required=True, help="build seed (per-query seeds derive from it)")
+    p.add_argument("--places", help="comma-separated places that go to this split")
+    p.add_argument("--all-places", action="store_true", help="put every place in this split")
+    p.add_argument("--workers", type=int, default=1, help="processes (default 1)")
+    p.add_argument("--shard", default="1/1", help="build only shard i of N (e.g. 2/4)")
+    p.add_argument("--map-sizes", type=_int_list,
+                   help="test view sizes in downsampled px (default 700,800,...,1800)")
+    p.add_argument("--cover-rate", type=float, default=0.9,
+                   help="the UAV lies in this central share of each test view (default 0.9)")
+    p.add_argument("--out-size", type=int, default=400, help="stored test view side (400; 768 also used)")
+    p.add_argument("--downsample", type=int, default=2,
+                   help="area-downsampling factor of the orthophotos (UL14: 2)")
+    p.add_argument("--train-window", type=int, default=1280, help="train window side (default 1280)")
+    p.add_argument("--train-format", choices=("tif", "jpg"), default="tif")
+    p.add_argument("--uav-size", type=int, default=512, help="stored UAV image side (default 512)")
+    p.add_argument("--uav-source", choices=("exif", "mcap", "csv"), default="exif",
+                   help="where UAV positions come from (default: EXIF GPS of SRC/uav/**.JPG)")
+    p.add_argument("--positions", type=Path, help="CSV image,lat,lon[,altitude] for --uav-source csv")
+    p.add_argument("--year", type=int, help="test: use this imagery year for every query "
+                                            "(default: one drawn per query)")
+    p.add_argument("--keep-going", action="store_true", help="exit 0 even if items were skipped")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(func=_cmd_build)
+
+    p = sub.add_parser("validate", help="check a built or downloaded split",
+                       description="Check structure, images, views per query and that every "
+                                   "label lands on the UAV's GPS.")
+    p.add_argument("data", type=Path, help="the folder holding the query folders")
+    p.add_argument("--views", type=int, help="views expected per query (0: do not check; "
+                                             "default from build.json, else 12 for test/val)")
+    p.add_argument("--tolerance", type=float, default=1.5,
+                   help="largest label-to-GPS distance in pixels (default 1.5)")
+    p.set_defaults(func=_cmd_validate)
 
     p = sub.add_parser("demo", help="run the end-to-end demo",
                        description="Generate a fixture test split, predict with the trivial "

@@ -273,8 +273,11 @@ def _json_number(value: float):
     return int(value) if float(value).is_integer() else float(value)
 
 
-def query_json(query: Query) -> tuple[dict, dict]:
-    """The (labels.json, GPS_info.json) contents of a query, in the authors' field names."""
+def query_json(query: Query, years: dict[str, int] | None = None) -> tuple[dict, dict]:
+    """The (labels.json, GPS_info.json) contents of a query, in the authors' field names.
+
+    ``years`` optionally records each view's imagery year (an extra field, ignored by readers
+    that do not know it)."""
     labels = {v.name: [_json_number(v.label_row), _json_number(v.label_col)] for v in query.views}
     satellite = {
         v.name: {
@@ -283,15 +286,16 @@ def query_json(query: Query) -> tuple[dict, dict]:
             "center_distribute_X": v.center_distribute[0],
             "center_distribute_Y": v.center_distribute[1],
             "map_size": _json_number(v.map_size),
+            **({"year": years[v.name]} if years and v.name in years else {}),
         }
         for v in query.views
     }
     return labels, {"UAV": {"E": query.lon, "N": query.lat}, "Satellite": satellite}
 
 
-def write_query_json(folder: Path, query: Query) -> None:
+def write_query_json(folder: Path, query: Query, years: dict[str, int] | None = None) -> None:
     """Write a query's labels.json and GPS_info.json into ``folder`` (each atomically)."""
-    labels, gps = query_json(query)
+    labels, gps = query_json(query, years)
     atomic.write_text(Path(folder) / LABELS_FILE, json.dumps(labels, indent=2) + "\n")
     atomic.write_text(Path(folder) / GPS_FILE, json.dumps(gps, indent=2) + "\n")
 

@@ -1,0 +1,75 @@
+"""GPS position in the EXIF block of UAV JPEGs, read and written through OpenImageIO."""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import OpenImageIO as oiio
+
+from ..atomic import atomic_path
+
+
+@dataclass(frozen=True)
+class GpsFix:
+    lat: float
+    lon: float
+    altitude_m: float | None
+
+
+def _to_dms(value: float) -> tuple[float, float, float]:
+    value = abs(value)
+    degrees = math.floor(value)
+    minutes = math.floor((value - degrees) * 60)
+    seconds = (value - degrees - minutes / 60) * 3600
+    return float(degrees), float(minutes), seconds
+
+
+def write_jpeg(path: Path, rgb: np.ndarray, gps: GpsFix | None = None, quality: int = 92) -> None:
+    """Write an RGB uint8 image as JPEG, with GPS latitude, longitude and altitude in EXIF."""
+    h, w = rgb.shape[:2]
+    spec = oiio.ImageSpec(w, h, 3, oiio.UINT8)
+    spec.attribute("Compression", f"jpeg:{quality}")
+    if gps is not None:
+        dms = oiio.TypeDesc("float[3]")
+        spec.attribute("GPS:Latitude", dms, _to_dms(gps.lat))
+        spec.attribute("GPS:LatitudeRef", "N" if gps.lat >= 0 else "S")
+        spec.attribute("GPS:Longitude", dms, _to_dms(gps.lon))
+        spec.attribute("GPS:LongitudeRef", "E" if gps.lon >= 0 else "W")
+        if gps.altitude_m is not None:
+            spec.attribute("GPS:Altitude", float(abs(gps.altitude_m)))
+            spec.attribute("GPS:AltitudeRef", 0 if gps.altitude_m >= 0 else 1)
+    with atomic_path(path) as tmp:
+        out = oiio.ImageOutput.create("x.jpg")
+        if out is None or not out.open(str(tmp), spec):
+            raise OSError(f"{path}: cannot write JPEG: {oiio.geterror()}")
+        ok = out.write_image(np.ascontiguousarray(rgb))
+        out.close()
+        if not ok:
+            raise OSError(f"{path}: JPEG write failed: {oiio.geterror()}")
+
+
+def read_gps(path: Path) -> GpsFix:
+    """The EXIF GPS position of an image; ``ValueError`` naming the file when there is none."""
+    inp = oiio.ImageInput.open(str(path))
+    if inp is None:
+        raise OSError(f"{path}: unreadable image: {oiio.geterror() or 'unknown format'}")
+    spec = inp.spec()
+    inp.close()
+    lat, lon = spec.getattribute("GPS:Latitude"), spec.getattribute("GPS:Longitude")
+    if lat is None or lon is None:
+        raise ValueError(f"{path}: no GPS position in EXIF")
+
+    def degrees(dms, ref, negative):
+        value = float(dms[0]) + float(dms[1]) / 60 + float(dms[2]) / 3600
+        return -value if ref == negative else value
+
+    lat = degrees(lat, spec.get_string_attribute("GPS:LatitudeRef", "N"), "S")
+    lon = degrees(lon, spec.get_string_attribute("GPS:LongitudeRef", "E"), "W")
+    alt = spec.getattribute("GPS:Altitude")
+    if alt is not None and spec.get_int_attribute("GPS:AltitudeRef", 0) == 1:
+        alt = -alt
+    if not (math.isfinite(lat) and math.isfinite(lon) and -90 <= lat <= 90 and -180 <= lon <= 180):
+        raise ValueError(f"{path}: EXIF GPS position ({lat}, {lon}) is not valid")
+    return GpsFix(lat, lon, None if alt is None else float(alt))
