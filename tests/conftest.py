@@ -60,3 +60,13 @@ def oracle_csv(small_split_dir, small_truth, tmp_path) -> Path:
     split = read_test_split(small_split_dir)
     write_predictions_csv(path, split, small_truth.label_row, small_truth.label_col)
     return path
+
+
+@pytest.fixture(scope="session")
+def tiny_sources(tmp_path_factory):
+    """A raw source tree: 2 places x 2 years of 900 x 1100 orthophotos, 4 UAV images a place."""
+    from sourcegen import make_sources
+
+    root = tmp_path_factory.mktemp("sources") / "src"
+    info = make_sources(root)
+    return root, info

@@ -9,7 +9,8 @@ from pathlib import Path
 import cv2
 
 from .errors import LayoutError
-from .layout import LABELS_FILE, read_test_split, read_train_split
+from .layout import LABELS_FILE, TestSplit, query_dirs, read_query, read_train_split
+from .manifest import ImageSizes
 from .scoring.truth import DEFAULT_TOLERANCE_PX, GroundTruth
 
 SHOWN_PER_KIND = 5
@@ -84,11 +85,20 @@ def validate_split(root, views: int | None = None,
                 report.views += 1
                 _decodes(sat, None, report)
         return report
+    # Query by query, so that one broken folder does not hide the state of the others.
+    sizes, problems, queries = ImageSizes(root), [], []
     try:
-        split = read_test_split(root)
+        folders = query_dirs(root)
     except LayoutError as exc:
-        for p in exc.problems:
-            report.add("structure", p)
+        folders, problems = [], list(exc.problems)
+    for folder in folders:
+        query = read_query(folder, sizes, problems)
+        if query is not None:
+            queries.append(query)
+    for p in problems:
+        report.add("structure", p)
+    split = TestSplit(root, tuple(queries))
+    if not queries:
         return report
     report.queries, report.views = len(split.queries), split.n_views
     expected = _expected_views(root, views)

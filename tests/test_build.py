@@ -1,0 +1,291 @@
+import json
+import math
+import shutil
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+from conftest import write_rows
+from ul14tools import geo
+from ul14tools.build import BuildOptions, build_split
+from ul14tools.build import sweep as sweep_module
+from ul14tools.build.plan import plan_all
+from ul14tools.build.sources import discover
+from ul14tools.build.sweep import Band, cut_view
+from ul14tools.cli import main
+from ul14tools.crop import Box
+from ul14tools.layout import read_test_split
+from ul14tools.scoring.truth import GroundTruth
+from ul14tools.sources.orthophoto import Orthophoto
+
+SIZES = (100, 160, 240)
+
+
+def _opts(kind="test", **kw):
+    base = dict(kind=kind, places=("*",), seed=3, map_sizes=SIZES, out_size=64, train_window=96)
+    base.update(kw)
+    return BuildOptions(**base)
+
+
+def _tree_bytes(root: Path) -> dict[str, bytes]:
+    return {str(p.relative_to(root)): p.read_bytes() for p in sorted(root.rglob("*"))
+            if p.is_file() and not p.name.startswith("build-report")}
+
+
+@pytest.fixture(scope="module")
+def built_test(tiny_sources, tmp_path_factory):
+    src, info = tiny_sources
+    dest = tmp_path_factory.mktemp("built")
+    result = build_split(src, dest, _opts(), show_progress=False)
+    return result, dest, info
+
+
+def test_test_split_is_complete_and_valid(built_test):
+    result, dest, info = built_test
+    assert result.complete and result.problems == [] and result.built == 8
+    split = read_test_split(dest / "test")
+    assert [q.name for q in split.queries] == sorted(f"{p}_{h}_{i}" for p, h, i, *_ in info["uav"])
+    assert all(len(q.views) == 3 for q in split.queries)
+    assert split.fingerprint() == result.fingerprint
+    assert json.loads((dest / "test" / "manifest.json").read_text())["fingerprint"] == result.fingerprint
+    assert main(["validate", str(dest / "test")]) == 0
+
+
+def test_every_label_maps_through_its_corners_onto_the_uav(built_test):
+    _, dest, info = built_test
+    truth = GroundTruth.from_split(read_test_split(dest / "test"))
+    residual = truth.label_residual_px()
+    assert residual.max() <= math.sqrt(0.5) + 1e-9  # the rounding of an integer label
+    uav = {f"{p}_{h}_{i}": (lat, lon) for p, h, i, lat, lon in info["uav"]}
+    for j, (q, _) in enumerate(truth.keys):
+        assert truth.uav_lat[j] == pytest.approx(uav[q][0], abs=1e-7)  # EXIF keeps about 1 cm
+    # Metres per pixel follow the map size: 0.13 m source pixels, downsampled by 2.
+    side = truth.side_m()
+    np.testing.assert_allclose(side, truth.map_size * 0.26, rtol=2e-3)
+
+
+def _reference_view(full: np.ndarray, box: Box, out: int) -> np.ndarray:
+    """Independent reference: downsample the WHOLE orthophoto, pad with masks, resize."""
+    h, w = full.shape[0] // 2, full.shape[1] // 2
+    half = cv2.resize(full[:2 * h, :2 * w], (w, h), interpolation=cv2.INTER_AREA)
+    rows = np.arange(box.top, box.bottom)
+    cols = np.arange(box.left, box.right)
+    valid = ((rows >= 0) & (rows < h))[:, None] & ((cols >= 0) & (cols < w))[None, :]
+    crop = np.zeros((box.size, box.size, 3), np.uint8)
+    rr, cc = np.nonzero(valid)
+    crop[rr, cc] = half[rows[rr], cols[cc]]
+    crop[~valid] = np.round(half[rows[rr], cols[cc]].astype(float).mean(axis=0)).astype(np.uint8)
+    return cv2.resize(crop, (out, out), interpolation=cv2.INTER_AREA)
+
+
+def test_streamed_crops_equal_an_in_memory_reference(tiny_sources):
+    src, info = tiny_sources
+    problems = []
+    orthos, items = discover(src, "exif", None, problems)
+    plans = plan_all(items, orthos, _opts(), problems)
+    assert not problems
+    for plan in plans[:4]:
+        for view in plan.views:
+            band = Band(view.ortho, 2, view.box.left, view.box.right)
+            full = info["orthos"][(view.ortho.place, view.ortho.year)]
+            np.testing.assert_array_equal(cut_view(band, view), _reference_view(full, view.box, 64))
+
+
+def test_views_cross_the_border_with_mean_padding(tiny_sources):
+    src, info = tiny_sources
+    problems = []
+    orthos, _ = discover(src, "exif", None, problems)
+    ortho = next(o for o in orthos if o.place == "Alpha" and o.year == 2019)
+    full = info["orthos"][("Alpha", 2019)]
+    from ul14tools.build.plan import ViewPlan
+    for box in (Box(-40, -30, 100), Box(400, 500, 100), Box(-10, 200, 600)):
+        view = ViewPlan("0.jpg", ortho, box, 64, 0, 0, None, (0, 0), 2019)
+        got = cut_view(Band(ortho, 2, box.left, box.right), view)
+        np.testing.assert_array_equal(got, _reference_view(full, box, 64))
+
+
+def test_each_source_row_is_read_once_and_never_the_whole_image(tiny_sources, monkeypatch):
+    src, _ = tiny_sources
+    reads = []
+    original = Orthophoto.read_strip
+
+    def spy(self, r0, r1, c0, c1):
+        reads.append((self.path, r0, r1))
+        return original(self, r0, r1, c0, c1)
+
+    monkeypatch.setattr(Orthophoto, "read_strip", spy)
+    problems = []
+    orthos, items = discover(src, "exif", None, problems)
+    plans = plan_all(items, orthos, _opts(), problems)
+    sweep_module.sweep(plans, 2, lambda *a: None)
+    assert reads
+    for path in {p for p, *_ in reads}:
+        spans = sorted((r0, r1) for p, r0, r1 in reads if p == path)
+        assert all(b[0] >= a[1] for a, b in zip(spans, spans[1:]))  # no row decoded twice
+        assert max(r1 - r0 for r0, r1 in spans) <= 512  # one strip of tile rows at a time
+
+
+def test_train_split(tiny_sources, tmp_path):
+    src, info = tiny_sources
+    result = build_split(src, tmp_path, _opts("train", places=("Alpha",)), show_progress=False)
+    assert result.complete and result.built == 4
+    split = read_test_split(tmp_path / "train")
+    for q in split.queries:
+        assert [v.name for v in q.views] == ["0.tif", "1.tif"]  # one window per imagery year
+        for v in q.views:
+            assert (v.height, v.width, v.map_size) == (96, 96, 96.0)
+            assert abs(v.label_row - 48) <= 1 and abs(v.label_col - 48) <= 1  # centred on the UAV
+        uav = cv2.imread(str(q.uav_path))
+        assert uav.shape == (512, 512, 3)
+    assert not GroundTruth.from_split(split).inconsistent().any()
+    assert main(["validate", str(tmp_path / "train")]) == 0
+
+
+def test_uav_image_loses_its_exif(built_test):
+    from ul14tools.sources.exif import read_gps
+    _, dest, _ = built_test
+    with pytest.raises(ValueError, match="no GPS"):
+        read_gps(dest / "test" / "Alpha_80_0" / "UAV" / "0.JPG")
+
+
+def test_byte_identical_across_workers_and_shards(tiny_sources, built_test, tmp_path):
+    src, _ = tiny_sources
+    _, reference, _ = built_test
+    expected = _tree_bytes(reference / "test")
+    two = tmp_path / "two"
+    build_split(src, two, _opts(), workers=2, show_progress=False)
+    assert _tree_bytes(two / "test") == expected
+    sharded = tmp_path / "sharded"
+    first = build_split(src, sharded, _opts(), shard=(1, 3), show_progress=False)
+    assert not first.complete and not (sharded / "test" / "manifest.json").exists()
+    build_split(src, sharded, _opts(), shard=(3, 3), show_progress=False)
+    last = build_split(src, sharded, _opts(), shard=(2, 3), show_progress=False)
+    assert last.complete
+    assert _tree_bytes(sharded / "test") == expected
+
+
+def test_resume_after_a_crash(tiny_sources, built_test, tmp_path, monkeypatch):
+    src, _ = tiny_sources
+    _, reference, _ = built_test
+    from ul14tools.build.writer import QueryWriter
+    calls = {"n": 0}
+    original = QueryWriter.add_view
+
+    def crash(self, plan, view, pixels):
+        calls["n"] += 1
+        if calls["n"] == 14:
+            raise KeyboardInterrupt("killed")
+        return original(self, plan, view, pixels)
+
+    monkeypatch.setattr(QueryWriter, "add_view", crash)
+    with pytest.raises(KeyboardInterrupt):
+        build_split(src, tmp_path, _opts(), show_progress=False)
+    split_dir = tmp_path / "test"
+    done = [p for p in split_dir.iterdir() if p.is_dir() and not p.name.startswith(".")]
+    assert 0 < len(done) < 8
+    for q in done:  # what appeared is whole
+        assert len(list((q / "Satellite").iterdir())) == 3 and (q / "GPS_info.json").is_file()
+    monkeypatch.setattr(QueryWriter, "add_view", original)
+    result = build_split(src, tmp_path, _opts(), show_progress=False)
+    assert result.kept == len(done) and result.built == 8 - len(done) and result.complete
+    assert not (split_dir / ".partial").exists()
+    assert _tree_bytes(split_dir) == _tree_bytes(reference / "test")
+
+
+def test_mcap_source_gives_the_same_queries(tiny_sources, built_test, tmp_path):
+    src, _ = tiny_sources
+    _, reference, _ = built_test
+    result = build_split(src, tmp_path, _opts(uav_source="mcap"), show_progress=False)
+    assert result.complete
+    a = read_test_split(tmp_path / "test")
+    b = read_test_split(reference / "test")
+    assert [q.name for q in a.queries] == [q.name for q in b.queries]
+    for qa, qb in zip(a.queries, b.queries):
+        # The log carries float64 positions, EXIF about 1 cm.
+        assert qa.lat == pytest.approx(qb.lat, abs=1e-7) and qa.lon == pytest.approx(qb.lon, abs=1e-7)
+        assert [(v.label_row, v.label_col) for v in qa.views] == [(v.label_row, v.label_col) for v in qb.views]
+
+
+def test_csv_positions(tiny_sources, tmp_path):
+    src, info = tiny_sources
+    rows = [[f"src/uav/{p}/{h}/{i}.JPG", repr(float(lat)), repr(float(lon)), str(h)]
+            for p, h, i, lat, lon in info["uav"]]
+    write_rows(tmp_path / "positions.csv", ["image", "lat", "lon", "altitude"], rows)
+    src_copy = tmp_path / "src"
+    shutil.copytree(src, src_copy)
+    result = build_split(src_copy, tmp_path / "out", _opts(uav_source="csv", positions_csv=str(tmp_path / "positions.csv")),
+                         show_progress=False)
+    assert result.complete and result.built == 8
+
+
+def _broken_sources(tiny_sources, tmp_path) -> Path:
+    src, _ = tiny_sources
+    broken = tmp_path / "src"
+    shutil.copytree(src, broken)
+    # A UAV image without GPS, one outside every orthophoto, an unreadable one, a bad PosInfo line.
+    from ul14tools.sources.exif import GpsFix, write_jpeg
+    img = np.zeros((40, 40, 3), np.uint8)
+    write_jpeg(broken / "uav" / "Alpha" / "80" / "7.JPG", img)
+    write_jpeg(broken / "uav" / "Alpha" / "80" / "8.JPG", img, GpsFix(10.0, 10.0, 80.0))
+    (broken / "uav" / "Alpha" / "90" / "9.JPG").write_bytes(b"garbage")
+    posinfo = broken / "satellite" / "2022" / "PosInfo.txt"
+    posinfo.write_text(posinfo.read_text() + "Charlie TN30.1 TEnot-a-number BN30.0 BE120.1\n")
+    return broken
+
+
+def test_bad_inputs_are_reported_and_skipped(tiny_sources, tmp_path, capsys):
+    broken = _broken_sources(tiny_sources, tmp_path)
+    dest = tmp_path / "out"
+    code = main(["build", "test", str(broken), str(dest), "--seed", "3", "--all-places",
+                 "--map-sizes", "100,160,240", "--out-size", "64", "--no-progress"])
+    err = capsys.readouterr().err
+    assert code == 1
+    assert "uav/Alpha/80/7.JPG: no GPS position in EXIF; skipped" in err
+    assert "uav/Alpha/80/8.JPG: position (10.0000000, 10.0000000) lies outside every orthophoto; skipped" in err
+    assert "uav/Alpha/90/9.JPG: unreadable image" in err
+    assert "satellite/2022/PosInfo.txt: line 3: cannot read 'TEnot-a-number'" in err
+    report = json.loads((dest / "test" / "build-report.json").read_text())
+    assert report["skipped"] == 4 and report["built"] == 8
+    assert main(["validate", str(dest / "test")]) == 0  # what was built is sound
+    dest2 = tmp_path / "out2"
+    assert main(["build", "test", str(broken), str(dest2), "--seed", "3", "--all-places", "--keep-going",
+                 "--map-sizes", "100,160,240", "--out-size", "64", "--no-progress"]) == 0
+
+
+def test_places_must_be_named(tiny_sources, tmp_path, capsys):
+    src, _ = tiny_sources
+    assert main(["build", "test", str(src), str(tmp_path), "--seed", "1"]) == 2
+    assert "name the places" in capsys.readouterr().err
+    assert main(["build", "train", str(src), str(tmp_path), "--seed", "1", "--places", "Bravo",
+                 "--train-window", "64", "--no-progress"]) == 0
+    assert {p.name.split("_")[0] for p in (tmp_path / "train").iterdir() if p.is_dir()} == {"Bravo"}
+
+
+def test_validate_finds_problems(built_test, tmp_path, make_split, capsys):
+    _, dest, _ = built_test
+    swapped = make_split(seed=2, swap_offsets=True)
+    assert main(["validate", str(swapped.root), "--views", "12"]) == 1
+    assert "label misses the UAV's GPS" in capsys.readouterr().out
+    copy = tmp_path / "test"
+    shutil.copytree(dest / "test", copy)
+    img = copy / "Bravo_90_1" / "Satellite" / "2.jpg"
+    img.write_bytes(img.read_bytes()[:200])  # truncated
+    (copy / "Alpha_80_1" / "Satellite" / "1.jpg").unlink()
+    labels = copy / "Alpha_80_1" / "labels.json"
+    data = json.loads(labels.read_text()); data.pop("1.jpg"); labels.write_text(json.dumps(data))
+    gps = copy / "Alpha_80_1" / "GPS_info.json"
+    data = json.loads(gps.read_text()); data["Satellite"].pop("1.jpg"); gps.write_text(json.dumps(data))
+    assert main(["validate", str(copy)]) == 1
+    out = capsys.readouterr().out
+    assert "Alpha_80_1: 2 views, expected 3" in out
+    assert "Bravo_90_1/Satellite/2.jpg" in out
+
+
+def test_refuses_to_mix_builds(built_test, tiny_sources, tmp_path):
+    src, _ = tiny_sources
+    build_split(src, tmp_path, _opts(), show_progress=False)
+    from ul14tools.errors import ProblemsError
+    with pytest.raises(ProblemsError, match="built with other options"):
+        build_split(src, tmp_path, _opts(seed=4), show_progress=False)
