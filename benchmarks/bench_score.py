@@ -187,7 +187,7 @@ def compare(naive: dict, harness: dict, label: str) -> list[str]:
     return problems
 
 
-def machine_info() -> dict:
+def machine_info(loadavg: str = "n/a") -> dict:
     processor = platform.processor() or ""
     model = ""
     try:
@@ -204,7 +204,16 @@ def machine_info() -> dict:
     return {"processor": processor, "machine": platform.machine(), "cpu_model": model,
             "cpu_count": os.cpu_count(), "usable_cpus": usable,
             "python": platform.python_version(), "system": platform.system(),
+            "loadavg": loadavg,
             "date": datetime.date.today().isoformat()}
+
+
+def _shown_path(path: str) -> str:
+    """``path`` relative to the current folder when it lies inside it, else as given."""
+    try:
+        return Path(path).absolute().relative_to(Path.cwd()).as_posix()
+    except ValueError:
+        return path
 
 
 def render(cases, naive_times, setup, info, args, pairs, n_queries, results) -> str:
@@ -217,7 +226,7 @@ def render(cases, naive_times, setup, info, args, pairs, n_queries, results) -> 
         f"{setup['per_group']}: {setup['generated']} generated, {setup['dropped']} dropped). "
         f"Predictions: labels + N(0, {NOISE_PX:g} px) noise, clipped inside the image. "
         f"Each figure is one whole process (interpreter start included), {args.repeats} "
-        f"runs, files in the page cache.",
+        f"timed runs after one untimed warm-up run, files in the page cache.",
         "",
         "| case | wall s (best) | wall s (median) | pairs/s (best) | speed-up vs naive (best / median) |",
         "|---|---|---|---|---|",
@@ -229,7 +238,8 @@ def render(cases, naive_times, setup, info, args, pairs, n_queries, results) -> 
                      f"{naive_best / best:.1f}x / {naive_med / med:.1f}x |")
     lines += [
         "",
-        f"Fixture generation (set-up, not measured above): {setup['seconds']:.1f} s.",
+        f"Fixture generation (set-up, not measured above): {setup['seconds']:.1f} s "
+        f"(then os.sync(): {setup['sync_seconds']:.1f} s).",
         f"Results agree: naive loop vs harness, RDS {results['rds']:.6f} (to 1e-9 relative), "
         "MA@" + ",".join(results["ma"]) + " exactly equal: "
         + ", ".join(f"{100 * v:.2f}" for v in results["ma"].values()) + " %.",
@@ -237,9 +247,10 @@ def render(cases, naive_times, setup, info, args, pairs, n_queries, results) -> 
         f"Machine: {cpu} ({info['machine']}; platform.processor() = "
         f"{info['processor']!r}), os.cpu_count() = {info['cpu_count']}"
         + (f" ({info['usable_cpus']} usable)" if info["usable_cpus"] is not None else "")
-        + f", {info['system']}, Python {info['python']}; date {info['date']}.",
+        + f", {info['system']}, Python {info['python']}; load average before the timings "
+        f"{info['loadavg']}; date {info['date']}.",
         "",
-        f"Command: `{' '.join(['python', 'benchmarks/bench_score.py'] + args.argv)}`".rstrip(),
+        f"Command: `{' '.join([_shown_path(sys.executable), _shown_path(sys.argv[0])] + args.argv)}`",
     ]
     return "\n".join(lines) + "\n"
 
@@ -271,12 +282,23 @@ def _run(args, workdir: Path, data: Path) -> int:
     pred = workdir / "preds.csv"
     write_predictions(pred, split)
     del split
+    # Flush the freshly written 2.5 GB so that its write-back does not overlap the timings.
+    t0 = time.perf_counter()
+    if hasattr(os, "sync"):
+        os.sync()
+    setup["sync_seconds"] = time.perf_counter() - t0
 
+    try:
+        loadavg = " / ".join(f"{x:.2f}" for x in os.getloadavg()) + " (1 / 5 / 15 min)"
+    except (AttributeError, OSError):
+        loadavg = "n/a"
     results = {}
     cases = []
     score_cmd = [sys.executable, "-m", "ul14tools.cli", "score", "--data", str(data),
                  "--pred", str(pred), "--json"]
     out_a = workdir / "out-manifest.json"
+    # One untimed run first (file-system metadata caches, bytecode), the same for every case.
+    time_process(score_cmd + [str(out_a)], 1, "warm-up (not counted)")
     cases.append(("`ul14 score`, manifest.json present",
                   time_process(score_cmd + [str(out_a)], args.repeats, "score (manifest)")))
     results["manifest"] = json.loads(out_a.read_text())
@@ -308,7 +330,7 @@ def _run(args, workdir: Path, data: Path) -> int:
             print(f"FAILED: {p}")
         return 1
 
-    info = machine_info()
+    info = machine_info(loadavg)
     md = render(cases, naive_times, setup, info, args, pairs, args.queries, naive)
     print()
     print(md)

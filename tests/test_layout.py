@@ -139,13 +139,31 @@ def test_empty_or_missing_split(tmp_path):
 
 def test_manifest_is_used_only_while_file_sizes_match(split_copy):
     sizes = ImageSizes(split_copy)
-    img = split_copy / "Alder_80_0" / "Satellite" / "0.jpg"
-    assert sizes.size(img) == (64, 64) and sizes.hits == 1
+    folder = split_copy / "Alder_80_0"
+    img = folder / "Satellite" / "0.jpg"
+    assert sizes.size(folder, "Satellite/0.jpg") == (64, 64) and sizes.hits == 1
     # Replace the image by a bigger one: the stale entry must not be trusted.
     import cv2
     import numpy as np
     cv2.imwrite(str(img), np.zeros((50, 70, 3), np.uint8))
-    assert sizes.size(img) == (50, 70) and sizes.misses == 1
+    assert sizes.size(folder, "Satellite/0.jpg") == (50, 70) and sizes.misses == 1
+
+
+def test_malformed_manifest_entries_are_ignored(split_copy):
+    path = split_copy / MANIFEST_NAME
+    data = json.loads(path.read_text())
+    data["images"]["Alder_80_0/Satellite/0.jpg"] = ["a", 1, 2]
+    data["images"]["Alder_80_0/Satellite/1.jpg"] = [999, 999]
+    data["images"]["Alder_80_0/Satellite/2.jpg"] = {"h": 1}
+    path.write_text(json.dumps(data))
+    sizes = ImageSizes(split_copy)
+    for i in range(3):
+        assert sizes.size(split_copy / "Alder_80_0", f"Satellite/{i}.jpg") == (64, 64)
+    assert sizes.misses == 3
+    path.write_text(json.dumps({"format": "ul14tools-manifest/1", "images": [1, 2]}))
+    assert layout.read_test_split(split_copy).n_views == 144
+    path.write_text("{broken")
+    assert layout.read_test_split(split_copy).n_views == 144
 
 
 def test_manifest_round_trip(split_copy):

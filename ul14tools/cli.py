@@ -208,7 +208,7 @@ def main(argv: list[str] | None = None) -> int:
     except ProblemsError as exc:
         print(f"ul14 {args.command}: {exc}", file=sys.stderr)
         return EXIT_INPUT
-    except (FileExistsError, FileNotFoundError, NotADirectoryError) as exc:
+    except (OSError, ValueError) as exc:  # a path that cannot be read or written, a bad value
         print(f"ul14 {args.command}: {exc}", file=sys.stderr)
         return EXIT_INPUT
 

@@ -8,6 +8,8 @@ offset to latitude).
 from __future__ import annotations
 
 import math
+import shutil
+import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -48,7 +50,7 @@ def _jpeg(rng: np.random.Generator, size: int) -> bytes:
     return buf.tobytes()
 
 
-def _view(rng, name, path, uav_lat, uav_lon, map_size, spec) -> SatelliteView:
+def _view(rng, name, query_dir, uav_lat, uav_lon, map_size, spec) -> SatelliteView:
     """A view whose crop centre is drawn within the cover rate, as the UL14 generator does.
 
     The crop is then shifted by under a pixel so that the integer label, mapped through the
@@ -71,7 +73,7 @@ def _view(rng, name, path, uav_lat, uav_lon, map_size, spec) -> SatelliteView:
     corners = geo.Corners(tl_lon=tl_lon, tl_lat=tl_lat,
                           br_lon=tl_lon + map_size * m_lon, br_lat=tl_lat - map_size * m_lat)
     centre_minus_uav = (map_size / 2 - uav_row_src, map_size / 2 - uav_col_src)
-    return SatelliteView(name, path, s, s, label_row, label_col, corners, float(map_size),
+    return SatelliteView(name, query_dir, s, s, label_row, label_col, corners, float(map_size),
                          (centre_minus_uav[0] / map_size * 2, centre_minus_uav[1] / map_size * 2))
 
 
@@ -83,8 +85,22 @@ def make_test_split(dest: str | Path, seed: int = 0, spec: FixtureSpec = Fixture
     rng = np.random.default_rng(seed)
     sat_bytes = [_jpeg(rng, spec.image_size) for _ in range(4)]
     uav_bytes = _jpeg(rng, 32)
+    dest.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{dest.name}.", suffix=".partial", dir=dest.parent))
+    try:
+        queries = _write_queries(tmp, dest, rng, spec, sat_bytes, uav_bytes)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    tmp.rename(dest)
+    split = TestSplit(dest, tuple(queries))
+    if spec.write_manifest:
+        write_manifest(split)
+    return split
+
+
+def _write_queries(tmp: Path, dest: Path, rng, spec: FixtureSpec, sat_bytes, uav_bytes) -> list[Query]:
     queries = []
-    tmp = dest.with_name(f".{dest.name}.partial")
     for place, lat0, lon0 in spec.places:
         for height in spec.heights:
             for index in range(spec.queries_per_group):
@@ -99,18 +115,13 @@ def make_test_split(dest: str | Path, seed: int = 0, spec: FixtureSpec = Fixture
                 views = []
                 for i, m in enumerate(spec.map_sizes):
                     vname = f"{i}.jpg"
-                    vpath = dest / name / "Satellite" / vname
                     (folder / "Satellite" / vname).write_bytes(sat_bytes[i % len(sat_bytes)])
-                    views.append(_view(rng, vname, vpath, lat, lon, m, spec))
+                    views.append(_view(rng, vname, dest / name, lat, lon, m, spec))
                 query = Query(name, place, height, index, dest / name / "UAV" / "0.JPG",
                               lat, lon, tuple(views))
                 write_query_json(folder, query)
                 queries.append(query)
-    tmp.rename(dest)
-    split = TestSplit(dest, tuple(queries))
-    if spec.write_manifest:
-        write_manifest(split)
-    return split
+    return queries
 
 
 def write_predictions_csv(path: str | Path, split: TestSplit, rows, cols) -> None:

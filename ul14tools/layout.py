@@ -18,6 +18,8 @@ import re
 from dataclasses import dataclass
 from pathlib import Path
 
+import numpy as np
+
 from . import atomic
 from .errors import LayoutError
 from .geo import Corners
@@ -26,7 +28,7 @@ from .manifest import ImageSizes
 LABELS_FILE = "labels.json"
 GPS_FILE = "GPS_info.json"
 IMAGE_SUFFIXES = {".jpg", ".jpeg", ".png", ".tif", ".tiff"}
-FINGERPRINT_FORMAT = "ul14tools-groundtruth/1"
+FINGERPRINT_FORMAT = "ul14tools-groundtruth/2"
 _QUERY_NAME = re.compile(r"^(?P<place>.+)_(?P<height>\d+)_(?P<index>\d+)$")
 _CORNER_FIELDS = ("tl_E", "tl_N", "br_E", "br_N")
 _VIEW_FIELDS = _CORNER_FIELDS + ("center_distribute_X", "center_distribute_Y", "map_size")
@@ -37,7 +39,7 @@ class SatelliteView:
     """One satellite image of a test query and where the UAV is in it."""
 
     name: str
-    path: Path
+    query_dir: Path
     height: int
     width: int
     label_row: float
@@ -45,6 +47,11 @@ class SatelliteView:
     corners: Corners
     map_size: float
     center_distribute: tuple[float, float]
+
+    @property
+    def path(self) -> Path:
+        """The image file (built on demand: 28k Path objects cost a quarter second)."""
+        return self.query_dir / "Satellite" / self.name
 
 
 @dataclass(frozen=True)
@@ -99,7 +106,11 @@ def parse_query_name(name: str) -> tuple[str, int, int]:
 
 def natural_key(name: str):
     """Sort ``2.jpg`` before ``10.jpg``."""
-    return [int(t) if t.isdigit() else t for t in re.split(r"(\d+)", name)]
+    stem, _, ext = name.partition(".")
+    if stem.isdigit():  # the usual "<i>.jpg": skip the regular expression
+        return ("", int(stem), "." + ext if _ else "")
+    parts = re.split(r"(\d+)", name)
+    return tuple(int(t) if i % 2 else t for i, t in enumerate(parts))
 
 
 def query_dirs(split_root: Path) -> list[Path]:
@@ -125,15 +136,20 @@ def _load_json(path: Path, problems: list[str]):
     return None
 
 
-def _number(value, where: str, problems: list[str]) -> float | None:
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
+def _number(value, problems: list[str], file, item: str) -> float | None:
+    """A finite float, else None with a problem "<file>: <item>: ..." (built only on failure:
+    reading 28k views must not format 28k messages)."""
+    kind = type(value)
+    if kind is not float and kind is not int:
         try:
+            if kind is bool:
+                raise TypeError
             value = float(value)  # the authors store some fields as numeric strings
         except (TypeError, ValueError):
-            problems.append(f"{where}: expected a number, got {value!r}")
+            problems.append(f"{file}: {item}: expected a number, got {value!r}")
             return None
     if not math.isfinite(value):
-        problems.append(f"{where}: not finite ({value!r})")
+        problems.append(f"{file}: {item}: not finite ({value!r})")
         return None
     return float(value)
 
@@ -169,16 +185,18 @@ def read_query(folder: Path, sizes: ImageSizes, problems: list[str]) -> Query | 
             or not isinstance(gps.get("Satellite"), dict):
         problems.append(f"{gps_file}: expected an object with 'UAV' and 'Satellite' objects")
         return None
-    lon = _number(gps["UAV"].get("E"), f"{gps_file}: UAV.E", problems)
-    lat = _number(gps["UAV"].get("N"), f"{gps_file}: UAV.N", problems)
+    lon = _number(gps["UAV"].get("E"), problems, gps_file, "UAV.E")
+    lat = _number(gps["UAV"].get("N"), problems, gps_file, "UAV.N")
     sat_info = gps["Satellite"]
     for name in sorted(set(labels) - set(sat_info), key=natural_key):
         problems.append(f"{labels_file}: view {name!r} has no entry in {GPS_FILE}")
     for name in sorted(set(sat_info) - set(labels), key=natural_key):
         problems.append(f"{gps_file}: view {name!r} has no label in {LABELS_FILE}")
     views = []
+    folder_str = str(folder)
     for name in sorted(set(labels) & set(sat_info), key=natural_key):
-        view = _read_view(folder, name, labels[name], sat_info[name], sizes, problems)
+        view = _read_view(folder, folder_str, labels_file, gps_file, name, labels[name],
+                          sat_info[name], sizes, problems)
         if view is not None:
             views.append(view)
     if not labels and not sat_info:
@@ -188,49 +206,50 @@ def read_query(folder: Path, sizes: ImageSizes, problems: list[str]) -> Query | 
     return Query(folder.name, place, height, index, uav_path, lat, lon, tuple(views))
 
 
-def _read_view(folder, name, label, info, sizes, problems) -> SatelliteView | None:
+def _read_view(folder, folder_str, labels_file, gps_file, name, label, info, sizes,
+               problems) -> SatelliteView | None:
     start = len(problems)
-    labels_where = f"{folder / LABELS_FILE}: {name}"
-    gps_where = f"{folder / GPS_FILE}: Satellite.{name}"
     row = col = None
-    if not isinstance(label, (list, tuple)) or len(label) != 2:
-        problems.append(f"{labels_where}: expected [row, col], got {label!r}")
+    if type(label) is not list or len(label) != 2:
+        problems.append(f"{labels_file}: {name}: expected [row, col], got {label!r}")
     else:
-        row = _number(label[0], f"{labels_where}: row", problems)
-        col = _number(label[1], f"{labels_where}: col", problems)
+        row = _number(label[0], problems, labels_file, f"{name}: row")
+        col = _number(label[1], problems, labels_file, f"{name}: col")
     fields = {}
-    if not isinstance(info, dict):
-        problems.append(f"{gps_where}: expected an object")
+    if type(info) is not dict:
+        problems.append(f"{gps_file}: Satellite.{name}: expected an object")
     else:
         for field in _VIEW_FIELDS:
             if field not in info:
-                problems.append(f"{gps_where}: missing field {field!r}")
+                problems.append(f"{gps_file}: Satellite.{name}: missing field {field!r}")
             else:
-                fields[field] = _number(info[field], f"{gps_where}.{field}", problems)
+                fields[field] = _number(info[field], problems, gps_file, f"Satellite.{name}.{field}")
     if len(problems) > start:
         return None
     corners = Corners(fields["tl_E"], fields["tl_N"], fields["br_E"], fields["br_N"])
     if not corners.tl_lat > corners.br_lat:
-        problems.append(f"{gps_where}: tl_N {corners.tl_lat} must be north of br_N {corners.br_lat}")
+        problems.append(f"{gps_file}: Satellite.{name}: tl_N {corners.tl_lat} must be north of "
+                        f"br_N {corners.br_lat}")
     if not corners.br_lon > corners.tl_lon:
-        problems.append(f"{gps_where}: br_E {corners.br_lon} must be east of tl_E {corners.tl_lon}")
+        problems.append(f"{gps_file}: Satellite.{name}: br_E {corners.br_lon} must be east of "
+                        f"tl_E {corners.tl_lon}")
     if not fields["map_size"] > 0:
-        problems.append(f"{gps_where}.map_size: must be positive, got {fields['map_size']}")
-    path = folder / "Satellite" / name
-    if not path.is_file():
-        problems.append(f"{path}: missing satellite image listed in {LABELS_FILE}")
-        return None
+        problems.append(f"{gps_file}: Satellite.{name}.map_size: must be positive, "
+                        f"got {fields['map_size']}")
     try:
-        height, width = sizes.size(path)
+        height, width = sizes.size(folder_str, f"Satellite/{name}")
+    except FileNotFoundError:
+        problems.append(f"{folder / 'Satellite' / name}: missing satellite image listed in {LABELS_FILE}")
+        return None
     except OSError as exc:
         problems.append(str(exc))
         return None
     if not (0 <= row < height and 0 <= col < width):
-        problems.append(f"{labels_where}: label [{row:g}, {col:g}] is outside the "
+        problems.append(f"{labels_file}: {name}: label [{row:g}, {col:g}] is outside the "
                         f"{height} x {width} image")
     if len(problems) > start:
         return None
-    return SatelliteView(name, path, height, width, row, col, corners, fields["map_size"],
+    return SatelliteView(name, folder, height, width, row, col, corners, fields["map_size"],
                          (fields["center_distribute_X"], fields["center_distribute_Y"]))
 
 
@@ -300,22 +319,30 @@ def write_query_json(folder: Path, query: Query, years: dict[str, int] | None = 
     atomic.write_text(Path(folder) / GPS_FILE, json.dumps(gps, indent=2) + "\n")
 
 
+def canonical_rows(queries):
+    """((query, view) keys, numeric rows) of every view in canonical order: queries and views
+    in natural order of their names (``A_80_2`` before ``A_80_10``). Numeric row: label row, col, height, width, tl lat, tl lon,
+    br lat, br lon, UAV lat, lon, map size."""
+    keys, rows = [], []
+    for q in sorted(queries, key=lambda q: natural_key(q.name)):
+        for v in sorted(q.views, key=lambda v: natural_key(v.name)):
+            c = v.corners
+            keys.append((q.name, v.name))
+            rows.append((v.label_row, v.label_col, v.height, v.width, c.tl_lat, c.tl_lon,
+                         c.br_lat, c.br_lon, q.lat, q.lon, v.map_size))
+    return keys, rows
+
+
+def fingerprint_rows(keys, numbers) -> str:
+    """sha256 over the format name, the NUL-separated names and the float64 little-endian
+    bytes of the numeric rows, all in canonical order (see docs/metrics.md)."""
+    digest = hashlib.sha256(FINGERPRINT_FORMAT.encode() + b"\n")
+    digest.update("".join(f"{q}\0{v}\0" for q, v in keys).encode("utf-8"))
+    digest.update(np.ascontiguousarray(numbers, dtype="<f8").tobytes())
+    return "sha256:" + digest.hexdigest()
+
+
 def fingerprint(queries) -> str:
-    """sha256 over a canonical JSON form of the ground truth, independent of paths and order."""
-    canonical = {
-        "format": FINGERPRINT_FORMAT,
-        "queries": [
-            {
-                "name": q.name, "lat": float(q.lat), "lon": float(q.lon),
-                "views": [
-                    [v.name, v.height, v.width, float(v.label_row), float(v.label_col),
-                     v.corners.tl_lat, v.corners.tl_lon, v.corners.br_lat, v.corners.br_lon,
-                     float(v.map_size)]
-                    for v in sorted(q.views, key=lambda v: natural_key(v.name))
-                ],
-            }
-            for q in sorted(queries, key=lambda q: q.name)
-        ],
-    }
-    text = json.dumps(canonical, sort_keys=True, separators=(",", ":"), allow_nan=False)
-    return "sha256:" + hashlib.sha256(text.encode("utf-8")).hexdigest()
+    """sha256 of the ground truth, independent of paths and order of reading."""
+    keys, rows = canonical_rows(queries)
+    return fingerprint_rows(keys, np.array(rows, dtype=np.float64).reshape(-1, 11))

@@ -10,8 +10,6 @@ import json
 import os
 from pathlib import Path
 
-import OpenImageIO as oiio
-
 from . import atomic
 
 MANIFEST_NAME = "manifest.json"
@@ -20,6 +18,10 @@ MANIFEST_FORMAT = "ul14tools-manifest/1"
 
 def read_image_size(path: Path) -> tuple[int, int]:
     """(height, width) from the image header; raises ``OSError`` naming the file."""
+    import OpenImageIO as oiio  # imported here: scoring with a manifest never needs it
+
+    if not os.path.isfile(path):
+        raise FileNotFoundError(f"{path}: no such image")
     inp = oiio.ImageInput.open(str(path))
     if inp is None:
         raise OSError(f"{path}: cannot read image: {oiio.geterror() or 'unknown format'}")
@@ -36,7 +38,6 @@ class ImageSizes:
     def __init__(self, split_root: Path):
         self.root = Path(split_root)
         self.cached: dict[str, tuple[int, int, int]] = {}
-        self.manifest_fingerprint: str | None = None
         self.hits = 0
         self.misses = 0
         path = self.root / MANIFEST_NAME
@@ -45,24 +46,26 @@ class ImageSizes:
                 data = json.loads(path.read_text(encoding="utf-8"))
             except (OSError, ValueError):
                 return  # an unreadable cache is ignored, never trusted
-            if isinstance(data, dict) and data.get("format") == MANIFEST_FORMAT:
-                self.manifest_fingerprint = data.get("fingerprint")
-                for rel, entry in (data.get("images") or {}).items():
-                    if isinstance(entry, list) and len(entry) == 3:
-                        self.cached[rel] = tuple(int(v) for v in entry)
+            images = data.get("images") if isinstance(data, dict) \
+                and data.get("format") == MANIFEST_FORMAT else None
+            if isinstance(images, dict):
+                for rel, entry in images.items():
+                    if type(entry) is list and len(entry) == 3 \
+                            and all(type(v) is int and v > 0 for v in entry):
+                        self.cached[rel] = tuple(entry)  # malformed entries are never trusted
 
-    def size(self, path: Path) -> tuple[int, int]:
-        rel = path.relative_to(self.root).as_posix()
-        entry = self.cached.get(rel)
-        if entry is not None:
-            try:
-                if os.stat(path).st_size == entry[2]:
-                    self.hits += 1
-                    return entry[0], entry[1]
-            except OSError:
-                pass
+    def size(self, folder: str | Path, rel_in_folder: str) -> tuple[int, int]:
+        """Size of ``folder / rel_in_folder`` (folder: a query folder of this split).
+
+        Raises ``FileNotFoundError`` when the image is missing, ``OSError`` when unreadable."""
+        path = os.path.join(folder, rel_in_folder)
+        st = os.stat(path)  # FileNotFoundError propagates
+        entry = self.cached.get(f"{os.path.basename(folder)}/{rel_in_folder}")
+        if entry is not None and st.st_size == entry[2]:
+            self.hits += 1
+            return entry[0], entry[1]
         self.misses += 1
-        return read_image_size(path)
+        return read_image_size(Path(path))
 
 
 def write_manifest(split) -> Path:

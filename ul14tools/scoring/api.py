@@ -24,13 +24,18 @@ def score(truth: GroundTruth, pred_path, protocol="ul14", thresholds=DEFAULT_THR
     return results, summarize(results, thresholds)
 
 
-def _check_outputs(pred_path: Path, outputs: list[Path | None]) -> None:
+def _check_outputs(data: Path, pred_path: Path, outputs: list[Path | None]) -> None:
+    """Outputs never overwrite the predictions and are never written into the data set."""
     chosen = [Path(p) for p in outputs if p is not None]
     problems = []
     resolved = [p.resolve() for p in chosen]
     if Path(pred_path).resolve() in resolved:
         problems.append(f"{pred_path}: an output path names the predictions file; "
                         "refusing to overwrite it")
+    data = Path(data).resolve()
+    for given, path in zip(chosen, resolved):
+        if path.is_relative_to(data):
+            problems.append(f"{given}: lies inside the data set {data}; refusing to write there")
     if len(set(resolved)) != len(resolved):
         problems.append("two outputs name the same file: " + ", ".join(map(str, chosen)))
     if problems:
@@ -45,7 +50,7 @@ def score_files(data, pred, protocol="ul14", thresholds=DEFAULT_THRESHOLDS_M,
     Every output is rendered before any is written, and each is written atomically, so a
     failure leaves no output file behind.
     """
-    _check_outputs(pred, [json_path, csv_path, plot_path])
+    _check_outputs(data, pred, [json_path, csv_path, plot_path])
     truth = GroundTruth.from_split(read_test_split(data))
     results, report = score(truth, pred, protocol, thresholds, allow_missing)
     markdown = reporting.to_markdown(report)

@@ -155,15 +155,20 @@ def _read_csv(path: Path, text: str) -> RawPredictions:
     header = [h.strip() for h in header]
     out.kind = _schema(header, out.problems, "line 1")
     out.problems.raise_if_any()
+    cols = PIXEL_COLUMNS if out.kind == "pixel" else LATLON_COLUMNS
+    iq, isat, ia, ib = (header.index(c) for c in cols)
+    problems, width = out.problems, len(header)
     for line_no, row in enumerate(reader, start=2):
-        if not row or all(not c.strip() for c in row):
+        if len(row) != width:
+            if not row or all(not c.strip() for c in row):
+                continue
+            problems.add("wrong columns", f"line {line_no}",
+                         f"has {len(row)} field(s), the header has {width}")
             continue
         where = f"line {line_no}"
-        if len(row) != len(header):
-            out.problems.add("wrong columns", where,
-                             f"has {len(row)} field(s), the header has {len(header)}")
-            continue
-        out.add_record(dict(zip(header, row)), where)
+        out.add(_name(row[iq], "query", where, problems), _name(row[isat], "satellite", where, problems),
+                _value(row[ia], cols[2], where, problems), _value(row[ib], cols[3], where, problems),
+                where)
     return out.result()
 
 

@@ -6,7 +6,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .. import geo
-from ..layout import TestSplit
+from ..layout import TestSplit, canonical_rows, fingerprint_rows
 
 #: A label farther than this from the UAV's GPS (mapped into the view) is inconsistent.
 DEFAULT_TOLERANCE_PX = 1.5
@@ -34,29 +34,18 @@ class GroundTruth:
 
     @classmethod
     def from_split(cls, split: TestSplit) -> "GroundTruth":
-        rows = [(q, v) for q in split.queries for v in q.views]
-        keys = tuple((q.name, v.name) for q, v in rows)
-
-        def column(get, dtype=np.float64):
-            return np.array([get(q, v) for q, v in rows], dtype=dtype)
-
+        keys, rows = canonical_rows(split.queries)
+        numbers = np.array(rows, dtype=np.float64).reshape(-1, 11)
+        by_name = {q.name: q for q in split.queries}
+        cols = numbers.T
         return cls(
-            fingerprint=split.fingerprint(),
-            keys=keys,
+            fingerprint=fingerprint_rows(keys, numbers), keys=tuple(keys),
             index={k: i for i, k in enumerate(keys)},
-            label_row=column(lambda q, v: v.label_row),
-            label_col=column(lambda q, v: v.label_col),
-            height=column(lambda q, v: v.height),
-            width=column(lambda q, v: v.width),
-            tl_lat=column(lambda q, v: v.corners.tl_lat),
-            tl_lon=column(lambda q, v: v.corners.tl_lon),
-            br_lat=column(lambda q, v: v.corners.br_lat),
-            br_lon=column(lambda q, v: v.corners.br_lon),
-            uav_lat=column(lambda q, v: q.lat),
-            uav_lon=column(lambda q, v: q.lon),
-            map_size=column(lambda q, v: v.map_size),
-            place=column(lambda q, v: q.place, dtype=object),
-            uav_height=column(lambda q, v: q.uav_height, dtype=np.int64),
+            label_row=cols[0], label_col=cols[1], height=cols[2], width=cols[3],
+            tl_lat=cols[4], tl_lon=cols[5], br_lat=cols[6], br_lon=cols[7],
+            uav_lat=cols[8], uav_lon=cols[9], map_size=cols[10],
+            place=np.array([by_name[q].place for q, _ in keys], dtype=object),
+            uav_height=np.array([by_name[q].uav_height for q, _ in keys], dtype=np.int64),
             n_queries=len(split.queries),
         )
 
