@@ -16,7 +16,8 @@ from ul14tools.manifest import MANIFEST_NAME
 UL14 = Path(sys.executable).with_name("ul14")
 
 
-@pytest.mark.parametrize("command", [[], ["score"], ["fixture"], ["manifest"], ["demo"]])
+@pytest.mark.parametrize("command", [[], ["score"], ["fixture"], ["manifest"], ["demo"], ["synth"],
+                                     ["build"], ["validate"]])
 def test_every_command_has_help(command):
     exe = [str(UL14)] if UL14.exists() else [sys.executable, "-m", "ul14tools.cli"]
     done = subprocess.run(exe + command + ["--help"], capture_output=True, text=True)
@@ -86,15 +87,19 @@ def test_bad_thresholds_are_refused(small_split_dir, oracle_csv):
 
 
 def test_demo_runs_and_refuses_foreign_folders(capsys, tmp_path):
+    from ul14tools.demo import run_demo
+    from ul14tools.synth.tree import SynthSpec
+
     out = tmp_path / "demo"
-    assert main(["demo", "--out", str(out)]) == 0
-    summary = json.loads((out / "summary.json").read_text())
+    small = SynthSpec(places=1, queries=1, world_px=1024, uav_size=128)
+    summary = run_demo(out, synth=small)
     assert set(summary) == {"center", "random", "oracle"}
     assert summary["oracle"]["overall"]["rds"] == 1.0
     for method in ("center", "random"):
         assert 0 < summary[method]["overall"]["rds"] < 1
+    assert json.loads((out / "summary.json").read_text()) == summary
     assert (out / "results" / "center-ma.png").is_file()
-    assert main(["demo", "--out", str(out)]) == 0  # its own folder may be rewritten
+    run_demo(out, synth=small)  # its own folder may be rewritten
     foreign = tmp_path / "mine"
     foreign.mkdir()
     (foreign / "precious.txt").write_text("keep")

@@ -103,6 +103,16 @@ def _cmd_validate(args) -> int:
     return 0 if report.ok else 1
 
 
+def _cmd_synth(args) -> int:
+    from .synth.tree import SynthSpec, write_synth_sources
+
+    spec = SynthSpec(places=args.places, queries=args.queries, world_px=args.world_px)
+    truth = write_synth_sources(args.src, seed=args.seed, spec=spec,
+                                progress=lambda place: print(f"  wrote {place}", file=sys.stderr))
+    print(f"wrote {len(truth['places'])} places, {len(truth['shots'])} UAV images to {args.src}")
+    return 0
+
+
 def _cmd_demo(args) -> int:
     from .demo import run_demo
 
@@ -152,6 +162,18 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("data", type=Path, help="the folder holding the query folders")
     p.set_defaults(func=_cmd_manifest)
 
+    p = sub.add_parser("synth", help="write a synthetic source tree (campus orthophotos, UAV photos)",
+                       description="Write a synthetic world in the raw source layout: orthophotos "
+                                   "per imagery year with PosInfo.txt, geotagged UAV JPEGs and "
+                                   "MCAP flight logs.")
+    p.add_argument("src", type=Path, help="folder to create (must not exist)")
+    p.add_argument("--seed", type=int, required=True)
+    p.add_argument("--places", type=int, default=2, help="number of places (1..6, default 2)")
+    p.add_argument("--queries", type=int, default=3, help="UAV images per place and height (default 3)")
+    p.add_argument("--world-px", type=int, default=3000,
+                   help="orthophoto side in pixels at 0.13 m (default 3000)")
+    p.set_defaults(func=_cmd_synth)
+
     p = sub.add_parser("build", help="build a UL14-style train or test split from sources",
                        description="Cut a UL14-style split from orthophotos and geotagged UAV "
                                    "images (see docs/building.md).")
@@ -193,8 +215,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=_cmd_validate)
 
     p = sub.add_parser("demo", help="run the end-to-end demo",
-                       description="Generate a fixture test split, predict with the trivial "
-                                   "baselines, score them and write the tables.")
+                       description="Synthetic world -> test split -> trivial predictors -> "
+                                   "scores, tables and plots.")
     p.add_argument("--out", default="demo-output", help="output folder (default demo-output)")
     p.add_argument("--seed", type=int, default=0)
     p.set_defaults(func=_cmd_demo)

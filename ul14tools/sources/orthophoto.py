@@ -120,14 +120,20 @@ def find_orthophotos(satellite_dir: Path, problems: list[str]) -> list[Orthophot
     return found
 
 
-def write_tiled_tiff(path: Path, image: np.ndarray, tile: int = 256, compression: str = "zip") -> None:
-    """Write an RGB uint8 array as a tiled TIFF (to a temporary name, then renamed)."""
+def write_tiled_tiff(path: Path, image: np.ndarray, tile: int = 256, compression: str = "zip",
+                     date_time: str | None = None) -> None:
+    """Write an RGB uint8 array as a tiled TIFF (to a temporary name, then renamed).
+
+    ``date_time`` ("YYYY:MM:DD HH:MM:SS") is stored as the TIFF DateTime; without it the writer
+    stamps the current time and two writes of the same pixels differ."""
     from ..atomic import atomic_path
 
     h, w = image.shape[:2]
     spec = oiio.ImageSpec(w, h, image.shape[2], oiio.UINT8)
     spec.tile_width = spec.tile_height = tile
     spec.attribute("compression", compression)
+    if date_time is not None:
+        spec.attribute("DateTime", date_time)
     with atomic_path(path) as tmp:
         out = oiio.ImageOutput.create(str(path))
         if out is None or not out.open(str(tmp), spec):

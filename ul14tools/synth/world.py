@@ -126,24 +126,23 @@ def _noise(rng: np.random.Generator, h: int, w: int, cells, weights) -> np.ndarr
     """Band-limited multi-octave noise, about unit standard deviation, float32 (h, w).
 
     Octaves are summed at the resolution of the finest one and upsampled once (bicubic)."""
-    b = max(1, int(min(cells)))
-    hs, ws = -(-h // b) + 3, -(-w // b) + 3
+    b = max(1.0, float(min(cells)))
+    hs, ws = int(math.ceil(h / b)) + 1, int(math.ceil(w / b)) + 1
     small = np.zeros((hs, ws), _F32)
     for c, wt in zip(cells, weights):
-        k = max(1, int(round(c / b)))
-        g = rng.standard_normal((hs // k + 3, ws // k + 3), dtype=_F32)
+        k = max(1.0, c / b)
+        g = rng.standard_normal((int(math.ceil(hs / k)) + 1, int(math.ceil(ws / k)) + 1),
+                                dtype=_F32)
         if k > 1:
-            g = cv2.resize(g, (g.shape[1] * k, g.shape[0] * k), interpolation=cv2.INTER_CUBIC)
-        g = g[:hs, :ws]
-        g *= wt / max(float(g[::3, ::3].std()), 1e-6)
-        small += g
+            g = cv2.resize(g, (ws, hs), interpolation=cv2.INTER_CUBIC)
+        else:
+            g = g[:hs, :ws]
+        small += g * _F32(wt / max(float(g[::3, ::3].std()), 1e-6))
     if b > 1:
-        big = cv2.resize(small, (ws * b, hs * b), interpolation=cv2.INTER_CUBIC)
-        big = big[b:b + h, b:b + w]
+        big = cv2.resize(small, (w, h), interpolation=cv2.INTER_CUBIC)
     else:
-        big = small[:h, :w]
-    big = np.ascontiguousarray(big)
-    big *= 1.0 / max(float(big[::7, ::7].std()), 1e-6)
+        big = np.ascontiguousarray(small[:h, :w])
+    big *= _F32(1.0 / max(float(big[::7, ::7].std()), 1e-6))
     return big
 
 
@@ -154,6 +153,8 @@ class _Occ:
         self.f = f
         self.n = -(-size // f)
         self.g = np.zeros((self.n, self.n), np.uint8)
+        self._dist = None
+        self._dist_key = -1
 
     def free(self, polys, min_inside: float = 0.8) -> bool:
         q = [np.asarray(p, np.float64) / self.f for p in polys]
@@ -176,6 +177,21 @@ class _Occ:
 
     def mark_line(self, pts, thick: float) -> None:
         _polyline(self.g, np.asarray(pts, np.float64) / self.f, 1, thick / self.f + 1)
+
+    def sample(self, rng: np.random.Generator, min_dist_px: float):
+        """A random point at least min_dist_px from anything occupied, or None."""
+        key = int(self.g.sum())
+        if self._dist is None or self._dist_key != key:
+            free = (self.g == 0).astype(np.uint8)
+            free[0, :] = free[-1, :] = free[:, 0] = free[:, -1] = 0
+            self._dist = cv2.distanceTransform(free, cv2.DIST_L2, 3).ravel() * self.f
+            self._dist_key = key
+        cand = np.flatnonzero(self._dist >= min_dist_px)
+        if len(cand) == 0:
+            return None
+        i = int(cand[int(rng.integers(len(cand)))])
+        return np.array([(i % self.n + rng.uniform()) * self.f,
+                         (i // self.n + rng.uniform()) * self.f])
 
     def at(self, x: float, y: float) -> bool:
         i, j = int(y // self.f), int(x // self.f)
@@ -202,6 +218,7 @@ class _Road:
     pos: float = 0.0
     t0: float = 0.0
     t1: float = 0.0
+    main: bool = False
 
 
 @dataclass
@@ -275,13 +292,13 @@ def _make_roads(rng, S: int, ang: float) -> list[_Road]:
         pos = [first]
         q = first
         while True:
-            q += _px(rng.uniform(75, 135))
+            q += _px(rng.uniform(85, 150))
             if q > R + _px(5):
                 break
             pos.append(q)
         q = first
         while True:
-            q -= _px(rng.uniform(75, 135))
+            q -= _px(rng.uniform(85, 150))
             if q < -R - _px(5):
                 break
             pos.append(q)
@@ -307,7 +324,7 @@ def _make_roads(rng, S: int, ang: float) -> list[_Road]:
             else:
                 t0, t1 = -L, L
             pts = np.array([c + p * n + t0 * d, c + p * n + t1 * d])
-            roads.append(_Road(pts, width, sw, d, n, p, t0, t1))
+            roads.append(_Road(pts, width, sw, d, n, p, t0, t1, k == main and axis == 0))
     if S * _M >= 110:
         for _ in range(int(rng.integers(1, 3))):
             width = _px(rng.uniform(6.0, 7.5))
@@ -338,6 +355,36 @@ def _make_roads(rng, S: int, ang: float) -> list[_Road]:
                 pts = p0 + t * d2 + amp * np.sin(2 * math.pi * t / lam + rng.uniform(0, 6.3)) * n2
             roads.append(_Road(pts, width, sw))
     return roads
+
+
+def _cut_roads(roads: list[_Road], poly: np.ndarray, margin: float) -> list[_Road]:
+    """Roads with the stretches that come within `margin` of polygon `poly` removed."""
+    out = []
+    cnt = poly.astype(np.float32).reshape(-1, 1, 2)
+    for r in roads:
+        q, t = _resample(r.pts, _px(1.0))
+        reach = r.width / 2 + r.sidewalk + margin
+        blocked = np.array([cv2.pointPolygonTest(cnt, (float(x), float(y)), True) > -reach
+                            for x, y in q])
+        if not blocked.any():
+            out.append(r)
+            continue
+        idx = np.flatnonzero(~blocked)
+        if len(idx) == 0:
+            continue
+        runs = np.split(idx, np.flatnonzero(np.diff(idx) > 1) + 1)
+        for run in runs:
+            if len(run) < _px(20):
+                continue
+            pts = q[run[[0, -1]]] if r.d is not None else q[run]
+            if r.d is not None:
+                base = r.pts[0] - r.t0 * r.d       # the point at t = 0
+                ta, tb = (pts - base) @ r.d
+                out.append(_Road(pts, r.width, r.sidewalk, r.d, r.n, r.pos, float(min(ta, tb)),
+                                 float(max(ta, tb)), r.main))
+            else:
+                out.append(_Road(pts, r.width, r.sidewalk, main=r.main))
+    return out
 
 
 def _paint_road(paint_w, paint_y, road: _Road, rng, centre_yellow: bool) -> None:
@@ -392,6 +439,59 @@ def _build_layout(seed: int, S: int) -> _Layout:
 
     # ---- roads ---------------------------------------------------------------------------
     roads = _make_roads(rng, S, ang)
+    # ---- running track with pitch -------------------------------------------------------
+    if S * _M >= 190:
+        for _ in range(40):
+            sc = rng.uniform(0.6, 1.0)
+            r_in = _px(36.5 * sc)
+            hs = _px(42.2 * sc)
+            lanes_n = int(rng.integers(4, 9))
+            r_out = r_in + lanes_n * _px(1.22)
+            a_ = ang + (math.pi / 2 if rng.random() < 0.5 else 0.0)
+            cen = rng.uniform(0.12, 0.88, 2) * S
+            outer = _stadium(cen, hs, r_out + _px(3), a_)
+            main_occ = _Occ(S)
+            for r in roads:
+                if r.main:
+                    main_occ.mark_line(r.pts, r.width + 2 * r.sidewalk + _px(1.0))
+            if not main_occ.free([outer], 0.97):
+                continue
+            roads = _cut_roads(roads, _stadium(cen, hs, r_out + _px(4), a_), _px(4))
+            occ.mark([_stadium(cen, hs, r_out + _px(5), a_)])
+            turf = colours["turf"]
+
+            def draw_track(cls, cen=cen, hs=hs, r_in=r_in, r_out=r_out, a_=a_):
+                _fill(cls, [_stadium(cen, hs, r_out + _px(2.5), a_)], PLAZA)
+                _fill(cls, [_stadium(cen, hs, r_out, a_)], TRACK)
+                _fill(cls, [_stadium(cen, hs, r_in, a_)], PITCH)
+            cls_draw.append((6, draw_track))
+            lw = max(1.0, _px(0.06))
+            for k in range(lanes_n + 1):
+                _polyline(paint_w, _stadium(cen, hs, r_in + k * _px(1.22), a_, 80), 200, lw,
+                          aa=True, closed=True)
+            # start / finish line
+            pu, pv = _uv(a_)
+            _polyline(paint_w, np.array([cen + hs * 0.3 * pu + r_in * pv,
+                                         cen + hs * 0.3 * pu + r_out * pv]), 230, _px(0.3))
+            # football pitch markings
+            phl, phw = hs + 0.6 * r_in, 0.75 * r_in
+            pitch = _rect(cen, phl, phw, a_)
+            pl = max(1.0, _px(0.12))
+            _polyline(paint_w, pitch, 220, pl, aa=True, closed=True)
+            _polyline(paint_w, np.array([cen - phw * pv, cen + phw * pv]), 220, pl, aa=True)
+            circ = _circle_poly(cen, _px(9.15 * sc), 48)
+            _polyline(paint_w, circ, 220, pl, aa=True, closed=True)
+            for s in (-1, 1):
+                box = _rect(cen + s * (phl - _px(8.25 * sc)) * pu, _px(8.25 * sc),
+                            min(_px(20.15 * sc), phw * 0.7), a_)
+                _polyline(paint_w, box, 220, pl, aa=True, closed=True)
+                box = _rect(cen + s * (phl - _px(2.75 * sc)) * pu, _px(2.75 * sc),
+                            min(_px(9.16 * sc), phw * 0.35), a_)
+                _polyline(paint_w, box, 220, pl, aa=True, closed=True)
+            patt_ops.append(("stripes", pitch, a_, _px(rng.uniform(4.0, 6.5)),
+                             0.05 if not turf else 0.035))
+            break
+
     for r in roads:
         occ.mark_line(r.pts, r.width + 2 * r.sidewalk + _px(1.0))
     curb = _px(0.35)
@@ -437,64 +537,18 @@ def _build_layout(seed: int, S: int) -> _Layout:
                             _fill(paint_w, [_rect(cz + off * across, _px(1.5), _px(0.25), a_)],
                                   225, aa=True)
 
-    # ---- running track with pitch -------------------------------------------------------
-    if S * _M >= 190:
-        for _ in range(40):
-            sc = rng.uniform(0.6, 1.0)
-            r_in = _px(36.5 * sc)
-            hs = _px(42.2 * sc)
-            lanes_n = int(rng.integers(4, 9))
-            r_out = r_in + lanes_n * _px(1.22)
-            a_ = ang + (math.pi / 2 if rng.random() < 0.5 else 0.0)
-            cen = rng.uniform(0.15, 0.85, 2) * S
-            outer = _stadium(cen, hs, r_out + _px(3), a_)
-            if not occ.free([outer], 0.97):
-                continue
-            occ.mark([_stadium(cen, hs, r_out + _px(5), a_)])
-            turf = colours["turf"]
-
-            def draw_track(cls, cen=cen, hs=hs, r_in=r_in, r_out=r_out, a_=a_):
-                _fill(cls, [_stadium(cen, hs, r_out + _px(2.5), a_)], PLAZA)
-                _fill(cls, [_stadium(cen, hs, r_out, a_)], TRACK)
-                _fill(cls, [_stadium(cen, hs, r_in, a_)], PITCH)
-            cls_draw.append((6, draw_track))
-            lw = max(1.0, _px(0.06))
-            for k in range(lanes_n + 1):
-                _polyline(paint_w, _stadium(cen, hs, r_in + k * _px(1.22), a_, 80), 200, lw,
-                          aa=True, closed=True)
-            # start / finish line
-            pu, pv = _uv(a_)
-            _polyline(paint_w, np.array([cen + hs * 0.3 * pu + r_in * pv,
-                                         cen + hs * 0.3 * pu + r_out * pv]), 230, _px(0.3))
-            # football pitch markings
-            phl, phw = hs + 0.6 * r_in, 0.75 * r_in
-            pitch = _rect(cen, phl, phw, a_)
-            pl = max(1.0, _px(0.12))
-            _polyline(paint_w, pitch, 220, pl, aa=True, closed=True)
-            _polyline(paint_w, np.array([cen - phw * pv, cen + phw * pv]), 220, pl, aa=True)
-            circ = _circle_poly(cen, _px(9.15 * sc), 48)
-            _polyline(paint_w, circ, 220, pl, aa=True, closed=True)
-            for s in (-1, 1):
-                box = _rect(cen + s * (phl - _px(8.25 * sc)) * pu, _px(8.25 * sc),
-                            min(_px(20.15 * sc), phw * 0.7), a_)
-                _polyline(paint_w, box, 220, pl, aa=True, closed=True)
-                box = _rect(cen + s * (phl - _px(2.75 * sc)) * pu, _px(2.75 * sc),
-                            min(_px(9.16 * sc), phw * 0.35), a_)
-                _polyline(paint_w, box, 220, pl, aa=True, closed=True)
-            patt_ops.append(("stripes", pitch, a_, _px(rng.uniform(4.0, 6.5)),
-                             0.05 if not turf else 0.035))
-            break
-
     # ---- pond -----------------------------------------------------------------------------
-    if S * _M >= 60 and rng.random() < 0.85:
+    if S * _M >= 45:
         for _ in range(40):
-            R = _px(rng.uniform(12, 32)) * min(1.0, S * _M / 150)
-            cen = rng.uniform(0.1, 0.9, 2) * S
+            R = _px(rng.uniform(8, 20)) * min(1.0, S * _M / 150)
+            cen = occ.sample(rng, R * 2.0)
+            if cen is None:
+                break
             t = np.linspace(0, 2 * math.pi, 96, endpoint=False)
             rad = np.ones_like(t)
             for k in range(2, 6):
                 rad += rng.uniform(0, 0.22) / (k - 1) * np.cos(k * t + rng.uniform(0, 6.3))
-            el, ea = rng.uniform(1.0, 1.8), rng.uniform(0, math.pi)
+            el, ea = rng.uniform(1.0, 1.7), rng.uniform(0, math.pi)
             x, y = R * rad * np.cos(t) * el, R * rad * np.sin(t)
             pts = np.column_stack([cen[0] + x * math.cos(ea) - y * math.sin(ea),
                                    cen[1] + x * math.sin(ea) + y * math.cos(ea)])
@@ -535,17 +589,19 @@ def _build_layout(seed: int, S: int) -> _Layout:
             continue
         t = rng.uniform(lo, hi)
         side = 1 if rng.random() < 0.5 else -1
-        off = r.width / 2 + r.sidewalk + _px(0.6) + Dh
+        gap = _px(1.6)
+        off = r.width / 2 + r.sidewalk + gap + Dh
         a_ = math.atan2(r.d[1], r.d[0])
-        cen = np.array([S / 2.0, S / 2.0]) + r.pos * r.n + t * r.d + side * off * r.n
+        base0 = r.pts[0] - r.t0 * r.d
+        cen = base0 + t * r.d + side * off * r.n
         lot = _rect(cen, Lh, Dh, a_)
-        if not occ.free([_rect(cen, Lh + _px(0.3), Dh + _px(0.3), a_)], 0.85):
+        if not occ.free([lot], 0.85):
             continue
         occ.mark([_rect(cen, Lh + _px(1.5), Dh + _px(1.5), a_)])
         end = 1 if rng.random() < 0.5 else -1
-        dw_c = cen + end * (Lh - ai / 2) * r.d - side * (Dh + (r.sidewalk + _px(0.6)) / 2
-                                                        + r.width / 4) * r.n
-        drive = _rect(dw_c, ai / 2, (r.sidewalk + _px(0.6) + r.width / 2) / 2 + _px(0.2), a_)
+        inner, outer = r.width / 2 - _px(0.3), r.width / 2 + r.sidewalk + gap + _px(0.3)
+        dw_c = base0 + (t + end * (Lh - ai / 2)) * r.d + side * (inner + outer) / 2 * r.n
+        drive = _rect(dw_c, ai / 2, (outer - inner) / 2, a_)
 
         def draw_lot(cls, lot=lot, drive=drive):
             _fill(cls, [drive], ROAD)
@@ -598,7 +654,9 @@ def _build_layout(seed: int, S: int) -> _Layout:
         ohl, ohw = chl + _px(5.5 if tennis else 2.0), chw + _px(3.0 if tennis else 2.0)
         a_ = ang + (math.pi / 2 if rng.random() < 0.5 else 0.0)
         pu, pv = _uv(a_)
-        cen = rng.uniform(0.05, 0.95, 2) * S
+        cen = occ.sample(rng, min(ohl, ohw * k_n) + _px(3))
+        if cen is None:
+            break
         group = _rect(cen, ohl, ohw * k_n, a_)
         if not occ.free([_rect(cen, ohl + _px(3), ohw * k_n + _px(3), a_)], 0.95):
             continue
@@ -655,39 +713,51 @@ def _build_layout(seed: int, S: int) -> _Layout:
     # ---- buildings --------------------------------------------------------------------------
     buildings: list[_Building] = []
     plazas: list = []
-    n_target = int(S * S * _M * _M / 5200.0) + 1
-    for _ in range(n_target * 30 + 40):
+    n_target = int(S * S * _M * _M / 4500.0) + 1
+    for _ in range(n_target * 12 + 40):
         if len(buildings) >= n_target:
             break
         a_ = ang + (math.pi / 2 if rng.random() < 0.5 else 0.0)
         if rng.random() < 0.12:
             a_ = rng.uniform(0, math.pi)
         pu, pv = _uv(a_)
-        hl = _px(rng.uniform(9, 34))
-        hw = _px(rng.uniform(6, 12))
+        hl = _px(rng.uniform(9, 36))
+        hw = _px(rng.uniform(6, 13))
         if hw > hl:
             hl, hw = hw, hl
-        cen = rng.uniform(0.0, 1.0, 2) * S
-        parts = [(cen, hl, hw, a_)]
+        clear = _px(rng.uniform(3.5, 7.0))
+        cen = occ.sample(rng, hw + clear)
+        if cen is None:
+            break
         shape = rng.random()
-        if shape < 0.45 and hl > _px(14):
-            # L (one wing) or U / courtyard (two wings)
-            wings = 2 if shape < 0.12 else 1
-            ext = _px(rng.uniform(8, 26))
-            whw = min(_px(rng.uniform(5.5, 10)), hl * 0.45)
-            sv = 1 if rng.random() < 0.5 else -1
-            su_list = [-1, 1] if wings == 2 else [1 if rng.random() < 0.5 else -1]
-            for su in su_list:
-                wc = cen + su * (hl - whw) * pu + sv * (ext / 2) * pv
-                parts.append((wc, hw + ext / 2, whw, a_ + math.pi / 2))
-        elif shape < 0.55:
-            # a wide low hall
-            parts = [(cen, hl * 1.1, max(hw * 1.6, _px(14)), a_)]
-        clear = _px(rng.uniform(4.0, 9.0))
+        wings = 2 if shape < 0.12 else (1 if shape < 0.45 else 0)
+        hall = 0.45 <= shape < 0.55
+        ext = _px(rng.uniform(8, 26))
+        whw0 = _px(rng.uniform(5.5, 10))
+        sv = 1 if rng.random() < 0.5 else -1
+        su_list = [-1, 1] if wings == 2 else [1 if rng.random() < 0.5 else -1]
         plaza = _px(rng.uniform(3.0, 7.0)) if rng.random() < 0.45 else 0.0
         grow = max(clear, plaza + _px(1.5))
-        b_polys = [_rect(c, hl_ + grow, hw_ + grow, aa) for c, hl_, hw_, aa in parts]
-        if not occ.free(b_polys, 0.6):
+        parts = None
+        for shrink in (1.0, 0.8, 0.62, 0.48):
+            hl_s = max(hl * shrink, hw)
+            for a_try in (a_, a_ + math.pi / 2):
+                pu, pv = _uv(a_try)
+                cand = [(cen, hl_s, hw, a_try)]
+                if hall:
+                    cand = [(cen, hl_s * 1.1, max(hw * 1.6, _px(14)), a_try)]
+                elif wings and hl_s > _px(14):
+                    whw = min(whw0, hl_s * 0.45)
+                    for su in su_list:
+                        wc = cen + su * (hl_s - whw) * pu + sv * (ext / 2) * pv
+                        cand.append((wc, hw + ext / 2, whw, a_try + math.pi / 2))
+                b_polys = [_rect(c, hl_ + grow, hw_ + grow, aa) for c, hl_, hw_, aa in cand]
+                if occ.free(b_polys, 0.6):
+                    parts = cand
+                    break
+            if parts is not None:
+                break
+        if parts is None:
             continue
         occ.mark([_rect(c, hl_ + _px(1.5), hw_ + _px(1.5), aa) for c, hl_, hw_, aa in parts])
         if plaza > 0:
@@ -703,8 +773,8 @@ def _build_layout(seed: int, S: int) -> _Layout:
             colour = _PITCHED_ROOFS[int(rng.integers(len(_PITCHED_ROOFS)))].copy()
             material = 1 if rng.random() < 0.6 else 2
         colour *= rng.uniform(0.9, 1.1, 3).astype(_F32) * rng.uniform(0.9, 1.1)
-        b = _Building(parts=parts, height=float(rng.uniform(6, 26) if roof == "flat"
-                                                else rng.uniform(5, 14)),
+        b = _Building(parts=parts, height=float(rng.uniform(7, 22) if roof == "flat"
+                                                else rng.uniform(5, 12)),
                       roof=roof, colour=colour, material=material)
         if roof == "flat":
             for c, hl_, hw_, aa in parts:
@@ -831,18 +901,19 @@ def _build_layout(seed: int, S: int) -> _Layout:
                 p = base + t * r.d + rng.normal(0, _px(0.3), 2)
                 trees.append([p[0], p[1], rad * rng.uniform(0.85, 1.15), rng.uniform(7, 12),
                               kind, 1.0])
-    n_clusters = int(S * S * _M * _M / 4000.0) + 1
+    n_clusters = int(S * S * _M * _M / 5000.0) + 1
     for _ in range(n_clusters):
         cen = rng.uniform(0, S, 2)
-        sig = _px(rng.uniform(4, 14))
-        kind_p = rng.uniform(0.2, 0.9)
-        for _k in range(int(rng.integers(3, 22))):
+        sig = _px(rng.uniform(5, 18))
+        kind_p = rng.uniform(0.2, 0.95)
+        rmean = rng.uniform(2.5, 5.0)
+        for _k in range(int(rng.integers(4, 40))):
             p = cen + rng.normal(0, sig, 2)
-            trees.append([p[0], p[1], _px(rng.uniform(2.0, 5.0)), rng.uniform(6, 16),
+            trees.append([p[0], p[1], _px(rmean * rng.uniform(0.7, 1.3)), rng.uniform(6, 16),
                           _DECIDUOUS if rng.random() < kind_p else _EVERGREEN, 1.0])
-    for _ in range(int(S * S * _M * _M / 900.0)):
+    for _ in range(int(S * S * _M * _M / 2500.0)):
         p = rng.uniform(0, S, 2)
-        trees.append([p[0], p[1], _px(rng.uniform(1.8, 4.5)), rng.uniform(5, 14),
+        trees.append([p[0], p[1], _px(rng.uniform(2.0, 5.0)), rng.uniform(5, 14),
                       _DECIDUOUS if rng.random() < 0.6 else _EVERGREEN, 1.0])
     for h in hedges:
         q, _ = _resample(h, _px(0.55))
@@ -873,25 +944,27 @@ def _build_layout(seed: int, S: int) -> _Layout:
     nrng = _rng(seed, 2)
     n_low = _noise(nrng, S, S, (512, 256, 128, 64), (1.0, 0.8, 0.55, 0.35))
     n_mid = _noise(nrng, S, S, (32, 16, 8), (1.0, 0.8, 0.6))
-    n_fine = _noise(nrng, S, S, (4, 2, 1), (0.7, 0.8, 1.0))
+    n_fine = _noise(nrng, S, S, (8, 4, 2), (0.6, 0.8, 1.0))
     # rough grass where the low-frequency field is high
     meadow = (cls == LAWN) & (n_low > 0.9)
     cls[meadow] = MEADOW
 
     # ---- static multiplicative pattern: paving joints, pitch stripes, water depth, oil ---------
     pattern = np.zeros((S, S), _F32)
-    yy = np.arange(S, dtype=_F32)[:, None]
-    xx = np.arange(S, dtype=_F32)[None, :]
     tile = _px(rng.uniform(0.6, 1.2))
-    pl = cls == PLAZA
-    if pl.any():
-        rows = np.flatnonzero(pl.any(axis=1))
-        r0, r1 = rows[0], rows[-1] + 1
-        uu = (xx * math.cos(ang) + yy[r0:r1] * math.sin(ang)) / tile
-        vv = (-xx * math.sin(ang) + yy[r0:r1] * math.cos(ang)) / tile
+    n_pl, _lab, stats, _cent = cv2.connectedComponentsWithStats((cls == PLAZA).astype(np.uint8),
+                                                                connectivity=8)
+    ca, sa = math.cos(ang), math.sin(ang)
+    for x0, y0, bw, bh, _area in stats[1:]:
+        yy = np.arange(y0, y0 + bh, dtype=_F32)[:, None]
+        xx = np.arange(x0, x0 + bw, dtype=_F32)[None, :]
+        uu = (xx * ca + yy * sa) / tile
+        vv = (-xx * sa + yy * ca) / tile
         joint = (np.abs(uu - np.round(uu)) < 0.6 / tile) | (np.abs(vv - np.round(vv)) < 0.6 / tile)
-        pattern[r0:r1][joint & pl[r0:r1]] = -0.07
-        del uu, vv, joint
+        joint &= cls[y0:y0 + bh, x0:x0 + bw] == PLAZA
+        pattern[y0:y0 + bh, x0:x0 + bw][joint] = -0.07
+    xx = np.arange(S, dtype=_F32)[None, :]
+    yy = np.arange(S, dtype=_F32)[:, None]
     for op in patt_ops:
         if op[0] == "stripes":
             _, poly, a_, period, amp = op
@@ -933,28 +1006,33 @@ def _build_layout(seed: int, S: int) -> _Layout:
     del yy, xx
 
     # ---- tree canopy: per-tree domes, height field gradients, soft alpha ----------------------
-    Hf = np.zeros((S, S), _F32)
     kind_map = np.zeros((S, S), np.uint8)
     tone_map = np.zeros((S, S), np.uint8)
+    rad_map = np.zeros((S, S), _F32)
+    cx_map = np.zeros((S, S), _F32)
+    cy_map = np.zeros((S, S), _F32)
     trng = _rng(seed, 3)
     tones = trng.integers(20, 236, len(tree_arr))
-    for (x, y, r_, h, k, _d), tone in zip(tree_arr, tones):
-        x0, y0 = int(math.floor(x - r_ - 1)), int(math.floor(y - r_ - 1))
-        x1, y1 = int(math.ceil(x + r_ + 2)), int(math.ceil(y + r_ + 2))
-        cx0, cy0, cx1, cy1 = max(x0, 0), max(y0, 0), min(x1, S), min(y1, S)
-        if cx0 >= cx1 or cy0 >= cy1:
-            continue
-        gy = np.arange(cy0, cy1, dtype=_F32)[:, None] - _F32(y)
-        gx = np.arange(cx0, cx1, dtype=_F32)[None, :] - _F32(x)
-        d2 = gx * gx + gy * gy
-        flat = 0.75 if k != _SHRUB else 0.6
-        dome = np.sqrt(np.maximum(_F32(r_ * r_) - d2, 0)) * _F32(flat) + _F32(0.5 + h * 0.2)
-        dome[d2 > r_ * r_] = 0
-        sub = Hf[cy0:cy1, cx0:cx1]
-        top = dome > sub
-        sub[top] = dome[top]
-        kind_map[cy0:cy1, cx0:cx1][top] = int(k)
-        tone_map[cy0:cy1, cx0:cx1][top] = int(tone)
+    for i in np.argsort(tree_arr[:, 3], kind="stable"):
+        x, y, r_, _h, k, _d = tree_arr[i]
+        c = (x, y)
+        _circle(kind_map, c, r_, int(k))
+        _circle(tone_map, c, r_, int(tones[i]))
+        _circle(rad_map, c, r_, float(r_))
+        _circle(cx_map, c, r_, float(x))
+        _circle(cy_map, c, r_, float(y))
+    # each canopy pixel belongs to the tallest crown drawn over it: a dome around that centre
+    cidx = np.flatnonzero(kind_map)
+    Hf = np.zeros((S, S), _F32)
+    if len(cidx):
+        py_, px_ = np.divmod(cidx, S)
+        d2 = (px_ - cx_map.ravel()[cidx]) ** 2 + (py_ - cy_map.ravel()[cidx]) ** 2
+        rr = rad_map.ravel()[cidx]
+        kk = kind_map.ravel()[cidx]
+        flat = np.where(kk == _SHRUB, _F32(0.6), _F32(0.75))
+        Hf.ravel()[cidx] = np.sqrt(np.maximum(rr * rr - d2, 0)) * flat + 0.3 * rr + 1.0
+        del py_, px_, d2, rr, kk, flat
+    del rad_map, cx_map, cy_map
     mask = kind_map > 0
     clump = _noise(trng, S, S, (10, 5, 2.5), (1.0, 0.8, 0.5)) if mask.any() else None
     if clump is not None:
@@ -1071,8 +1149,8 @@ def _palette(L: _Layout, look: _Look):
     s = look.season
     c = L.colours
     P = np.zeros((_N_CLASSES, 3), np.float64)
-    P[LAWN] = _lerp([152, 140, 96], [82, 118, 50], s)
-    P[MEADOW] = _lerp([166, 150, 106], [100, 120, 60], s)
+    P[LAWN] = _lerp([150, 140, 100], [92, 114, 60], s)
+    P[MEADOW] = _lerp([160, 146, 108], [106, 118, 68], s)
     P[DIRT] = [146, 126, 100]
     P[ROAD] = c["road"]
     P[PARKING] = c["parking"]
@@ -1087,7 +1165,7 @@ def _palette(L: _Layout, look: _Look):
     P[COURT_EDGE] = c["court_edge"]
     amp_mid = np.zeros(_N_CLASSES)
     amp_fine = np.zeros(_N_CLASSES)
-    for k, (m, f) in {LAWN: (0.10, 0.06), MEADOW: (0.15, 0.11), DIRT: (0.12, 0.08),
+    for k, (m, f) in {LAWN: (0.06, 0.10), MEADOW: (0.10, 0.15), DIRT: (0.12, 0.08),
                       ROAD: (0.05, 0.07), PARKING: (0.05, 0.07), PATH: (0.05, 0.05),
                       PLAZA: (0.05, 0.05), CURB: (0.03, 0.04), WATER: (0.04, 0.015),
                       BANK: (0.15, 0.12), TRACK: (0.03, 0.05), PITCH: (0.05, 0.03),

@@ -1,0 +1,132 @@
+"""``ul14 synth``: a synthetic source tree in the layout the builder reads.
+
+    SRC/satellite/<year>/<place>.tif + PosInfo.txt   campus orthophotos, 0.13 m per pixel
+    SRC/uav/<place>/<height>/<index>.JPG              UAV photos with EXIF GPS and altitude
+    SRC/flights/<place>.mcap                          the same frames with GNSS fixes
+    SRC/synth.json                                    the ground truth of every shot
+
+The UAV hovers for two seconds at each shot while its GNSS receiver reports at 1 Hz, half a
+second off the camera's clock, so that positions from the flight log need interpolation and
+still come out exact.
+"""
+from __future__ import annotations
+
+import json
+import math
+import shutil
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from geographiclib.geodesic import Geodesic
+
+from .. import atomic
+from ..geo import Corners
+from ..sources.exif import GpsFix, write_jpeg
+from ..sources.flightlog import write_flight
+from ..sources.orthophoto import write_tiled_tiff
+from ..sources.posinfo import write_posinfo
+from .camera import draw_shots, render_uav_view
+from .world import METRES_PER_PX, WorldSpec, render_world
+
+#: Places at real latitudes and longitudes (campus-like sites); the names are ours.
+PLACES = (("Alder", 30.2650, 120.1210), ("Birch", 31.0240, 121.4330), ("Cedar", 22.5400, 113.9360),
+          ("Dogwood", 39.9990, 116.3260), ("Elm", 34.2580, 108.9510), ("Fir", 30.5130, 114.4130))
+HEIGHTS = (80, 90, 100)
+FRAME_PERIOD_NS = 6_000_000_000
+START_NS = 1_700_000_000_000_000_000  # an arbitrary epoch for the logs
+
+
+@dataclass(frozen=True)
+class SynthSpec:
+    places: int = 2
+    queries: int = 3  # UAV images per place and height
+    world_px: int = 3000
+    years: tuple[int, ...] = (2019, 2022)
+    uav_size: int = 512
+
+
+def corners_around(lat: float, lon: float, size_px: int, m_per_px: float = METRES_PER_PX) -> Corners:
+    """Corners of a square image of ``size_px`` pixels centred on (lat, lon), on WGS84."""
+    half = size_px * m_per_px / 2
+    geod = Geodesic.WGS84
+    north = geod.Direct(lat, lon, 0.0, half)["lat2"]
+    south = geod.Direct(lat, lon, 180.0, half)["lat2"]
+    east = geod.Direct(lat, lon, 90.0, half)["lon2"]
+    west = geod.Direct(lat, lon, 270.0, half)["lon2"]
+    return Corners(tl_lon=west, tl_lat=north, br_lon=east, br_lat=south)
+
+
+def _pixel_to_latlon(c: Corners, size: int, row: float, col: float) -> tuple[float, float]:
+    """cv2 pixel-centre coordinates -> degrees (pixel i spans [i - 0.5, i + 0.5))."""
+    return (c.tl_lat - (c.tl_lat - c.br_lat) * (row + 0.5) / size,
+            c.tl_lon + (c.br_lon - c.tl_lon) * (col + 0.5) / size)
+
+
+def write_synth_sources(dest: str | Path, seed: int, spec: SynthSpec = SynthSpec(), progress=None) -> dict:
+    """Write the source tree under ``dest`` (which must not exist); returns its ground truth."""
+    dest = Path(dest)
+    if dest.exists():
+        raise FileExistsError(f"{dest}: already exists; refusing to overwrite")
+    if not 1 <= spec.places <= len(PLACES):
+        raise ValueError(f"--places must be between 1 and {len(PLACES)}")
+    if spec.queries < 1 or spec.world_px < 512:
+        raise ValueError("need at least one query per height and a world of at least 512 px")
+    dest.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{dest.name}.", suffix=".partial", dir=dest.parent))
+    try:
+        truth = _write(tmp, seed, spec, progress)
+        atomic.write_text(tmp / "synth.json", json.dumps(truth, indent=1) + "\n")
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    tmp.rename(dest)
+    return truth
+
+
+def _write(root: Path, seed: int, spec: SynthSpec, progress) -> dict:
+    truth = {"seed": seed, "metres_per_px": METRES_PER_PX, "years": list(spec.years),
+             "places": {}, "shots": []}
+    posinfo = {year: {} for year in spec.years}
+    for k, (place, lat0, lon0) in enumerate(PLACES[: spec.places]):
+        rng = np.random.default_rng([seed, k])
+        worlds = render_world(int(rng.integers(2**31)), WorldSpec(spec.world_px, spec.years))
+        corners = corners_around(lat0, lon0, spec.world_px)
+        truth["places"][place] = {"tl_lat": corners.tl_lat, "tl_lon": corners.tl_lon,
+                                  "br_lat": corners.br_lat, "br_lon": corners.br_lon,
+                                  "size_px": spec.world_px}
+        for year, image in worlds.items():
+            write_tiled_tiff(root / "satellite" / str(year) / f"{place}.tif", image,
+                             date_time=f"{year}:06:01 12:00:00")  # the imagery year, reproducibly
+            posinfo[year][place] = corners
+        # UAV photos show the newest imagery: the campus as it is when the UAV flies.
+        ground = worlds[max(spec.years)]
+        shots = draw_shots(rng, spec.world_px, altitudes=HEIGHTS, per_altitude=spec.queries,
+                           margin_px=spec.world_px // 4)  # the UAV flies over the campus centre
+        frames, fixes = [], []
+        counters = {h: 0 for h in HEIGHTS}
+        t = START_NS
+        for shot in shots:
+            height = int(round(shot.altitude_m))
+            index = counters[height]
+            counters[height] += 1
+            lat, lon = _pixel_to_latlon(corners, spec.world_px, shot.centre_row, shot.centre_col)
+            photo = render_uav_view(ground, shot, rng, out_size=spec.uav_size)
+            path = root / "uav" / place / str(height) / f"{index}.JPG"
+            path.parent.mkdir(parents=True, exist_ok=True)
+            write_jpeg(path, photo, GpsFix(lat, lon, float(shot.altitude_m)))
+            frames.append((t, path.read_bytes()))
+            for dt in (-1_500_000_000, -500_000_000, 500_000_000, 1_500_000_000):
+                fixes.append((t + dt, lat, lon, float(shot.altitude_m)))  # hovering
+            truth["shots"].append({"place": place, "height": height, "index": index,
+                                   "lat": lat, "lon": lon, "altitude_m": shot.altitude_m,
+                                   "heading_deg": shot.heading_deg, "row_px": shot.centre_row,
+                                   "col_px": shot.centre_col, "time_ns": t})
+            t += FRAME_PERIOD_NS
+        write_flight(root / "flights" / f"{place}.mcap", frames, fixes)
+        if progress is not None:
+            progress(place)
+    for year, entries in posinfo.items():
+        write_posinfo(root / "satellite" / str(year) / "PosInfo.txt", entries)
+    return truth
