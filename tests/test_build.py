@@ -289,3 +289,40 @@ def test_refuses_to_mix_builds(built_test, tiny_sources, tmp_path):
     from ul14tools.errors import ProblemsError
     with pytest.raises(ProblemsError, match="built with other options"):
         build_split(src, tmp_path, _opts(seed=4), show_progress=False)
+
+
+def test_resume_after_sigkill(tmp_path):
+    """A real kill -9 in the middle of a build: what appeared is whole, a rerun completes it and
+    the result equals an uninterrupted build."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    from sourcegen import make_sources
+
+    src = tmp_path / "src"
+    make_sources(src, seed=7, per_height=8, places=("Alpha",), years=(2019,), size=(1200, 1200))
+    args = [sys.executable, "-m", "ul14tools.cli", "build", "test", str(src), "", "--seed", "2",
+            "--all-places", "--no-progress", "--out-size", "128"]
+    clean = tmp_path / "clean"
+    subprocess.run(args[:6] + [str(clean)] + args[7:], check=True, capture_output=True)
+    killed = tmp_path / "killed"
+    proc = subprocess.Popen(args[:6] + [str(killed)] + args[7:], stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL)
+    split_dir = killed / "test"
+    deadline = time.time() + 60
+    while time.time() < deadline and proc.poll() is None:
+        if split_dir.is_dir() and any(p.is_dir() and not p.name.startswith(".") for p in split_dir.iterdir()):
+            os.kill(proc.pid, signal.SIGKILL)
+            break
+        time.sleep(0.005)
+    proc.wait()
+    assert proc.returncode == -signal.SIGKILL, "the build finished before it could be killed"
+    done = [p for p in split_dir.iterdir() if p.is_dir() and not p.name.startswith(".")]
+    assert 0 < len(done) < 16
+    for q in done:
+        assert len(list((q / "Satellite").iterdir())) == 12 and (q / "labels.json").is_file()
+    subprocess.run(args[:6] + [str(killed)] + args[7:], check=True, capture_output=True)
+    assert _tree_bytes(split_dir) == _tree_bytes(clean / "test")
