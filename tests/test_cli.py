@@ -92,14 +92,16 @@ def test_demo_runs_and_refuses_foreign_folders(capsys, tmp_path):
 
     out = tmp_path / "demo"
     small = SynthSpec(places=1, queries=1, world_px=1024, uav_size=128)
-    summary = run_demo(out, synth=small)
-    assert set(summary) == {"center", "random", "oracle"}
-    assert summary["oracle"]["overall"]["rds"] == 1.0
-    for method in ("center", "random"):
+    summary = run_demo(out, synth=small, workers=1)
+    assert set(summary) == {"center", "random", "ncc", "sift"}
+    for method in summary:
         assert 0 < summary[method]["overall"]["rds"] < 1
     assert json.loads((out / "summary.json").read_text()) == summary
     assert (out / "results" / "center-ma.png").is_file()
-    run_demo(out, synth=small)  # its own folder may be rewritten
+    assert (out / "leaderboard" / "index.html").is_file()
+    assert len(list((out / "leaderboard" / "entries").glob("*.json"))) == 4
+    assert len(list(out.glob("replay-*.mcap"))) == 1
+    run_demo(out, synth=small, workers=1)  # its own folder may be rewritten
     foreign = tmp_path / "mine"
     foreign.mkdir()
     (foreign / "precious.txt").write_text("keep")

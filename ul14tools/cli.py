@@ -113,6 +113,48 @@ def _cmd_synth(args) -> int:
     return 0
 
 
+def _cmd_predict(args) -> int:
+    from .baselines.predict import predict_split
+
+    result = predict_split(args.data, args.method, args.out, workers=args.workers, seed=args.seed,
+                           fov_deg=args.fov, show_progress=not args.no_progress)
+    print(f"wrote {result.pairs} predictions to {result.path} in {result.seconds:.1f} s"
+          + (f"; {result.fallbacks} fell back to NCC ({100 * result.fallback_share:.1f} %)"
+             if args.method == "sift" else ""))
+    return 0
+
+
+def _cmd_overlay(args) -> int:
+    from .leaderboard.overlay import render_overlay
+
+    print(render_overlay(args.data, args.pred, args.out, views=args.views))
+    return 0
+
+
+def _cmd_leaderboard_add(args) -> int:
+    from .leaderboard.board import add_entry
+
+    path = add_entry(args.board, args.result, args.method, url=args.url, paper=args.paper,
+                     notes=args.notes, new_dataset=args.new_dataset, example=args.example)
+    print(f"added {path}")
+    return 0
+
+
+def _cmd_leaderboard_render(args) -> int:
+    from .leaderboard.render import render
+
+    readme, index = render(args.board, args.out)
+    print(f"wrote {readme} and {index}")
+    return 0
+
+
+def _cmd_export_mcap(args) -> int:
+    from .export import export_mcap
+
+    print(f"wrote {export_mcap(args.data, args.pred, args.out)}")
+    return 0
+
+
 def _cmd_demo(args) -> int:
     from .demo import run_demo
 
@@ -213,6 +255,60 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--tolerance", type=float, default=1.5,
                    help="largest label-to-GPS distance in pixels (default 1.5)")
     p.set_defaults(func=_cmd_validate)
+
+    p = sub.add_parser("predict", help="predict a split with a training-free method",
+                       description="Run a method that needs no training over a test split and "
+                                   "write a submission CSV (query,satellite,row,col).")
+    p.add_argument("--method", required=True, choices=("center", "random", "ncc", "sift"))
+    p.add_argument("--data", required=True, type=Path, help="the folder holding the query folders")
+    p.add_argument("--out", required=True, type=Path, help="predictions CSV to write")
+    p.add_argument("--workers", type=int, default=1, help="processes (default 1)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the random method")
+    p.add_argument("--fov", type=float, default=60.0,
+                   help="UAV camera field of view in degrees, for the footprint scale (default 60)")
+    p.add_argument("--no-progress", action="store_true")
+    p.set_defaults(func=_cmd_predict)
+
+    p = sub.add_parser("overlay", help="draw true and predicted positions on a few views",
+                       description="Write a PNG strip of views with the true (red) and "
+                                   "predicted (blue) UAV positions and their metre errors.")
+    p.add_argument("--data", required=True, type=Path)
+    p.add_argument("--pred", required=True, type=Path)
+    p.add_argument("--out", required=True, type=Path)
+    p.add_argument("--views", type=int, default=4)
+    p.set_defaults(func=_cmd_overlay)
+
+    p = sub.add_parser("leaderboard", help="add results to the leaderboard and render it",
+                       description="Keep validated results per data set and render them.")
+    lsub = p.add_subparsers(dest="leaderboard_command", required=True, metavar="ACTION")
+    q = lsub.add_parser("add", help="add a result JSON (from ul14 score --json)",
+                        description="Validate a result and add it as an entry.")
+    q.add_argument("result", type=Path)
+    q.add_argument("--method", required=True)
+    q.add_argument("--board", type=Path, default=Path("leaderboard"), help="board folder (default leaderboard)")
+    q.add_argument("--url")
+    q.add_argument("--paper")
+    q.add_argument("--notes")
+    q.add_argument("--example", type=Path, help="an example image (overlay or heatmap) to show")
+    q.add_argument("--new-dataset", metavar="NAME",
+                   help="open a section for a data set the board does not hold yet")
+    q.set_defaults(func=_cmd_leaderboard_add)
+    q = lsub.add_parser("render", help="write README.md and index.html",
+                        description="Render the board as Markdown and a static HTML page.")
+    q.add_argument("--board", type=Path, default=Path("leaderboard"))
+    q.add_argument("--out", type=Path, help="output folder (default: the board folder)")
+    q.set_defaults(func=_cmd_leaderboard_render)
+
+    p = sub.add_parser("export", help="export predictions for replay",
+                       description="Export a localisation run.")
+    esub = p.add_subparsers(dest="export_command", required=True, metavar="FORMAT")
+    q = esub.add_parser("mcap", help="ground truth, predictions and UAV frames as an MCAP log",
+                        description="Write /uav/camera/image, /groundtruth/fix and "
+                                    "/prediction/<view> (foxglove schemas, JSON) to an MCAP file.")
+    q.add_argument("--pred", required=True, type=Path)
+    q.add_argument("--data", required=True, type=Path)
+    q.add_argument("--out", required=True, type=Path)
+    q.set_defaults(func=_cmd_export_mcap)
 
     p = sub.add_parser("demo", help="run the end-to-end demo",
                        description="Synthetic world -> test split -> trivial predictors -> "

@@ -1,30 +1,34 @@
 """The end-to-end demo on the embedded synthetic world.
 
-synth -> build test -> trivial predictors -> score -> tables and plots. The learned models and the
-classical baselines join when their issues land.
+synth -> build test -> every training-free method -> score -> leaderboard -> MCAP replay. The
+learned models join when the models extra and their issue land.
 """
 from __future__ import annotations
 
 import json
+import os
 import shutil
 import sys
 from pathlib import Path
 
 from tqdm import tqdm
 
-from . import baselines
+from .baselines.predict import METHODS, predict_split
 from .build import BuildOptions, build_split
-from .fixtures import write_predictions_csv
+from .export import export_mcap
 from .layout import read_test_split
+from .leaderboard.board import add_entry
+from .leaderboard.overlay import render_overlay
+from .leaderboard.render import render
 from .scoring import api
 from .scoring.report import to_dict
-from .scoring.truth import GroundTruth
 from .synth.tree import SynthSpec, write_synth_sources
 
 DEMO_SYNTH = SynthSpec(places=2, queries=3)
 MARKER = ".ul14-demo"  # only a folder carrying this marker is ever replaced by the demo
-METHODS = {"center": "image centre", "random": "uniform random pixel (seed 0)",
-           "oracle": "the labels themselves: a check of the harness, not a method"}
+DESCRIPTIONS = {"center": "image centre", "random": "uniform random position (seed 0)",
+                "ncc": "multi-scale, multi-rotation normalised cross-correlation",
+                "sift": "SIFT + ratio test + RANSAC homography, NCC fallback"}
 
 
 def _prepare(out: Path) -> None:
@@ -37,46 +41,64 @@ def _prepare(out: Path) -> None:
     (out / MARKER).write_text("written by ul14 demo; deleted and rewritten on the next run\n")
 
 
-def run_demo(out: Path, seed: int = 0, stream=sys.stdout, synth: SynthSpec = DEMO_SYNTH) -> dict:
+def run_demo(out: Path, seed: int = 0, stream=sys.stdout, synth: SynthSpec = DEMO_SYNTH,
+             workers: int | None = None) -> dict:
     out = Path(out)
+    workers = workers or min(2, os.cpu_count() or 1)
     _prepare(out)
-    stages = tqdm(total=3 + len(METHODS), desc="demo", unit="stage", file=sys.stderr)
-    stages.set_postfix_str("synth")
+    stages = tqdm(total=3 + 2 * len(METHODS), desc="demo", unit="stage", file=sys.stderr)
+
+    def stage(name):
+        stages.set_postfix_str(name)
+
+    stage("synth")
     write_synth_sources(out / "sources", seed=seed, spec=synth)
     stages.update()
-    stages.set_postfix_str("build test")
-    result = build_split(out / "sources", out / "data",
-                         BuildOptions(kind="test", places=("*",), seed=seed), show_progress=False)
-    stages.update()
-    data = result.split_dir
+    stage("build test")
+    data = build_split(out / "sources", out / "data", BuildOptions(kind="test", places=("*",), seed=seed),
+                       workers=workers, show_progress=False).split_dir
     split = read_test_split(data)
-    truth = GroundTruth.from_split(split)
     stages.update()
-    rows = []
-    for name, predict in baselines.PREDICTORS.items():
-        stages.set_postfix_str(f"score {name}")
-        pred = out / "predictions" / f"{name}.csv"
-        pred.parent.mkdir(parents=True, exist_ok=True)
-        write_predictions_csv(pred, split, *predict(truth))
-        report = api.score_files(data, pred, json_path=out / "results" / f"{name}.json",
-                                 csv_path=out / "results" / f"{name}.csv",
-                                 plot_path=out / "results" / f"{name}-ma.png", out=None)
-        rows.append((name, to_dict(report)))
+    board = out / "leaderboard"
+    results = {}
+    for method in METHODS:
+        stage(f"predict {method}")
+        pred = out / "predictions" / f"{method}.csv"
+        fallback = predict_split(split, method, pred, workers=workers, seed=seed, show_progress=False)
         stages.update()
+        stage(f"score {method}")
+        result_json = out / "results" / f"{method}.json"
+        report = api.score_files(data, pred, json_path=result_json,
+                                 csv_path=out / "results" / f"{method}.csv",
+                                 plot_path=out / "results" / f"{method}-ma.png", out=None)
+        example = render_overlay(data, pred, out / "results" / f"{method}-overlay.png")
+        notes = DESCRIPTIONS[method]
+        if method == "sift":
+            notes += f"; {100 * fallback.fallback_share:.1f} % of views fell back to NCC"
+        add_entry(board, result_json, method, notes=notes, example=example,
+                  new_dataset="synthetic demo world")
+        results[method] = to_dict(report)
+        stages.update()
+    stage("leaderboard and MCAP")
+    readme, index = render(board)
+    best = max(results, key=lambda m: results[m]["overall"]["rds"])
+    replay = export_mcap(data, out / "predictions" / f"{best}.csv", out / f"replay-{best}.mcap")
+    stages.update()
     stages.close()
-    table = ["| method | what | RDS | MA@3 | MA@5 | MA@10 | MA@20 | MA@50 |",
+    table = ["| method | RDS | MA@3 | MA@5 | MA@10 | MA@20 | MA@50 | what |",
              "|---|---|---|---|---|---|---|---|"]
-    for name, res in rows:
+    for method, res in results.items():
         o = res["overall"]
         ma = [f"{100 * o['ma'][k]:.2f}" for k in ("3", "5", "10", "20", "50")]
-        table.append(f"| {name} | {METHODS[name]} | {100 * o['rds']:.2f} | " + " | ".join(ma) + " |")
+        table.append(f"| {method} | {100 * o['rds']:.2f} | " + " | ".join(ma) + f" | {DESCRIPTIONS[method]} |")
     summary = "\n".join(table) + "\n"
     (out / "summary.md").write_text(summary, encoding="utf-8")
-    (out / "summary.json").write_text(json.dumps(dict(rows), indent=2) + "\n", encoding="utf-8")
+    (out / "summary.json").write_text(json.dumps(results, indent=2) + "\n", encoding="utf-8")
     print(f"data set: {data} ({len(split.queries)} queries, {split.n_views} views, "
-          f"{truth.fingerprint})", file=stream)
+          f"{results[best]['dataset']['fingerprint']})", file=stream)
     print(summary, file=stream)
-    print(f"tables: {out / 'summary.md'}; per method {out / 'results'}/<method>.json and .csv",
+    print(f"tables:  {out / 'summary.md'}; per method {out / 'results'}/<method>.json and .csv", file=stream)
+    print(f"page:    {index} (and {readme})", file=stream)
+    print(f"replay:  {replay} (best method: {best}; open it in an MCAP viewer such as Foxglove)",
           file=stream)
-    print(f"plots:  {out / 'results'}/<method>-ma.png", file=stream)
-    return dict(rows)
+    return results

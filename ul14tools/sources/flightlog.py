@@ -51,31 +51,50 @@ def _stamp(t_ns: int) -> dict:
     return {"sec": t_ns // 1_000_000_000, "nsec": t_ns % 1_000_000_000}
 
 
+class JsonMcapWriter:
+    """Foxglove-schema messages, JSON-encoded, into an MCAP file (written atomically)."""
+
+    def __init__(self, stream):
+        self.writer = Writer(stream)
+        self.writer.start(profile="", library="ul14tools")
+        self.schemas = {name: self.writer.register_schema(name, "jsonschema", json.dumps(s).encode())
+                        for name, s in _SCHEMAS.items()}
+        self.channels: dict[str, int] = {}
+
+    def _channel(self, topic: str, schema: str) -> int:
+        if topic not in self.channels:
+            self.channels[topic] = self.writer.register_channel(topic, "json", self.schemas[schema])
+        return self.channels[topic]
+
+    def image(self, topic: str, t_ns: int, jpeg: bytes, frame_id: str = "uav_camera") -> None:
+        msg = {"timestamp": _stamp(t_ns), "frame_id": frame_id,
+               "data": base64.b64encode(jpeg).decode("ascii"), "format": "jpeg"}
+        self.writer.add_message(self._channel(topic, IMAGE_SCHEMA), t_ns, json.dumps(msg).encode(), t_ns)
+
+    def fix(self, topic: str, t_ns: int, lat: float, lon: float, alt: float,
+            frame_id: str = "uav") -> None:
+        msg = {"timestamp": _stamp(t_ns), "frame_id": frame_id, "latitude": lat, "longitude": lon,
+               "altitude": alt, "position_covariance": [0.0] * 9, "position_covariance_type": 0}
+        self.writer.add_message(self._channel(topic, FIX_SCHEMA), t_ns, json.dumps(msg).encode(), t_ns)
+
+    def finish(self) -> None:
+        self.writer.finish()
+
+
 def write_flight(path: Path, frames: list[tuple[int, bytes]],
                  fixes: list[tuple[int, float, float, float]],
                  image_topic: str = "/uav/camera/image", fix_topic: str = "/uav/gnss") -> None:
     """``frames``: (time ns, JPEG bytes); ``fixes``: (time ns, lat, lon, altitude m)."""
+    events = [(t, 0, i) for i, (t, _) in enumerate(frames)] + \
+             [(t, 1, i) for i, (t, *_) in enumerate(fixes)]
     with atomic_path(path) as tmp, open(tmp, "wb") as stream:
-        writer = Writer(stream)
-        writer.start(profile="", library="ul14tools")
-        ids = {name: writer.register_schema(name, "jsonschema", json.dumps(s).encode())
-               for name, s in _SCHEMAS.items()}
-        image_ch = writer.register_channel(image_topic, "json", ids[IMAGE_SCHEMA])
-        fix_ch = writer.register_channel(fix_topic, "json", ids[FIX_SCHEMA])
-        events = [(t, 0, i) for i, (t, _) in enumerate(frames)] + \
-                 [(t, 1, i) for i, (t, *_) in enumerate(fixes)]
+        out = JsonMcapWriter(stream)
         for t, kind, i in sorted(events):
             if kind == 0:
-                msg = {"timestamp": _stamp(t), "frame_id": "uav_camera",
-                       "data": base64.b64encode(frames[i][1]).decode("ascii"), "format": "jpeg"}
-                writer.add_message(image_ch, t, json.dumps(msg).encode(), t)
+                out.image(image_topic, t, frames[i][1])
             else:
-                _, lat, lon, alt = fixes[i]
-                msg = {"timestamp": _stamp(t), "frame_id": "uav", "latitude": lat,
-                       "longitude": lon, "altitude": alt, "position_covariance": [0.0] * 9,
-                       "position_covariance_type": 0}
-                writer.add_message(fix_ch, t, json.dumps(msg).encode(), t)
-        writer.finish()
+                out.fix(fix_topic, t, *fixes[i][1:])
+        out.finish()
 
 
 def _time(msg: dict, fallback: int) -> int:

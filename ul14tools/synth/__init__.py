@@ -1,4 +1,4 @@
-"""Synthetic UL14-style imagery as arrays: a campus orthophoto per imagery year and UAV photos over it."""
+"""Synthetic UL14-style imagery as arrays: campus orthophotos per imagery year, UAV photos."""
 from .camera import UavShot, draw_shots, render_uav_view
 from .world import METRES_PER_PX, WorldSpec, render_world
 

@@ -33,7 +33,7 @@ class CameraEffects:
     """The per-photo imperfections; ``CameraEffects()`` is a perfect camera."""
     tilt_deg: tuple[float, float] = (0.0, 0.0)   # rotation about the image x and y axes
     blur_px: float = 0.0                          # optical blur, Gaussian sigma in output pixels
-    gain: float = 1.0                             # exposure
+    gain: float = 1.0                             # exposure error relative to auto-exposure
     gamma: float = 1.0
     white_balance: tuple[float, float, float] = (1.0, 1.0, 1.0)
     saturation: float = 1.0
@@ -112,10 +112,10 @@ def draw_shots(rng: np.random.Generator, world_size_px: int, altitudes=(80, 90, 
 def draw_effects(rng: np.random.Generator) -> CameraEffects:
     """Random but mild imperfections of one UAV photo."""
     tilt = tuple(float(t) for t in rng.uniform(-4.0, 4.0, 2))
-    wb = rng.uniform(0.9, 1.1, 3)
+    wb = rng.uniform(0.93, 1.07, 3)
     wb /= wb.mean()
     return CameraEffects(tilt_deg=tilt, blur_px=float(rng.uniform(0.3, 1.1)),
-                         gain=float(rng.uniform(0.85, 1.2)), gamma=float(rng.uniform(0.85, 1.15)),
+                         gain=float(rng.uniform(0.8, 1.15)), gamma=float(rng.uniform(0.9, 1.15)),
                          white_balance=tuple(float(x) for x in wb),
                          saturation=float(rng.uniform(0.85, 1.25)),
                          vignette=float(rng.uniform(0.0, 0.25)), noise=float(rng.uniform(1.0, 4.0)))
@@ -183,7 +183,13 @@ def _photometric(img: np.ndarray, fx: CameraEffects, rng: np.random.Generator | 
     if fx.saturation != 1.0:
         grey = x @ np.array([0.299, 0.587, 0.114], np.float32)
         x = grey[..., None] + np.float32(fx.saturation) * (x - grey[..., None])
-    x *= (np.asarray(fx.white_balance, np.float32) * np.float32(fx.gain))
+    # auto-exposure towards mid-grey (within limits), then the shot's own exposure error
+    auto = float(np.clip(0.42 / max(float(x.mean()), 1e-3), 0.6, 1.6))
+    x *= (np.asarray(fx.white_balance, np.float32) * np.float32(fx.gain * auto))
+    # highlights roll off instead of clipping hard
+    knee = np.float32(0.85)
+    hi = x > knee
+    x[hi] = knee + (1 - knee) * np.tanh((x[hi] - knee) / (1 - knee))
     np.clip(x, 0, 1, out=x)
     if fx.gamma != 1.0:
         x **= np.float32(fx.gamma)

@@ -5,7 +5,8 @@
     SRC/flights/<place>.mcap                          the same frames with GNSS fixes
     SRC/synth.json                                    the ground truth of every shot
 
-The UAV hovers for two seconds at each shot while its GNSS receiver reports at 1 Hz, half a
+UAV photos are rendered from the campus as it is on the day of the flight (a year after the
+newest imagery), so no satellite view is an exact copy of what the UAV saw. The UAV hovers for two seconds at each shot while its GNSS receiver reports at 1 Hz, half a
 second off the camera's clock, so that positions from the flight log need interpolation and
 still come out exact.
 """
@@ -91,7 +92,11 @@ def _write(root: Path, seed: int, spec: SynthSpec, progress) -> dict:
     posinfo = {year: {} for year in spec.years}
     for k, (place, lat0, lon0) in enumerate(PLACES[: spec.places]):
         rng = np.random.default_rng([seed, k])
-        worlds = render_world(int(rng.integers(2**31)), WorldSpec(spec.world_px, spec.years))
+        # One more "year" is rendered for the UAV flights and never published as satellite
+        # imagery: no test view then shares the photos' cars, shadows or season exactly.
+        flight_year = max(spec.years) + 1
+        worlds = render_world(int(rng.integers(2**31)), WorldSpec(spec.world_px, (*spec.years, flight_year)))
+        ground = worlds.pop(flight_year)
         corners = corners_around(lat0, lon0, spec.world_px)
         truth["places"][place] = {"tl_lat": corners.tl_lat, "tl_lon": corners.tl_lon,
                                   "br_lat": corners.br_lat, "br_lon": corners.br_lon,
@@ -100,8 +105,6 @@ def _write(root: Path, seed: int, spec: SynthSpec, progress) -> dict:
             write_tiled_tiff(root / "satellite" / str(year) / f"{place}.tif", image,
                              date_time=f"{year}:06:01 12:00:00")  # the imagery year, reproducibly
             posinfo[year][place] = corners
-        # UAV photos show the newest imagery: the campus as it is when the UAV flies.
-        ground = worlds[max(spec.years)]
         shots = draw_shots(rng, spec.world_px, altitudes=HEIGHTS, per_altitude=spec.queries,
                            margin_px=spec.world_px // 4)  # the UAV flies over the campus centre
         frames, fixes = [], []

@@ -56,7 +56,9 @@ def _ip(p) -> np.ndarray:
 
 
 def _fill(img, polys, val, aa=False) -> None:
-    cv2.fillPoly(img, [_ip(p) for p in polys], val, cv2.LINE_AA if aa else cv2.LINE_8, _SHIFT)
+    """Fill the union of the polygons (one call per polygon: cv2 fills a list even-odd)."""
+    for p in polys:
+        cv2.fillPoly(img, [_ip(p)], val, cv2.LINE_AA if aa else cv2.LINE_8, _SHIFT)
 
 
 def _polyline(img, pts, val, thick, aa=False, closed=False) -> None:
@@ -252,7 +254,10 @@ class _Layout:
     paint_idx: np.ndarray
     paint_a: np.ndarray
     paint_yellow: np.ndarray
-    pattern: np.ndarray
+    cls3: np.ndarray             # cls in three channels, for cv2.LUT
+    tex: np.ndarray              # 1 + static multiplicative texture
+    mow: np.ndarray | None       # mowing stripes in [-1, 1] on lawns
+    veg: np.ndarray              # vegetation patchiness (signed)
     n_low: np.ndarray
     n_mid: np.ndarray
     n_fine: np.ndarray
@@ -362,7 +367,7 @@ def _cut_roads(roads: list[_Road], poly: np.ndarray, margin: float) -> list[_Roa
     out = []
     cnt = poly.astype(np.float32).reshape(-1, 1, 2)
     for r in roads:
-        q, t = _resample(r.pts, _px(1.0))
+        q, _t = _resample(r.pts, _px(1.0))
         reach = r.width / 2 + r.sidewalk + margin
         blocked = np.array([cv2.pointPolygonTest(cnt, (float(x), float(y)), True) > -reach
                             for x, y in q])
@@ -374,7 +379,7 @@ def _cut_roads(roads: list[_Road], poly: np.ndarray, margin: float) -> list[_Roa
             continue
         runs = np.split(idx, np.flatnonzero(np.diff(idx) > 1) + 1)
         for run in runs:
-            if len(run) < _px(20):
+            if len(run) < 20:                 # samples are 1 m apart
                 continue
             pts = q[run[[0, -1]]] if r.d is not None else q[run]
             if r.d is not None:
@@ -408,7 +413,7 @@ def _paint_road(paint_w, paint_y, road: _Road, rng, centre_yellow: bool) -> None
             _polyline(target, run, 230, lw, aa=True)
 
 
-def _build_layout(seed: int, S: int) -> _Layout:
+def _build_layout(seed: int, S: int, n_years: int = 2) -> _Layout:
     rng = _rng(seed, 1)
     ang = float(rng.uniform(-0.4, 0.4))
     u, v = _uv(ang)
@@ -429,7 +434,8 @@ def _build_layout(seed: int, S: int) -> _Layout:
             int(rng.integers(4))],
         "path": _lerp([168, 164, 156], [190, 180, 160], rng.uniform()),
         "track": [[168, 72, 58], [150, 62, 55], [70, 105, 150]][int(rng.choice(3, p=[.6, .3, .1]))],
-        "court": [[60, 105, 150], [70, 125, 92], [150, 80, 62], [60, 120, 80]][int(rng.integers(4))],
+        "court": [[60, 105, 150], [70, 125, 92], [150, 80, 62], [60, 120, 80]][
+            int(rng.integers(4))],
         "court_edge": [[70, 125, 92], [150, 80, 62], [90, 140, 100]][int(rng.integers(3))],
         "turf": bool(rng.random() < 0.5),
         "water": _lerp([38, 62, 70], [52, 76, 60], rng.uniform()),
@@ -441,6 +447,10 @@ def _build_layout(seed: int, S: int) -> _Layout:
     roads = _make_roads(rng, S, ang)
     # ---- running track with pitch -------------------------------------------------------
     if S * _M >= 190:
+        main_occ = _Occ(S)
+        for r in roads:
+            if r.main:
+                main_occ.mark_line(r.pts, r.width + 2 * r.sidewalk + _px(1.0))
         for _ in range(40):
             sc = rng.uniform(0.6, 1.0)
             r_in = _px(36.5 * sc)
@@ -450,10 +460,6 @@ def _build_layout(seed: int, S: int) -> _Layout:
             a_ = ang + (math.pi / 2 if rng.random() < 0.5 else 0.0)
             cen = rng.uniform(0.12, 0.88, 2) * S
             outer = _stadium(cen, hs, r_out + _px(3), a_)
-            main_occ = _Occ(S)
-            for r in roads:
-                if r.main:
-                    main_occ.mark_line(r.pts, r.width + 2 * r.sidewalk + _px(1.0))
             if not main_occ.free([outer], 0.97):
                 continue
             roads = _cut_roads(roads, _stadium(cen, hs, r_out + _px(4), a_), _px(4))
@@ -508,10 +514,8 @@ def _build_layout(seed: int, S: int) -> _Layout:
     for r in roads:
         _paint_road(paint_w, paint_y, r, rng, colours["yellow_centre"])
         if r.width >= _px(5.5):
-            q, _ = _resample(r.pts, _px(50))
             for s in (-1, 1):
-                if len(r.pts) >= 2:
-                    lanes.append((r.pts, s * r.width / 4))
+                lanes.append((r.pts, s * r.width / 4))
     straight = [r for r in roads if r.d is not None]
     # clear paint inside intersections, add zebra crossings
     half = len([r for r in straight if abs(r.d @ u) > 0.5])
@@ -685,17 +689,14 @@ def _build_layout(seed: int, S: int) -> _Layout:
                 for s in (-1, 1):
                     _polyline(paint_w, _rect(cc + s * (chl - _px(2.9)) * pu, _px(2.9), _px(2.45),
                                              a_), 230, pl, aa=True, closed=True)
-                    arc = _circle_poly(cc + s * (chl - _px(1.6)) * pu, _px(6.75), 64)
-                    keep = ((arc - cc) @ pu) * s < (chl - _px(1.6)) + 0 * arc[:, 0]
-                    keep &= ((arc - cc) @ pu) * s > 0
-                    seg = arc[keep]
-                    if len(seg) > 2:
-                        seg = seg[np.argsort(np.arctan2(*(seg - (cc + s * (chl - _px(1.6)) * pu))
-                                                        .T[::-1]) % (2 * math.pi))]
-                        for run in np.split(seg, np.flatnonzero(
-                                np.hypot(*np.diff(seg, axis=0).T) > _px(2)) + 1):
-                            if len(run) > 1:
-                                _polyline(paint_w, run, 230, pl, aa=True)
+                    # three-point line: an arc around the basket, straight to the baseline
+                    basket = cc + s * (chl - _px(1.6)) * pu
+                    th = np.radians(np.linspace(-78, 78, 40))[:, None]
+                    arc = basket + _px(6.75) * (np.cos(th) * (-s * pu) + np.sin(th) * pv)
+                    arc = np.vstack([arc[:1] + (s * pu) * ((arc[0] - cc) @ (s * pu) * -1 + chl),
+                                     arc,
+                                     arc[-1:] + (s * pu) * ((arc[-1] - cc) @ (s * pu) * -1 + chl)])
+                    _polyline(paint_w, arc, 230, pl, aa=True)
             if tennis:
                 patt_ops.append(("net", cc, chw + _px(0.9), a_))
 
@@ -721,8 +722,8 @@ def _build_layout(seed: int, S: int) -> _Layout:
         if rng.random() < 0.12:
             a_ = rng.uniform(0, math.pi)
         pu, pv = _uv(a_)
-        hl = _px(rng.uniform(9, 36))
-        hw = _px(rng.uniform(6, 13))
+        hl = _px(rng.uniform(10, 40))
+        hw = _px(rng.uniform(6.5, 14))
         if hw > hl:
             hl, hw = hw, hl
         clear = _px(rng.uniform(3.5, 7.0))
@@ -804,24 +805,26 @@ def _build_layout(seed: int, S: int) -> _Layout:
             qu, qv = _uv(aa)
             s = 1 if rng.random() < 0.5 else -1
             for k in range(int(rng.integers(3, 9))):
-                p = c + rng.uniform(-0.9, 0.9) * hl_ * qu + s * (hw_ + _px(rng.uniform(1.6, 2.6))) * qv
+                p = c + rng.uniform(-0.9, 0.9) * hl_ * qu \
+                    + s * (hw_ + _px(rng.uniform(1.6, 2.6))) * qv
                 trees.append([p[0], p[1], _px(rng.uniform(0.7, 1.4)), rng.uniform(1.0, 2.0),
                               _SHRUB, 1.0])
 
     # buildings that change between years
-    return_layout = dict(buildings=buildings)
     if len(buildings) >= 2:
         n_var = max(1, int(round(len(buildings) * rng.uniform(0.08, 0.16))))
         for i in rng.choice(len(buildings), size=min(n_var, len(buildings) - 1), replace=False):
             b = buildings[int(i)]
-            b.exists = ("new" if rng.random() < 0.6 else "gone", 1)
+            b.exists = ("new" if rng.random() < 0.6 else "gone",
+                        int(rng.integers(1, max(n_years, 2))))
             b.absent_fill = DIRT if rng.random() < (0.7 if b.exists[0] == "new" else 0.45) \
                 else -1
         if rng.random() < 0.7:
             i = int(rng.integers(len(buildings)))
             b = buildings[i]
             pal = _FLAT_ROOFS if b.roof == "flat" else _PITCHED_ROOFS
-            b.repaint = (1, pal[int(rng.integers(len(pal)))].copy())
+            b.repaint = (int(rng.integers(1, max(n_years, 2))),
+                         pal[int(rng.integers(len(pal)))].copy())
 
     # ---- footpaths -----------------------------------------------------------------------------
     paths = []
@@ -901,9 +904,11 @@ def _build_layout(seed: int, S: int) -> _Layout:
                 p = base + t * r.d + rng.normal(0, _px(0.3), 2)
                 trees.append([p[0], p[1], rad * rng.uniform(0.85, 1.15), rng.uniform(7, 12),
                               kind, 1.0])
-    n_clusters = int(S * S * _M * _M / 5000.0) + 1
+    n_clusters = int(S * S * _M * _M / 3500.0) + 1
     for _ in range(n_clusters):
-        cen = rng.uniform(0, S, 2)
+        cen = occ.sample(rng, _px(4.0))
+        if cen is None:
+            break
         sig = _px(rng.uniform(5, 18))
         kind_p = rng.uniform(0.2, 0.95)
         rmean = rng.uniform(2.5, 5.0)
@@ -915,6 +920,19 @@ def _build_layout(seed: int, S: int) -> _Layout:
         p = rng.uniform(0, S, 2)
         trees.append([p[0], p[1], _px(rng.uniform(2.0, 5.0)), rng.uniform(5, 14),
                       _DECIDUOUS if rng.random() < 0.6 else _EVERGREEN, 1.0])
+    for pts, w in paths:
+        if rng.random() < 0.4:
+            spacing = _px(rng.uniform(7, 11))
+            q, _ = _resample(pts, spacing)
+            rad = _px(rng.uniform(2.2, 3.8))
+            side = 1 if rng.random() < 0.5 else -1
+            for i in range(1, len(q) - 1):
+                d = q[i + 1] - q[i - 1]
+                d /= max(np.hypot(*d), 1e-9)
+                for s_ in ((-1, 1) if rng.random() < 0.5 else (side,)):
+                    p = q[i] + s_ * (w / 2 + rad * 0.7 + _px(1.0)) * np.array([-d[1], d[0]])
+                    trees.append([p[0], p[1], rad * rng.uniform(0.85, 1.15), rng.uniform(6, 11),
+                                  _DECIDUOUS, 1.0])
     for h in hedges:
         q, _ = _resample(h, _px(0.55))
         w = _px(rng.uniform(0.55, 0.8))
@@ -923,7 +941,7 @@ def _build_layout(seed: int, S: int) -> _Layout:
     # keep trees off roads, buildings, water, parking and courts
     kept = []
     for t in trees:
-        x, y, r_, h, k, dens = t
+        x, y, r_, _h, k, _dens = t
         if not (-r_ < x < S + r_ and -r_ < y < S + r_):
             continue
         if k == _SHRUB:
@@ -952,7 +970,7 @@ def _build_layout(seed: int, S: int) -> _Layout:
     # ---- static multiplicative pattern: paving joints, pitch stripes, water depth, oil ---------
     pattern = np.zeros((S, S), _F32)
     tile = _px(rng.uniform(0.6, 1.2))
-    n_pl, _lab, stats, _cent = cv2.connectedComponentsWithStats((cls == PLAZA).astype(np.uint8),
+    _n, _lab, stats, _cent = cv2.connectedComponentsWithStats((cls == PLAZA).astype(np.uint8),
                                                                 connectivity=8)
     ca, sa = math.cos(ang), math.sin(ang)
     for x0, y0, bw, bh, _area in stats[1:]:
@@ -996,7 +1014,6 @@ def _build_layout(seed: int, S: int) -> _Layout:
             sub += (0.12 * np.exp(-dist / _px(0.8)) * (m > 0)).astype(_F32)
         elif op[0] == "stain":
             p, a_ = op[1], op[2]
-            x0, y0 = int(p[0]) - 20, int(p[1]) - 20
             _fill_add(pattern, _rect(p, _px(1.3), _px(0.45), a_), -0.09 * rng.uniform(0.3, 1.0))
         elif op[0] == "net":
             cc, half, a_ = op[1], op[2], op[3]
@@ -1004,13 +1021,39 @@ def _build_layout(seed: int, S: int) -> _Layout:
             _polyline(pattern, np.array([cc - half * pv, cc + half * pv]), -0.45,
                       max(1.0, _px(0.12)))
     del yy, xx
+    # ---- static texture fields: multiplicative texture, mowing stripes, vegetation patches ----
+    amp_mid, amp_fine, veg_w, mow_w = _static_luts(colours)
+    tex = _lut1(amp_mid, cls)
+    tex *= n_mid
+    f = _lut1(amp_fine, cls)
+    f *= n_fine
+    tex += f
+    del f
+    tex += n_low * _F32(0.07)
+    tex += pattern
+    del pattern
+    np.clip(tex, -0.7, 0.7, out=tex)
+    tex += _F32(1.0)
+    mow = None
+    mow_mask = _lut1(mow_w, cls)
+    if mow_mask.any():
+        # lawn mowing stripes, along or across the campus grid depending on the parcel
+        period = _px(rng.uniform(2.0, 3.2))
+        stripes = [_stripes(S, a_, period, rng.uniform(0, 2 * math.pi))
+                   for a_ in (ang, ang + math.pi / 2)]
+        mow = np.where(n_low[::-1] > 0.0, stripes[0], stripes[1])
+        del stripes
+        mow *= mow_mask
+    del mow_mask
+    veg = _lut1(veg_w, cls)
+    veg *= n_low * _F32(0.6) + n_mid * _F32(0.25)
 
     # ---- tree canopy: per-tree domes, height field gradients, soft alpha ----------------------
     kind_map = np.zeros((S, S), np.uint8)
     tone_map = np.zeros((S, S), np.uint8)
-    rad_map = np.zeros((S, S), _F32)
-    cx_map = np.zeros((S, S), _F32)
-    cy_map = np.zeros((S, S), _F32)
+    rad_map = np.zeros((S, S), np.uint8)     # radius * 4
+    cx_map = np.zeros((S, S), np.int16)      # centre * 4
+    cy_map = np.zeros((S, S), np.int16)
     trng = _rng(seed, 3)
     tones = trng.integers(20, 236, len(tree_arr))
     for i in np.argsort(tree_arr[:, 3], kind="stable"):
@@ -1018,28 +1061,30 @@ def _build_layout(seed: int, S: int) -> _Layout:
         c = (x, y)
         _circle(kind_map, c, r_, int(k))
         _circle(tone_map, c, r_, int(tones[i]))
-        _circle(rad_map, c, r_, float(r_))
-        _circle(cx_map, c, r_, float(x))
-        _circle(cy_map, c, r_, float(y))
+        _circle(rad_map, c, r_, int(round(min(r_ * 4, 255))))
+        _circle(cx_map, c, r_, int(round(min(max(x * 4, -32000), 32000))))
+        _circle(cy_map, c, r_, int(round(min(max(y * 4, -32000), 32000))))
     # each canopy pixel belongs to the tallest crown drawn over it: a dome around that centre
-    cidx = np.flatnonzero(kind_map)
+    py_, px_ = np.nonzero(kind_map)
+    cidx = py_.astype(np.int64) * S + px_
     Hf = np.zeros((S, S), _F32)
     if len(cidx):
-        py_, px_ = np.divmod(cidx, S)
-        d2 = (px_ - cx_map.ravel()[cidx]) ** 2 + (py_ - cy_map.ravel()[cidx]) ** 2
-        rr = rad_map.ravel()[cidx]
+        d2 = (px_.astype(_F32) - cx_map.ravel()[cidx] * _F32(0.25)) ** 2 \
+            + (py_.astype(_F32) - cy_map.ravel()[cidx] * _F32(0.25)) ** 2
+        rr = rad_map.ravel()[cidx] * _F32(0.25)
         kk = kind_map.ravel()[cidx]
-        flat = np.where(kk == _SHRUB, _F32(0.6), _F32(0.75))
-        Hf.ravel()[cidx] = np.sqrt(np.maximum(rr * rr - d2, 0)) * flat + 0.3 * rr + 1.0
+        flat = np.where(kk == _SHRUB, _F32(0.45), _F32(0.6))   # paraboloid crowns
+        Hf.ravel()[cidx] = np.maximum(rr - d2 / np.maximum(rr, 1), 0) * flat + 0.1 * rr + 0.5
         del py_, px_, d2, rr, kk, flat
     del rad_map, cx_map, cy_map
     mask = kind_map > 0
-    clump = _noise(trng, S, S, (10, 5, 2.5), (1.0, 0.8, 0.5)) if mask.any() else None
+    clump = _noise(trng, S, S, (12, 6, 3), (1.0, 0.9, 0.6)) if mask.any() else None
     if clump is not None:
-        Hf += clump * _F32(_px(0.22)) * mask
-    alpha = cv2.GaussianBlur(mask.astype(_F32), (0, 0), 0.9)
-    tree_idx = np.flatnonzero(alpha > 0.02)
+        Hf.ravel()[cidx] += clump.ravel()[cidx] * _F32(_px(0.45))
+    alpha = cv2.GaussianBlur(mask.view(np.uint8) * np.uint8(255), (0, 0), 0.9)
+    tree_idx = np.flatnonzero(alpha > 5)
     if len(tree_idx):
+        Hf = cv2.GaussianBlur(Hf, (0, 0), 1.3)     # no cliff at the crown edge
         gxm = cv2.Sobel(Hf, cv2.CV_32F, 1, 0, ksize=3, scale=1 / 8.0)
         gym = cv2.Sobel(Hf, cv2.CV_32F, 0, 1, ksize=3, scale=1 / 8.0)
         tree_gx, tree_gy = gxm.ravel()[tree_idx], gym.ravel()[tree_idx]
@@ -1051,7 +1096,7 @@ def _build_layout(seed: int, S: int) -> _Layout:
                              kd.ravel()[tree_idx])
         tree_tone = np.where(mask.ravel()[tree_idx], tone_map.ravel()[tree_idx],
                              td.ravel()[tree_idx])
-        tree_a = alpha.ravel()[tree_idx]
+        tree_a = alpha.ravel()[tree_idx].astype(_F32) * _F32(1 / 255.0)
         tree_tex = clump.ravel()[tree_idx] * 0.6 + n_fine.ravel()[tree_idx] * 0.4
     else:
         tree_gx = tree_gy = tree_a = tree_tex = np.zeros(0, _F32)
@@ -1070,10 +1115,11 @@ def _build_layout(seed: int, S: int) -> _Layout:
     paint_idx, paint_a, paint_yellow = paint_idx[ok], paint_a[ok], paint_yellow[ok]
 
     return _Layout(size=S, ang=ang, cls=cls, paint_idx=paint_idx, paint_a=paint_a,
-                   paint_yellow=paint_yellow, pattern=pattern, n_low=n_low, n_mid=n_mid,
+                   paint_yellow=paint_yellow, cls3=cv2.merge([cls, cls, cls]), tex=tex,
+                   mow=mow, veg=veg, n_low=n_low, n_mid=n_mid,
                    n_fine=n_fine, tree_idx=tree_idx, tree_gx=tree_gx, tree_gy=tree_gy,
                    tree_a=tree_a, tree_kind=tree_kind, tree_tone=tree_tone, tree_tex=tree_tex,
-                   trees=tree_arr, buildings=return_layout["buildings"], slots=slots,
+                   trees=tree_arr, buildings=buildings, slots=slots,
                    lanes=lanes, colours=colours)
 
 
@@ -1163,6 +1209,11 @@ def _palette(L: _Layout, look: _Look):
     P[PITCH] = [58, 118, 62] if c["turf"] else _lerp([140, 134, 84], [72, 128, 48], s)
     P[COURT] = c["court"]
     P[COURT_EDGE] = c["court_edge"]
+    return P.astype(_F32)
+
+
+def _static_luts(colours: dict):
+    """Per-class texture amplitudes (mid, fine), vegetation and mowing weights."""
     amp_mid = np.zeros(_N_CLASSES)
     amp_fine = np.zeros(_N_CLASSES)
     for k, (m, f) in {LAWN: (0.06, 0.10), MEADOW: (0.10, 0.15), DIRT: (0.12, 0.08),
@@ -1173,12 +1224,11 @@ def _palette(L: _Layout, look: _Look):
         amp_mid[k], amp_fine[k] = m, f
     veg = np.zeros(_N_CLASSES)
     veg[[LAWN, MEADOW]] = 1.0
-    veg[PITCH] = 0.0 if c["turf"] else 0.35
+    veg[PITCH] = 0.0 if colours["turf"] else 0.35
     veg[BANK] = 0.5
     mow = np.zeros(_N_CLASSES)
     mow[LAWN] = 1.0
-    return (P.astype(_F32), amp_mid.astype(_F32), amp_fine.astype(_F32), veg.astype(_F32),
-            mow.astype(_F32))
+    return amp_mid, amp_fine, veg, mow
 
 
 def _sun_vectors(look: _Look):
@@ -1267,25 +1317,26 @@ def _draw_building(img: np.ndarray, b: _Building, look: _Look, L: _Layout, colou
                 lines = np.zeros((h, w), np.uint8)
                 hl_, hw_ = (hl, hw) if hl >= hw else (hw, hl)
                 if b.material == 1:   # tile courses parallel to the ridge
-                    for t in np.arange(-hw_, hw_, _px(0.4)):
+                    for t in np.arange(-hw_, hw_, _px(0.5)):
                         q = np.array([np.asarray(c) - off - hl_ * pu + t * pv,
                                       np.asarray(c) - off + hl_ * pu + t * pv])
                         _polyline(lines, q, 255, 1)
                 else:                 # standing seams across the ridge
-                    for t in np.arange(-hl_, hl_, _px(0.6)):
+                    for t in np.arange(-hl_, hl_, _px(0.8)):
                         q = np.array([np.asarray(c) - off + t * pu - hw_ * pv,
                                       np.asarray(c) - off + t * pu + hw_ * pv])
                         _polyline(lines, q, 255, 1)
                 fm = np.zeros((h, w), np.uint8)
                 _fill(fm, [f[0] for f in faces[:2]], 1)
                 sel = (lines > 0) & (fm > 0)
-                col[sel] *= _F32(0.86 if b.material == 1 else 1.08)
+                col[sel] *= _F32(0.78 if b.material == 1 else 1.12)
             ridge_col = tuple(float(x) * 1.15 for x in colour)
             _polyline(col, np.array([r1, r2]), ridge_col, max(1.0, _px(0.3)))
             if b.roof == "hip":
                 for end, sgn in ((r2, 1), (r1, -1)):
                     for sv in (-1, 1):
-                        corner = np.asarray(c) - off + sgn * max(hl, hw) * pu + sv * min(hl, hw) * pv
+                        corner = (np.asarray(c) - off + sgn * max(hl, hw) * pu
+                                  + sv * min(hl, hw) * pv)
                         _polyline(col, np.array([end, corner]), ridge_col, 1)
         # gutter
         for p in polys:
@@ -1318,56 +1369,26 @@ def _render_year(L: _Layout, look: _Look, seed: int, year: int) -> np.ndarray:
     S = L.size
     yr = _rng(seed, 6, year)
     cls = L.cls
-    absent = [b for b in L.buildings if not b.present(look.index)]
-    if any(b.absent_fill >= 0 for b in absent):
-        cls = cls.copy()
-        for b in absent:
-            if b.absent_fill >= 0:
-                _fill(cls, b.polys(_px(2.5)), b.absent_fill)
-    P, amp_mid, amp_fine, veg, mow = _palette(L, look)
-    img = P[cls]                                    # (S, S, 3) float32
-    # ---- ground texture: one multiplicative field ----------------------------------------
-    m = amp_mid[cls]
-    m *= L.n_mid
-    f = amp_fine[cls]
-    f *= L.n_fine
-    m += f
-    del f
-    m += L.n_low * _F32(0.07)
-    m += L.pattern
-    if look.mow_amp > 0:
-        period = _px(yr.uniform(2.0, 3.2))
-        a_ = L.ang + (math.pi / 2 if yr.random() < 0.5 else 0.0)
-        ca, sa = math.cos(a_), math.sin(a_)
-        w = 2 * math.pi / period
-        ph = yr.uniform(0, 6.3)
-        xs = np.arange(S, dtype=_F32)
-        A = np.sin(w * ca * xs + ph)[None, :]
-        C = np.cos(w * ca * xs + ph)[None, :]
-        B = np.cos(w * sa * xs)[:, None]
-        D = np.sin(w * sa * xs)[:, None]
-        st = A * B
-        st += C * D                                   # sin(w * (x cos a + y sin a) + ph)
-        np.clip(st * _F32(3.0), -1, 1, out=st)
-        # alternate the stripe direction between lawn parcels
-        sel = L.n_low.T if look.index % 2 else L.n_low[::-1]
-        st *= np.where(sel > 0, _F32(1), _F32(-0.5))
-        st *= mow[cls]
-        st *= _F32(look.mow_amp)
-        m += st
-        del st
-    np.clip(m, -0.7, 0.7, out=m)
-    m += _F32(1.0)
-    img *= m[..., None]
-    del m
+    P = _palette(L, look)
+    lut3 = np.zeros((256, 1, 3), _F32)
+    lut3[:_N_CLASSES, 0] = P
+    img = cv2.LUT(L.cls3, lut3)                       # (S, S, 3) float32 base colours
+    # ---- ground texture: the static multiplicative field plus this year's mowing ----------
+    if L.mow is not None and look.mow_amp > 0:
+        fac = L.mow * _F32(look.mow_amp * (1 if yr.random() < 0.5 else -1))
+        fac += L.tex
+    else:
+        fac = L.tex
+    img *= fac[..., None]
+    del fac
     # vegetation patches: locally drier or greener than the season
-    t = veg[cls]
-    patch = L.n_low[:, ::-1] if look.index % 2 else L.n_low
-    t *= patch * _F32(0.6) + L.n_mid * _F32(0.25)
-    dv = (np.array([152, 140, 96]) - np.array([82, 118, 50])).astype(_F32) * _F32(0.22)
+    dv = (np.array([152, 140, 96]) - np.array([82, 118, 50])) * 0.22 * yr.uniform(0.6, 1.4)
     for ch in range(3):
-        img[..., ch] += t * dv[ch]
-    del t
+        img[..., ch] += L.veg * _F32(dv[ch])
+    # construction sites / cleared ground where a building is missing this year
+    for b in L.buildings:
+        if not b.present(look.index) and b.absent_fill >= 0:
+            _ground_patch(img, b.polys(_px(2.5)), P[b.absent_fill], L)
     # ---- paint -----------------------------------------------------------------------------
     flat = img.reshape(-1, 3)
     if len(L.paint_idx):
@@ -1413,7 +1434,10 @@ def _render_year(L: _Layout, look: _Look, seed: int, year: int) -> np.ndarray:
     sh = np.zeros((S, S), np.uint8)
     trees = L.trees
     if len(trees):
-        decid_density = 0.55 + 0.45 * look.season if not look.bare_trees else 0.35 + 0.6 * look.season
+        if look.bare_trees:
+            decid_density = 0.35 + 0.6 * look.season
+        else:
+            decid_density = 0.55 + 0.45 * look.season
         sin_e = math.sin(math.radians(look.sun_el))
         for kind, val in ((_SHRUB, 200), (_DECIDUOUS, int(235 * decid_density)),
                           (_EVERGREEN, 235)):
@@ -1434,15 +1458,13 @@ def _render_year(L: _Layout, look: _Look, seed: int, year: int) -> np.ndarray:
         off = shadow_dir * _px(b.height) * slen
         for p in b.polys():
             _fill(sh, [_shadow_hull(p, off)], 255)
-    shf = cv2.GaussianBlur(sh, (0, 0), 1.1).astype(_F32)
-    del sh
-    shf *= _F32((1.0 - look.shadow_depth) / 255.0)
-    tint = np.array([1.06, 1.0, 0.9], _F32)   # shadows lit by the blue sky
+    sh = cv2.GaussianBlur(sh, (0, 0), 1.1)
+    # light left in the shade, per channel (the shade is lit by the blue sky)
+    tint = np.array([1.06, 1.0, 0.9])
+    lev = np.arange(256) / 255.0 * (1.0 - look.shadow_depth)
     for ch in range(3):
-        fac = _F32(1.0) - shf * tint[ch]
-        img[..., ch] *= fac
-    # tree crowns in the shade of buildings stay dark: keep the factor for them
-    del shf
+        img[..., ch] *= cv2.LUT(sh, (1.0 - lev * tint[ch]).astype(_F32))
+    del sh
     # ---- tree crowns ---------------------------------------------------------------------------
     if len(L.tree_idx):
         s = look.season
@@ -1460,7 +1482,7 @@ def _render_year(L: _Layout, look: _Look, seed: int, year: int) -> np.ndarray:
         gx, gy = L.tree_gx, L.tree_gy
         lum = (-gx * lx - gy * ly + lz) / np.sqrt(1 + gx * gx + gy * gy)
         shade = 0.42 + 0.85 * np.clip(lum, 0, 1)
-        shade *= 1 + 0.18 * L.tree_tex
+        shade *= 1 + 0.25 * L.tree_tex
         k = (tone * shade).astype(_F32)[:, None]
         colr = base * k
         a = L.tree_a.copy()
@@ -1489,9 +1511,11 @@ def _render_year(L: _Layout, look: _Look, seed: int, year: int) -> np.ndarray:
         side = (np.arange(S, dtype=_F32)[None, :] * _F32(a_ / S)
                 + np.arange(S, dtype=_F32)[:, None] * _F32(b_ / S)) > _F32(c_ * (abs(a_) + abs(b_)))
         img *= np.where(side, _F32(g), _F32(1.0))[..., None]
-    g = yr.standard_normal((S, S), dtype=_F32)
-    g *= _F32(look.grain)
-    g += _F32(0.5)
+    # grain: uniform noise of the chosen standard deviation (the blur below makes it Gaussian)
+    g = yr.integers(0, 256, (S, S), dtype=np.uint8).astype(_F32)
+    k = look.grain / 73.9
+    g *= _F32(k)
+    g += _F32(0.5 - 127.5 * k)
     img += g[..., None]
     del g
     np.clip(img, 0, 255, out=img)
@@ -1514,6 +1538,46 @@ def _render_year(L: _Layout, look: _Look, seed: int, year: int) -> np.ndarray:
     return cv2.LUT(out, lut)
 
 
+def _ground_patch(img: np.ndarray, polys: list, colour, L: _Layout) -> None:
+    """Bare ground of `colour` over the union of polys, textured like the rest."""
+    S = L.size
+    allp = np.vstack(polys)
+    x0, y0 = np.floor(allp.min(0)).astype(int) - 2
+    x1, y1 = np.ceil(allp.max(0)).astype(int) + 3
+    x0, y0, x1, y1 = max(x0, 0), max(y0, 0), min(x1, S), min(y1, S)
+    if x0 >= x1 or y0 >= y1:
+        return
+    mask = np.zeros((y1 - y0, x1 - x0), np.uint8)
+    _fill(mask, [p - (x0, y0) for p in polys], 255, aa=True)
+    tex = 1 + 0.14 * L.n_mid[y0:y1, x0:x1] + 0.1 * L.n_fine[y0:y1, x0:x1] \
+        + 0.08 * L.n_low[y0:y1, x0:x1]
+    col = tex[..., None] * np.asarray(colour, _F32)
+    a = (mask.astype(_F32) / 255.0)[..., None]
+    region = img[y0:y1, x0:x1]
+    region += a * (col - region)
+
+
+def _stripes(S: int, ang: float, period: float, phase: float) -> np.ndarray:
+    """Soft square-wave stripes clip(3 sin(2 pi u / period + phase)) with u = x cos + y sin,
+    as an (S, S) float32 field: a 1-D profile spread by cv2.warpAffine."""
+    ca, sa = math.cos(ang), math.sin(ang)
+    corners = np.array([0.0, ca * (S - 1), sa * (S - 1), ca * (S - 1) + sa * (S - 1)])
+    u0, u1 = corners.min(), corners.max()
+    n = int(math.ceil(u1 - u0)) + 3
+    u = np.arange(n, dtype=np.float64) + u0
+    row = np.clip(3.0 * np.sin(2 * math.pi * u / period + phase), -1, 1).astype(_F32)[None, :]
+    M = np.float32([[ca, sa, -u0], [0, 0, 0]])
+    return cv2.warpAffine(row, M, (S, S), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
+                          borderMode=cv2.BORDER_REPLICATE)
+
+
+def _lut1(table: np.ndarray, cls: np.ndarray) -> np.ndarray:
+    """table[cls] as float32 through cv2.LUT (much faster than numpy fancy indexing)."""
+    lut = np.zeros(256, _F32)
+    lut[:len(table)] = table
+    return cv2.LUT(cls, lut)
+
+
 def _draw_car(img, p, ang, col, shadow_off, asphalt) -> None:
     body, wind, rear, roof = _car_polys(p, ang)
     dark = tuple(float(x) * 0.45 for x in asphalt)
@@ -1534,6 +1598,6 @@ def render_world(seed: int, spec: WorldSpec = WorldSpec()) -> dict[int, np.ndarr
     years = tuple(int(y) for y in spec.years)
     if not years or len(set(years)) != len(years):
         raise ValueError(f"years must be distinct and non-empty, got {spec.years}")
-    layout = _build_layout(seed, S)
+    layout = _build_layout(seed, S, len(years))
     looks = _make_looks(seed, years)
     return {y: _render_year(layout, looks[y], seed, y) for y in years}

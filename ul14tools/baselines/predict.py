@@ -1,0 +1,112 @@
+"""``ul14 predict --method``: run a training-free method over a split and write a submission."""
+from __future__ import annotations
+
+import json
+import multiprocessing as mp
+import time
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass
+from pathlib import Path
+
+import cv2
+import numpy as np
+from tqdm import tqdm
+
+from .. import atomic, geo
+from ..layout import Query, TestSplit, read_test_split
+from .matching import NccMatcher, SiftMatcher
+from .trivial import center_of, random_in
+
+METHODS = ("center", "random", "ncc", "sift")
+
+
+@dataclass
+class PredictResult:
+    path: Path
+    method: str
+    pairs: int
+    fallbacks: int
+    seconds: float
+
+    @property
+    def fallback_share(self) -> float:
+        return self.fallbacks / self.pairs if self.pairs else 0.0
+
+
+def view_m_per_px(view) -> float:
+    """Mean metres per pixel of a view, from its corners (haversine, UL14 radius)."""
+    c = view.corners
+    ns, ew = geo.view_side_lengths_m(c.tl_lat, c.tl_lon, c.br_lat, c.br_lon)
+    return float((ns / view.height + ew / view.width) / 2)
+
+
+def _predict_query(query: Query, method: str, seed: int, fov_deg: float):
+    """[(view name, row, col, fallback)] for one query; reads images only for the matchers."""
+    if method in ("center", "random"):
+        out = []
+        for v in query.views:
+            row, col = center_of(v.height, v.width) if method == "center" else \
+                random_in(v.height, v.width, seed, query.name, v.name)
+            out.append((v.name, row, col, False))
+        return out
+    matcher = NccMatcher(fov_deg=fov_deg) if method == "ncc" else \
+        SiftMatcher(fov_deg=fov_deg, fallback=NccMatcher(fov_deg=fov_deg))
+    uav = cv2.imread(str(query.uav_path), cv2.IMREAD_GRAYSCALE)
+    if uav is None:
+        raise OSError(f"{query.uav_path}: cannot decode the UAV image")
+    out = []
+    for v in query.views:
+        view = cv2.imread(str(v.path), cv2.IMREAD_GRAYSCALE)
+        if view is None:
+            raise OSError(f"{v.path}: cannot decode the satellite view")
+        p = matcher.predict(uav, view, view_m_per_px(v), float(query.uav_height))
+        row = float(np.clip(p.row, -0.5, v.height - 0.5))
+        col = float(np.clip(p.col, -0.5, v.width - 0.5))
+        out.append((v.name, row, col, p.fallback))
+    return out
+
+
+def _predict_many(queries, method, seed, fov_deg):
+    return [(q.name, _predict_query(q, method, seed, fov_deg)) for q in queries]
+
+
+def predict_split(split: TestSplit | str | Path, method: str, out: str | Path, workers: int = 1,
+                  seed: int = 0, fov_deg: float = 60.0, show_progress: bool = True) -> PredictResult:
+    """Predict every view of a split with ``method`` and write ``out`` (CSV, atomically) and
+    ``out`` + ``.meta.json`` (method, options, fallback count, time)."""
+    if method not in METHODS:
+        raise ValueError(f"unknown method {method!r}; choose from {', '.join(METHODS)}")
+    if not isinstance(split, TestSplit):
+        split = read_test_split(split)
+    start = time.perf_counter()
+    queries = list(split.queries)
+    results: dict[str, list] = {}
+    bar = tqdm(total=len(queries), unit="query", desc=f"predict {method}", disable=not show_progress)
+    if workers <= 1:
+        for q in queries:
+            results[q.name] = _predict_query(q, method, seed, fov_deg)
+            bar.update()
+    else:
+        chunks = [queries[i::workers * 4] for i in range(workers * 4)]
+        ctx = mp.get_context("spawn")
+        with ProcessPoolExecutor(workers, mp_context=ctx) as pool:
+            futures = [pool.submit(_predict_many, c, method, seed, fov_deg) for c in chunks if c]
+            for f in futures:
+                for name, rows in f.result():
+                    results[name] = rows
+                    bar.update()
+    bar.close()
+    lines = ["query,satellite,row,col"]
+    fallbacks = 0
+    for q in queries:
+        for name, row, col, fell_back in results[q.name]:
+            lines.append(f"{q.name},{name},{row!r},{col!r}")
+            fallbacks += fell_back
+    out = Path(out)
+    atomic.write_text(out, "\n".join(lines) + "\n")
+    result = PredictResult(out, method, len(lines) - 1, fallbacks, time.perf_counter() - start)
+    meta = {"method": method, "seed": seed, "fov_deg": fov_deg, "pairs": result.pairs,
+            "fallbacks": fallbacks, "fallback_share": result.fallback_share,
+            "seconds": result.seconds, "workers": workers, "data": str(split.root)}
+    atomic.write_text(out.with_name(out.name + ".meta.json"), json.dumps(meta, indent=2) + "\n")
+    return result

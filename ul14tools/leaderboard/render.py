@@ -1,0 +1,214 @@
+"""Render a board: README.md (Markdown tables) and a static index.html (sortable tables, MA
+curves, example overlays) that opens from disk with no server and no network."""
+from __future__ import annotations
+
+import html
+import json
+import shutil
+from pathlib import Path
+
+import numpy as np
+
+from .. import atomic
+from .board import Entry, load_board, load_entries, reported_rows, slug
+
+MA_KEYS = ("3", "5", "10", "20", "30", "40", "50")
+
+
+def _pct(x) -> str:
+    return "-" if x is None else f"{100 * x:.2f}"
+
+
+def _sections(board: Path):
+    meta = load_board(board)
+    entries = load_entries(board)
+    out = []
+    for fingerprint, info in meta["datasets"].items():
+        rows = sorted((e for e in entries if e.fingerprint == fingerprint),
+                      key=lambda e: (e.protocol, -e.result["overall"]["rds"], e.method))
+        out.append((fingerprint, info["name"], rows))
+    return out
+
+
+def _row_cells(e: Entry) -> list[str]:
+    o = e.result["overall"]
+    return [e.method, e.protocol, _pct(o["rds"])] + [_pct(o["ma"].get(k)) for k in MA_KEYS] + \
+        [_pct(o.get("coverage", 1.0)), e.added]
+
+
+HEAD = ["method", "protocol", "RDS"] + [f"MA@{k}" for k in MA_KEYS] + ["coverage", "added"]
+
+
+def _scales(e: Entry) -> list[str]:
+    return sorted(e.result["by_map_size"], key=float)
+
+
+def to_markdown(board: Path) -> str:
+    lines = ["# Leaderboard", "",
+             "RDS x 100, MA@K in % (share of pairs within K metres). Rendered by "
+             "`ul14 leaderboard render`; every row is a validated `ul14 score` result.", ""]
+    for fingerprint, name, rows in _sections(board):
+        lines += [f"## {name}", "", f"Data set `{fingerprint}`.", "",
+                  "| " + " | ".join(HEAD) + " |", "|" + "---|" * len(HEAD)]
+        lines += ["| " + " | ".join(_row_cells(e)) + " |" for e in rows]
+        if rows:
+            scales = _scales(rows[0])
+            lines += ["", "RDS per map size:", "",
+                      "| method | protocol | " + " | ".join(scales) + " |",
+                      "|" + "---|" * (len(scales) + 2)]
+            for e in rows:
+                cells = [_pct(e.result["by_map_size"].get(s, {}).get("rds")) for s in scales]
+                lines.append(f"| {e.method} | {e.protocol} | " + " | ".join(cells) + " |")
+        lines.append("")
+    rep = reported_rows()
+    lines += ["## Reported on UL14 (not reproduced here)", "", f"{rep['source']}; {rep['dataset']}.",
+              "These figures are quoted, not measured by this toolkit, and are kept apart from the "
+              "rows above.", "", "| method | source | RDS | " + " | ".join(f"MA@{k}" for k in MA_KEYS) + " |",
+              "|" + "---|" * (3 + len(MA_KEYS))]
+    for r in rep["rows"]:
+        lines.append(f"| {r['method']} | {r['table']} | {_pct(r['rds'])} | "
+                     + " | ".join(_pct(r["ma"].get(k)) for k in MA_KEYS) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def _plot_curves(path: Path, series, title: str) -> None:
+    """series: [(label, {threshold key: fraction})] -> MA-versus-threshold lines."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(7, 4.2), dpi=90)
+    for label, ma in series:
+        ks = sorted((float(k), v) for k, v in ma.items())
+        if ks:
+            ax.plot([k for k, _ in ks], [100 * v for _, v in ks], marker="o", ms=3, label=label)
+    ax.set_xlabel("threshold K (m)")
+    ax.set_ylabel("MA@K (%)")
+    ax.set_ylim(0, 100)
+    ax.grid(alpha=0.3)
+    ax.set_title(title, fontsize=10)
+    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0)
+    fig.tight_layout()
+    with atomic.atomic_path(path) as tmp:
+        fig.savefig(tmp, format="png")
+    plt.close(fig)
+
+
+def _plot_scales(path: Path, rows: list[Entry], title: str) -> None:
+    """Small multiples: one panel per map size, one MA curve per method."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    scales = _scales(rows[0])
+    cols = 4
+    nrows = -(-len(scales) // cols)
+    fig, axes = plt.subplots(nrows, cols, figsize=(12, 2.6 * nrows), dpi=80, squeeze=False,
+                             sharex=True, sharey=True)
+    for ax, scale in zip(axes.flat, scales):
+        for e in rows:
+            ma = e.result["by_map_size"].get(scale, {}).get("ma", {})
+            ks = sorted((float(k), v) for k, v in ma.items())
+            ax.plot([k for k, _ in ks], [100 * v for _, v in ks], marker=".", label=f"{e.method} ({e.protocol})")
+        ax.set_title(f"map size {scale}", fontsize=9)
+        ax.set_ylim(0, 100)
+        ax.grid(alpha=0.3)
+    for ax in list(axes.flat)[len(scales):]:
+        ax.axis("off")
+    axes.flat[0].legend(fontsize=7)
+    fig.suptitle(title, fontsize=10)
+    fig.supxlabel("threshold K (m)", fontsize=9)
+    fig.supylabel("MA@K (%)", fontsize=9)
+    fig.tight_layout()
+    with atomic.atomic_path(path) as tmp:
+        fig.savefig(tmp, format="png")
+    plt.close(fig)
+
+
+_SCRIPT = """
+function sortTable(th) {
+  const table = th.closest('table'), body = table.tBodies[0];
+  const i = Array.from(th.parentNode.children).indexOf(th);
+  const dir = th.dataset.dir === 'desc' ? 1 : -1; th.dataset.dir = dir === 1 ? 'asc' : 'desc';
+  const val = r => { const t = r.children[i].textContent; const n = parseFloat(t); return isNaN(n) ? t : n; };
+  Array.from(body.rows).sort((a, b) => { const x = val(a), y = val(b);
+    return (x > y ? 1 : x < y ? -1 : 0) * dir; }).forEach(r => body.appendChild(r));
+}
+function countImages() {
+  const imgs = Array.from(document.images);
+  const loaded = imgs.filter(i => i.complete && i.naturalWidth > 0).length;
+  document.body.dataset.images = imgs.length; document.body.dataset.imagesLoaded = loaded;
+}
+window.addEventListener('load', countImages);
+"""
+
+_STYLE = """
+body { font-family: sans-serif; margin: 2em; max-width: 1300px; }
+table { border-collapse: collapse; margin: 1em 0; font-size: 14px; }
+th, td { border: 1px solid #ccc; padding: 4px 8px; text-align: right; }
+th { background: #eee; cursor: pointer; } td:first-child, th:first-child { text-align: left; }
+img { max-width: 100%; } code { font-size: 12px; } .reported { color: #555; }
+"""
+
+
+def _html_table(cls: str, head: list[str], rows: list[list[str]]) -> str:
+    th = "".join(f'<th onclick="sortTable(this)">{html.escape(h)}</th>' for h in head)
+    body = "".join("<tr>" + "".join(f"<td>{html.escape(c)}</td>" for c in r) + "</tr>" for r in rows)
+    return f'<table class="{cls}"><thead><tr>{th}</tr></thead><tbody>{body}</tbody></table>'
+
+
+def render(board: Path, out: Path | None = None) -> tuple[Path, Path]:
+    """Write README.md, index.html and assets/ into ``out`` (default: the board itself)."""
+    board = Path(board)
+    out = Path(out) if out is not None else board
+    assets = out / "assets"
+    if assets.exists():
+        shutil.rmtree(assets)
+    assets.mkdir(parents=True)
+    parts = [f"<!doctype html><html><head><meta charset='utf-8'><title>ul14tools leaderboard</title>"
+             f"<style>{_STYLE}</style><script>{_SCRIPT}</script></head><body>",
+             "<h1>Leaderboard</h1><p>RDS x 100 and MA@K in %. Click a column to sort.</p>"]
+    for n, (fingerprint, name, rows) in enumerate(_sections(board)):
+        parts.append(f"<h2>{html.escape(name)}</h2><p>Data set <code>{fingerprint}</code></p>")
+        parts.append(_html_table("entries", HEAD, [_row_cells(e) for e in rows]))
+        if not rows:
+            continue
+        scales = _scales(rows[0])
+        parts.append("<h3>RDS per map size</h3>")
+        parts.append(_html_table("scales", ["method", "protocol"] + scales,
+                                 [[e.method, e.protocol] + [_pct(e.result["by_map_size"].get(s, {}).get("rds"))
+                                                            for s in scales] for e in rows]))
+        curves = assets / f"section{n}-ma.png"
+        _plot_curves(curves, [(f"{e.method} ({e.protocol})", e.result["overall"]["ma"]) for e in rows],
+                     f"MA versus threshold: {name}")
+        per_scale = assets / f"section{n}-ma-per-scale.png"
+        _plot_scales(per_scale, rows, f"MA versus threshold per map size: {name}")
+        parts.append(f"<h3>MA versus threshold</h3><img alt='MA curves' src='assets/{curves.name}'>")
+        parts.append(f"<h3>Per map size</h3><img alt='MA curves per map size' src='assets/{per_scale.name}'>")
+        examples = [e for e in rows if e.example and (e.path.parent / e.example).is_file()]
+        if examples:
+            parts.append("<h3>Examples</h3><p>Red: true position; blue: prediction.</p>")
+        for e in examples:
+            target = assets / f"example-{slug(e.method)}-{e.protocol}{Path(e.example).suffix}"
+            shutil.copyfile(e.path.parent / e.example, target)
+            parts.append(f"<h4>{html.escape(e.method)}</h4><img alt='example {html.escape(e.method)}' "
+                         f"src='assets/{target.name}'>")
+    rep = reported_rows()
+    parts.append("<h2>Reported on UL14 (not reproduced here)</h2>"
+                 f"<p class='reported'>{html.escape(rep['source'])}; {html.escape(rep['dataset'])}. "
+                 "Quoted figures, kept apart from the rows measured above.</p>")
+    parts.append(_html_table("reported", ["method", "source", "RDS"] + [f"MA@{k}" for k in MA_KEYS],
+                             [[r["method"], r["table"], _pct(r["rds"])] + [_pct(r["ma"].get(k)) for k in MA_KEYS]
+                              for r in rep["rows"]]))
+    reported_png = assets / "reported-ma.png"
+    _plot_curves(reported_png, [(r["method"], r["ma"]) for r in rep["rows"] if len(r["ma"]) > 2],
+                 "Reported MA versus threshold (UL14, WAMF-FPI paper)")
+    parts.append(f"<img alt='reported MA curves' src='assets/{reported_png.name}'>")
+    parts.append("</body></html>")
+    index = out / "index.html"
+    atomic.write_text(index, "\n".join(parts) + "\n")
+    readme = out / "README.md"
+    atomic.write_text(readme, to_markdown(board))
+    return readme, index
