@@ -1,0 +1,50 @@
+"""Every option of a build, as plain data (recorded in ``build.json`` beside the split)."""
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+UL14_MAP_SIZES = tuple(range(700, 1900, 100))
+PARTIAL = ".partial"  # the folder of a split where queries are assembled before they appear
+
+
+@dataclass(frozen=True)
+class BuildOptions:
+    kind: str  # "test" or "train"
+    places: tuple[str, ...]  # the places that go to this split; never a hidden default
+    seed: int = 0
+    map_sizes: tuple[int, ...] = UL14_MAP_SIZES  # test views, in downsampled pixels
+    cover_rate: float = 0.9
+    out_size: int = 400  # side of a stored test view
+    downsample: int = 2  # UL14 cut its views from half-resolution orthophotos
+    train_window: int = 1280  # side of a stored train window, downsampled pixels
+    train_format: str = "tif"
+    uav_size: int = 512  # side of the stored (centre-cropped) UAV image
+    uav_source: str = "exif"  # exif, mcap or csv
+    positions_csv: str | None = None
+    year: int | None = None  # test: one imagery year for all; None draws one per query
+    jpeg_quality: int = 95
+
+    def __post_init__(self):
+        if self.kind not in ("test", "train"):
+            raise ValueError(f"kind must be 'test' or 'train', not {self.kind!r}")
+        if not self.places:
+            raise ValueError("name the places of this split (--places A,B or --all-places)")
+        if self.uav_source not in ("exif", "mcap", "csv"):
+            raise ValueError(f"uav source must be exif, mcap or csv, not {self.uav_source!r}")
+        if self.uav_source == "csv" and not self.positions_csv:
+            raise ValueError("--uav-source csv needs --positions FILE")
+        if not 0 < self.cover_rate <= 1:
+            raise ValueError(f"cover rate must be in (0, 1], not {self.cover_rate}")
+        if self.downsample < 1 or self.out_size < 8 or self.uav_size < 8:
+            raise ValueError("downsample >= 1, out size >= 8 and UAV size >= 8 are required")
+        if not self.map_sizes or min(self.map_sizes) < 8:
+            raise ValueError("map sizes must be at least 8 pixels")
+        if self.train_format not in ("tif", "jpg"):
+            raise ValueError("train format must be tif or jpg")
+
+    def record(self) -> dict:
+        """What must match for a resumed build to continue the same data set."""
+        data = asdict(self)
+        data["map_sizes"] = list(self.map_sizes)
+        data["places"] = list(self.places)
+        return data

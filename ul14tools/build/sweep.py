@@ -1,0 +1,82 @@
+"""Cut every planned crop while streaming each orthophoto once, top to bottom.
+
+The views of all queries on one orthophoto are sorted by their top row; a band of downsampled
+rows moves down the image, each strip of source tiles being read and area-downsampled once and
+dropped when no later view needs it. Memory holds the band, never the orthophoto, and every
+source pixel is decoded once however many views overlap it.
+"""
+from __future__ import annotations
+
+from collections.abc import Callable, Iterable
+
+import cv2
+import numpy as np
+
+from ..crop import crop_with_mean_padding
+from ..sources.orthophoto import Orthophoto, source_rows_per_strip
+from .plan import QueryPlan, ViewPlan
+
+
+class Band:
+    """Downsampled rows [start, end) of one orthophoto over downsampled columns [col0, col1)."""
+
+    def __init__(self, ortho: Orthophoto, factor: int, col0: int, col1: int):
+        self.ortho, self.f = ortho, factor
+        self.height = ortho.height // factor  # downsampled grid; a remainder row is dropped
+        self.width = ortho.width // factor
+        self.col0, self.col1 = max(col0, 0), min(col1, self.width)
+        self.strip_rows = source_rows_per_strip(ortho, factor) // factor
+        self.strips: list[tuple[int, np.ndarray]] = []
+        self.end = 0
+
+    def _read(self, row: int) -> np.ndarray:
+        f = self.f
+        r1 = min(row + self.strip_rows, self.height)
+        data = self.ortho.read_strip(row * f, r1 * f, self.col0 * f, self.col1 * f)
+        if f > 1:  # exact integer factor: INTER_AREA is the mean of each f x f block
+            data = cv2.resize(data, (self.col1 - self.col0, r1 - row), interpolation=cv2.INTER_AREA)
+        return data
+
+    def rows(self, r0: int, r1: int, c0: int, c1: int) -> np.ndarray:
+        """Rows [r0, r1) x columns [c0, c1) (within the image), releasing every strip above r0.
+        Each strip is cut to the columns before the strips are joined."""
+        self.strips = [(s, a) for s, a in self.strips if s + len(a) > r0]
+        if not self.strips:
+            self.end = max(self.end, r0 // self.strip_rows * self.strip_rows)
+        while self.end < r1:
+            strip = self._read(self.end)
+            self.strips.append((self.end, strip))
+            self.end += len(strip)
+        c0, c1 = c0 - self.col0, c1 - self.col0
+        parts = [a[max(r0 - s, 0):r1 - s, c0:c1] for s, a in self.strips if s < r1 and s + len(a) > r0]
+        return parts[0] if len(parts) == 1 else np.concatenate(parts)
+
+
+def cut_view(band: Band, view: ViewPlan) -> np.ndarray:
+    """The view's crop, mean-padded where it leaves the orthophoto, resized to its output size."""
+    box = view.box
+    r0, r1 = max(box.top, 0), min(box.bottom, band.height)
+    c0, c1 = max(box.left, band.col0), min(box.right, band.col1)
+    inside = band.rows(r0, r1, c0, c1) if r0 < r1 and c0 < c1 else np.zeros((0, 0, 3), np.uint8)
+    if inside.shape[:2] == (box.size, box.size):
+        crop = inside  # wholly inside the orthophoto: nothing to pad, and resize copies anyway
+    else:
+        crop = crop_with_mean_padding(inside, box.top - r0, box.left - c0, box.size, box.size)
+    if view.out_size != box.size:
+        crop = cv2.resize(crop, (view.out_size, view.out_size), interpolation=cv2.INTER_AREA)
+    return crop
+
+
+def sweep(plans: Iterable[QueryPlan], factor: int,
+          on_view: Callable[[QueryPlan, ViewPlan, np.ndarray], None]) -> None:
+    """Call ``on_view`` for every view of every plan, one orthophoto at a time."""
+    by_ortho: dict = {}
+    for plan in plans:
+        for view in plan.views:
+            by_ortho.setdefault(view.ortho.path, []).append((plan, view))
+    for path in sorted(by_ortho):
+        jobs = sorted(by_ortho[path], key=lambda job: (job[1].box.top, job[0].name, job[1].name))
+        ortho = jobs[0][1].ortho
+        band = Band(ortho, factor, min(v.box.left for _, v in jobs), max(v.box.right for _, v in jobs))
+        for plan, view in jobs:
+            on_view(plan, view, cut_view(band, view))
