@@ -155,6 +155,20 @@ def _cmd_export_mcap(args) -> int:
     return 0
 
 
+def _cmd_models_summary(args) -> int:
+    try:
+        from .models.summary import summarize_model, to_markdown
+    except ImportError as exc:
+        print(f"ul14 models: the models extra is not installed ({exc}); pip install 'ul14tools[models]'",
+              file=sys.stderr)
+        return EXIT_INPUT
+    import json
+
+    rows = [summarize_model(name) for name in args.model]
+    print(json.dumps(rows, indent=2) if args.json else to_markdown(rows), end="" if not args.json else "\n")
+    return 0
+
+
 def _cmd_demo(args) -> int:
     from .demo import run_demo
 
@@ -310,6 +324,17 @@ def build_parser() -> argparse.ArgumentParser:
     q.add_argument("--out", required=True, type=Path)
     q.set_defaults(func=_cmd_export_mcap)
 
+    p = sub.add_parser("models", help="the reference models (extra 'models')",
+                       description="Inspect the FPI and WAMF-FPI reference models.")
+    msub = p.add_subparsers(dest="models_command", required=True, metavar="ACTION")
+    q = msub.add_parser("summary", help="parameters, GMACs and output shape beside Table 2",
+                        description="Parameters (as counted in the paper and actually used), "
+                                    "multiply-accumulates at 400 / 128 input, output shape.")
+    q.add_argument("--model", action="append", choices=("fpi", "wamf-fpi"),
+                   help="model(s) to summarise (default both)")
+    q.add_argument("--json", action="store_true", help="JSON instead of a Markdown table")
+    q.set_defaults(func=_cmd_models_summary)
+
     p = sub.add_parser("demo", help="run the end-to-end demo",
                        description="Synthetic world -> test split -> trivial predictors -> "
                                    "scores, tables and plots.")
@@ -321,6 +346,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    if getattr(args, "models_command", None) == "summary" and not args.model:
+        args.model = ["fpi", "wamf-fpi"]
     try:
         return args.func(args)
     except ProblemsError as exc:

@@ -1,0 +1,195 @@
+"""Reference models on the CPU with small inputs: shapes, correlation, fusion, losses, training."""
+import math
+import os
+
+import numpy as np
+import pytest
+
+if os.environ.get("CI"):
+    import torch  # the models extra is part of `make test`: CI must not skip these
+else:
+    torch = pytest.importorskip("torch")
+from torch import nn  # noqa: E402
+import torch.nn.functional as F  # noqa: E402
+
+from ul14tools.models import create_model  # noqa: E402
+from ul14tools.models.backbones import PyramidBackbone, VitBackbone, load_local_weights  # noqa: E402
+from ul14tools.models.losses import batch_targets, hanning_window, loss_weights, weighted_bce  # noqa: E402
+from ul14tools.models.summary import count_linear_conv_macs, summarize_model  # noqa: E402
+from ul14tools.models.xcorr import cross_correlation  # noqa: E402
+
+
+@pytest.mark.parametrize("k, pad", [(8, None), (5, None), (4, 0)])
+def test_cross_correlation_equals_a_per_sample_loop(k, pad):
+    g = torch.Generator().manual_seed(k)
+    uav = torch.randn(3, 6, k, k, generator=g, dtype=torch.float64)
+    sat = torch.randn(3, 6, 20, 17, generator=g, dtype=torch.float64)
+    got = cross_correlation(uav, sat, padding=pad)
+    p = k // 2 if pad is None else pad
+    for b in range(3):  # the naive way: one conv per sample, summed over channels
+        ref = F.conv2d(sat[b:b + 1], uav[b:b + 1], padding=p)
+        torch.testing.assert_close(got[b:b + 1], ref, rtol=1e-12, atol=1e-12)
+    assert got.shape == (3, 1, 20 + 2 * p - k + 1, 17 + 2 * p - k + 1)
+    with pytest.raises(ValueError, match="batch and channels differ"):
+        cross_correlation(uav[:2], sat)
+
+
+def test_full_size_shapes_of_every_stage():
+    torch.manual_seed(0)
+    model = create_model("wamf-fpi").eval()
+    uav, sat = torch.randn(1, 3, 128, 128), torch.randn(1, 3, 400, 400)
+    with torch.no_grad():
+        s = model.sat_branch(sat)
+        u = model.uav_branch(uav)
+        assert [tuple(f.shape[1:]) for f in s] == [(64, 100, 100), (128, 50, 50), (320, 25, 25)]
+        assert [tuple(f.shape[1:]) for f in u] == [(64, 32, 32), (128, 16, 16), (320, 8, 8)]
+        assert [tuple(f.shape[1:]) for f in model.sat_neck(s)] == [(64, 100, 100), (64, 50, 50), (64, 25, 25)]
+        maps = model.correlation_maps(uav, sat)
+        assert [tuple(m.shape) for m in maps] == [(1, 1, 101, 101)] * 3
+        assert tuple(model(uav, sat).shape) == (1, 1, 400, 400)
+    fpi = create_model("fpi").eval()
+    with torch.no_grad():
+        assert tuple(fpi.sat_branch(sat)[0].shape) == (1, 384, 25, 25)
+        assert tuple(fpi(uav, sat).shape) == (1, 1, 26, 26)
+
+
+def _small(name="wamf-fpi", **kw):
+    torch.manual_seed(0)
+    return create_model(name, sat_size=64, uav_size=32, **kw)
+
+
+@pytest.mark.parametrize("options, shape", [
+    ({}, (2, 1, 64, 64)),
+    ({"upsample": False}, (2, 1, 17, 17)),            # 16 x 16 satellite level, kernels 2, 4, 8
+    ({"pyramid": False}, (2, 1, 64, 64)),
+    ({"pyramid": False, "upsample": False}, (2, 1, 5, 5)),  # last stages: 4 x 4 with 2 x 2
+    ({"branches": ("A3",)}, (2, 1, 64, 64)),
+    ({"fusion": "equal"}, (2, 1, 64, 64)),
+])
+def test_ablation_switches(options, shape):
+    model = _small(**options).eval()
+    with torch.no_grad():
+        assert tuple(model(torch.randn(2, 3, 32, 32), torch.randn(2, 3, 64, 64)).shape) == shape
+    if options.get("fusion") == "equal":
+        assert model.fusion_logits is None
+        torch.testing.assert_close(model.fusion_weights(), torch.full((3,), 1 / 3))
+    if "branches" in options:
+        assert model.branches == ("A3",)
+    with pytest.raises(ValueError):
+        _small(branches=("A4",))
+
+
+def test_fusion_weights_stay_normalised_while_training():
+    model = _small()
+    for p in model.parameters():
+        p.requires_grad_(False)  # only the fusion logits learn here: fast, and enough
+    model.fusion_logits.requires_grad_(True)
+    with torch.no_grad():
+        model.fusion_logits.copy_(torch.tensor([2.0, -1.0, 0.5]))
+    opt = torch.optim.SGD([model.fusion_logits], lr=10.0)
+    for _ in range(3):
+        out = model(torch.randn(2, 3, 32, 32), torch.randn(2, 3, 64, 64))
+        opt.zero_grad()
+        out.mean().backward()
+        opt.step()
+        w = model.fusion_weights().detach()
+        assert torch.all(w > 0) and float(w.sum()) == pytest.approx(1.0, abs=1e-6)
+
+
+def test_hanning_window_by_hand():
+    r = 5
+    n = np.arange(r + 2)
+    h = 0.5 - 0.5 * np.cos(2 * np.pi * n / (r + 1))  # numpy.hanning(M), M = r + 2
+    expected = np.outer(h, h)[1:-1, 1:-1]
+    np.testing.assert_allclose(hanning_window(r), expected / expected.sum())
+    w = hanning_window(33)
+    assert w.shape == (33, 33) and w.sum() == pytest.approx(1.0)
+    assert np.unravel_index(w.argmax(), w.shape) == (16, 16)
+    np.testing.assert_allclose(w, w.T)
+    np.testing.assert_allclose(w, w[::-1, ::-1])
+
+
+@pytest.mark.parametrize("hanning", [True, False])
+def test_loss_weights_sum_and_shape(hanning):
+    ng = 15.0
+    target, weight = loss_weights(100, 120, 40, 70, center_r=33, negative_weight=ng, hanning=hanning)
+    pos = target == 1
+    assert pos.sum() == 33 * 33 and target[40 - 16:40 + 17, 70 - 16:70 + 17].all()
+    assert weight[pos].sum() == pytest.approx(1 / (ng + 1), rel=1e-5)
+    assert weight[~pos].sum() == pytest.approx(ng / (ng + 1), rel=1e-5)
+    assert weight.sum() == pytest.approx(1.0, rel=1e-5)
+    np.testing.assert_allclose(weight[~pos], ng / (100 * 120 - 33 * 33) / (ng + 1), rtol=1e-5)
+    if hanning:
+        assert np.unravel_index(weight.argmax(), weight.shape) == (40, 70)
+        assert weight[40 - 16, 70] < weight[40, 70]
+    else:
+        np.testing.assert_allclose(weight[pos], 1 / (33 * 33) / (ng + 1), rtol=1e-5)
+
+
+def test_loss_weights_at_the_border_are_renormalised():
+    target, weight = loss_weights(50, 50, 0, 49, center_r=33, negative_weight=15.0)
+    assert target.sum() == 17 * 17  # the quarter of the square inside the map
+    assert weight[target == 1].sum() == pytest.approx(1 / 16, rel=1e-5)
+    assert weight[0, 49] == weight[target == 1].max()
+    with pytest.raises(ValueError, match="outside"):
+        loss_weights(50, 50, 50, 0)
+
+
+def test_a_few_steps_lower_the_loss():
+    model = _small()
+    torch.manual_seed(1)
+    uav, sat = torch.randn(4, 3, 32, 32), torch.randn(4, 3, 64, 64)
+    rows, cols = [10, 20, 30, 50], [12, 40, 25, 5]
+    target, weight = batch_targets(64, 64, rows, cols, center_r=9, negative_weight=15.0, hanning=True)
+    opt = torch.optim.AdamW(model.parameters(), lr=1e-3)
+    losses = []
+    for _ in range(6):
+        loss = weighted_bce(model(uav, sat), target, weight)
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+        losses.append(loss.item())
+    assert losses[-1] < 0.8 * losses[0], losses
+
+
+def test_local_pretrained_weights(tmp_path):
+    import timm
+
+    torch.manual_seed(3)
+    source = timm.create_model("twins_pcpvt_small", pretrained=False)
+    path = tmp_path / "pcpvt.pth"
+    torch.save({"state_dict": source.state_dict()}, path)
+    backbone = PyramidBackbone("twins_pcpvt_small", pretrained=str(path))
+    torch.testing.assert_close(backbone.model.patch_embeds[0].proj.weight, source.patch_embeds[0].proj.weight)
+    vit_src = timm.create_model("deit_small_patch16_224", pretrained=False)
+    vpath = tmp_path / "deit.pth"
+    torch.save(vit_src.state_dict(), vpath)
+    vit = VitBackbone("deit_small_patch16_224", img_size=128, pretrained=str(vpath))  # pos embed resampled
+    assert vit.model.pos_embed.shape == (1, 65, 384)
+    torch.testing.assert_close(vit.model.blocks[0].attn.qkv.weight, vit_src.blocks[0].attn.qkv.weight)
+    junk = tmp_path / "junk.pth"
+    torch.save({"x": torch.zeros(3)}, junk)
+    with pytest.raises(ValueError, match="none of its 1 tensors fit"):
+        load_local_weights(vit.model, junk)
+    with pytest.raises(FileNotFoundError):
+        load_local_weights(vit.model, tmp_path / "missing.pth")
+
+
+def test_mac_counter_by_hand():
+    model = nn.Sequential(nn.Conv2d(3, 8, 3, padding=1), nn.Flatten(), nn.Linear(8 * 10 * 10, 5))
+    macs = count_linear_conv_macs(model, torch.zeros(2, 3, 10, 10))
+    assert macs == 2 * (8 * 10 * 10 * 3 * 3 * 3) + 2 * 800 * 5
+
+
+def test_summary_beside_table_2():
+    fpi, wamf = summarize_model("fpi"), summarize_model("wamf-fpi")
+    assert abs(fpi["params_vs_paper"]) < 0.02 and abs(wamf["params_vs_paper"]) < 0.02
+    assert fpi["output_shape"] == [1, 1, 26, 26] and wamf["output_shape"] == [1, 1, 400, 400]
+    assert fpi["gmacs"]["linear_conv"] == pytest.approx(14.88, rel=0.01)  # Table 2's convention
+    assert fpi["gmacs"]["all"] > fpi["gmacs"]["linear_conv"] * 1.1  # attention adds a lot
+    assert wamf["params_m"]["used"] < wamf["params_m"]["as_in_paper"]  # the 4th stage never runs
+
+
+def test_unknown_model():
+    with pytest.raises(ValueError, match="unknown model"):
+        create_model("resnet")

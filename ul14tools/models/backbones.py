@@ -1,0 +1,68 @@
+"""Backbones from timm, one per branch, returning feature maps (B, C, H, W).
+
+No weights are ever downloaded: ``pretrained`` names a local checkpoint file (a timm/PyTorch
+state dict, optionally under "state_dict" or "model"), loaded with position embeddings resampled
+to the input size.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+import timm
+import torch
+from torch import nn
+
+
+def load_local_weights(model: nn.Module, path: str | Path) -> None:
+    """Load a local state dict into ``model``; refuse one that matches none of its weights."""
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"{path}: no such pretrained weights file")
+    state = torch.load(path, map_location="cpu", weights_only=True)
+    for key in ("state_dict", "model"):
+        if isinstance(state, dict) and isinstance(state.get(key), dict):
+            state = state[key]
+    own = model.state_dict()
+    if "pos_embed" in state and "pos_embed" in own and state["pos_embed"].shape != own["pos_embed"].shape:
+        from timm.layers import resample_abs_pos_embed
+
+        grid = getattr(model, "patch_embed").grid_size
+        state["pos_embed"] = resample_abs_pos_embed(
+            state["pos_embed"], new_size=list(grid), num_prefix_tokens=getattr(model, "num_prefix_tokens", 1))
+    usable = {k: v for k, v in state.items() if k in own and own[k].shape == v.shape}
+    if not usable:
+        raise ValueError(f"{path}: none of its {len(state)} tensors fit {type(model).__name__}")
+    model.load_state_dict(usable, strict=False)
+
+
+class PyramidBackbone(nn.Module):
+    """The first ``stages`` stages of a pyramid transformer (default PCPVT-S): maps at 1/4,
+    1/8, 1/16 ... of the input."""
+
+    def __init__(self, name: str = "twins_pcpvt_small", stages: int = 3, pretrained: str | None = None):
+        super().__init__()
+        self.model = timm.create_model(name, pretrained=False, num_classes=0)
+        if pretrained:
+            load_local_weights(self.model, pretrained)
+        self.indices = tuple(range(stages))
+        self.model.prune_intermediate_layers(indices=self.indices, prune_head=True)
+        self.channels = [self.model.feature_info[i]["num_chs"] for i in self.indices]
+
+    def forward(self, x: torch.Tensor) -> list[torch.Tensor]:
+        return self.model.forward_intermediates(x, indices=self.indices, intermediates_only=True)
+
+
+class VitBackbone(nn.Module):
+    """A plain ViT (default DeiT-S) at a fixed input size; its patch tokens as one map."""
+
+    def __init__(self, name: str = "deit_small_patch16_224", img_size: int = 400, pretrained: str | None = None):
+        super().__init__()
+        self.model = timm.create_model(name, pretrained=False, num_classes=0, img_size=img_size)
+        if pretrained:
+            load_local_weights(self.model, pretrained)
+        self.channels = [self.model.num_features]
+
+    def forward(self, x: torch.Tensor) -> list[torch.Tensor]:
+        tokens = self.model.forward_features(x)[:, self.model.num_prefix_tokens:]
+        h, w = self.model.patch_embed.grid_size
+        return [tokens.transpose(1, 2).reshape(x.shape[0], -1, h, w)]

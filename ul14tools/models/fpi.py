@@ -1,0 +1,31 @@
+"""FPI: two DeiT-S (no weight sharing) and one cross-correlation of their last maps.
+
+A 400 x 400 satellite image gives 25 x 25 tokens, a 128 x 128 UAV image 8 x 8; correlating with
+padding 8 // 2 = 4 gives a 26 x 26 heatmap (the size the WAMF-FPI paper's Table 3 lists for its
+no-pyramid variant), scaled by 0.001 as in the authors' code.
+"""
+from __future__ import annotations
+
+import torch
+from torch import nn
+
+from .backbones import VitBackbone
+from .xcorr import cross_correlation
+
+
+class FPI(nn.Module):
+    def __init__(self, backbone: str = "deit_small_patch16_224", sat_size: int = 400, uav_size: int = 128,
+                 pretrained: str | None = None, xcorr_scale: float = 0.001):
+        super().__init__()
+        self.sat_branch = VitBackbone(backbone, sat_size, pretrained)
+        self.uav_branch = VitBackbone(backbone, uav_size, pretrained)
+        self.sat_size, self.uav_size, self.xcorr_scale = sat_size, uav_size, xcorr_scale
+        self.center_r = 1  # FPI's single positive
+
+    def forward(self, uav: torch.Tensor, sat: torch.Tensor) -> torch.Tensor:
+        s = self.sat_branch(sat)[-1]
+        u = self.uav_branch(uav)[-1]
+        return cross_correlation(u, s) * self.xcorr_scale
+
+    def backbone_parameters(self):
+        return list(self.sat_branch.parameters()) + list(self.uav_branch.parameters())

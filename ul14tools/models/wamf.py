@@ -1,0 +1,90 @@
+"""WAMF-FPI: pyramid backbones, a top-down feature pyramid, weight-adaptive multi-feature fusion.
+
+Per branch: the first three stages of PCPVT-S (maps at 1/4, 1/8, 1/16), 1 x 1 lateral convs to
+64 channels, top-down pathway (upsample + add) and a 3 x 3 smoothing conv per level. The
+satellite's finest map S (1/4: 100 x 100 for 400 px) is correlated with the UAV's maps U1
+(1/16, 8 x 8), U2 (1/8, 16 x 16) and U3 (1/4, 32 x 32), padding half the kernel, giving A1..A3
+of 101 x 101; they are fused with learnable weights normalised to sum 1 and upsampled (nearest,
+the paper's "adjacent point" interpolation) to the satellite size before the loss.
+
+Ablations (the paper's Tables 3-6): ``pyramid=False`` correlates the last stages only (26 x 26);
+``branches`` picks a subset of A1..A3; ``fusion="equal"`` fixes equal weights; ``upsample=False``
+keeps the 101 x 101 map; the loss choice lives in the trainer (``hanning``).
+"""
+from __future__ import annotations
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from .backbones import PyramidBackbone
+from .xcorr import cross_correlation
+
+BRANCHES = ("A1", "A2", "A3")
+
+
+class FeaturePyramid(nn.Module):
+    def __init__(self, in_channels: list[int], out_channels: int = 64):
+        super().__init__()
+        self.lateral = nn.ModuleList(nn.Conv2d(c, out_channels, 1) for c in in_channels)
+        self.smooth = nn.ModuleList(nn.Conv2d(out_channels, out_channels, 3, padding=1) for _ in in_channels)
+
+    def forward(self, feats: list[torch.Tensor]) -> list[torch.Tensor]:
+        """Finest first, as the backbone gives them."""
+        lat = [conv(f) for conv, f in zip(self.lateral, feats)]
+        out = [lat[-1]]
+        for f in reversed(lat[:-1]):
+            out.insert(0, f + F.interpolate(out[0], size=f.shape[-2:], mode="nearest"))
+        return [conv(f) for conv, f in zip(self.smooth, out)]
+
+
+class WAMFFPI(nn.Module):
+    def __init__(self, backbone: str = "twins_pcpvt_small", sat_size: int = 400, uav_size: int = 128,
+                 pretrained: str | None = None, channels: int = 64, pyramid: bool = True,
+                 branches: tuple[str, ...] = BRANCHES, fusion: str = "learned", upsample: bool = True,
+                 xcorr_scale: float = 0.001):
+        super().__init__()
+        if not set(branches) <= set(BRANCHES) or not branches:
+            raise ValueError(f"branches must be a subset of {BRANCHES}, got {branches}")
+        if fusion not in ("learned", "equal"):
+            raise ValueError("fusion must be 'learned' or 'equal'")
+        self.sat_branch = PyramidBackbone(backbone, 3, pretrained)
+        self.uav_branch = PyramidBackbone(backbone, 3, pretrained)
+        self.pyramid = pyramid
+        chans = self.sat_branch.channels
+        if pyramid:
+            self.sat_neck = FeaturePyramid(chans, channels)
+            self.uav_neck = FeaturePyramid(chans, channels)
+            self.branches = tuple(b for b in BRANCHES if b in branches)
+        else:
+            self.branches = ("A1",)  # last stage with last stage: one map
+        self.fusion = fusion
+        self.fusion_logits = nn.Parameter(torch.zeros(len(self.branches))) if fusion == "learned" else None
+        self.sat_size, self.uav_size, self.upsample, self.xcorr_scale = sat_size, uav_size, upsample, xcorr_scale
+        self.center_r = 33
+
+    def fusion_weights(self) -> torch.Tensor:
+        """Weights of A_i, positive and summing to 1 (softmax of learnable logits)."""
+        if self.fusion_logits is None:
+            return torch.full((len(self.branches),), 1.0 / len(self.branches))
+        return torch.softmax(self.fusion_logits, dim=0)
+
+    def correlation_maps(self, uav: torch.Tensor, sat: torch.Tensor) -> list[torch.Tensor]:
+        s_feats, u_feats = self.sat_branch(sat), self.uav_branch(uav)
+        if not self.pyramid:
+            return [cross_correlation(u_feats[-1], s_feats[-1]) * self.xcorr_scale]
+        s = self.sat_neck(s_feats)[0]  # finest satellite level (S3 in the paper)
+        u3, u2, u1 = self.uav_neck(u_feats)  # 1/4, 1/8, 1/16 of the UAV image
+        by_name = {"A1": u1, "A2": u2, "A3": u3}
+        return [cross_correlation(by_name[b], s) * self.xcorr_scale for b in self.branches]
+
+    def forward(self, uav: torch.Tensor, sat: torch.Tensor) -> torch.Tensor:
+        maps = self.correlation_maps(uav, sat)
+        w = self.fusion_weights().to(maps[0].dtype)
+        fused = sum(wi * m for wi, m in zip(w, maps))
+        if self.upsample:
+            fused = F.interpolate(fused, size=sat.shape[-2:], mode="nearest")
+        return fused
+
+    def backbone_parameters(self):
+        return list(self.sat_branch.parameters()) + list(self.uav_branch.parameters())
