@@ -36,10 +36,10 @@ def score_pair(split_dir: Path, query: str, sat: str, a: float, b: float, kind: 
         row, col = a, b
         lat = tl_n - (tl_n - br_n) * (row + off) / h
         lon = tl_e + (br_e - tl_e) * (col + off) / w
-    else:
+    else:  # a position: RDS uses the pixel a label for it would carry (index convention)
         lat, lon = a, b
-        row = (tl_n - lat) / (tl_n - br_n) * h - off
-        col = (lon - tl_e) / (br_e - tl_e) * w - off
+        row = (tl_n - lat) / (tl_n - br_n) * h
+        col = (lon - tl_e) / (br_e - tl_e) * w
     uav_lat, uav_lon = gps["UAV"]["N"], gps["UAV"]["E"]
     if protocol == "ul14":
         error = haversine(uav_lat, uav_lon, lat, lon)

@@ -42,7 +42,8 @@ def test_pixel_latlon_round_trip_and_corners():
     assert lat == pytest.approx(30.0, abs=1e-12) and lon == pytest.approx(120.02, abs=1e-12)
     # Centre convention moves by half a pixel.
     lat, lon = geo.pixel_to_latlon(0, 0, offset=0.5, **c)
-    assert lat == pytest.approx(30.01 - 0.01 * 0.5 / 400) and lon == pytest.approx(120.0 + 0.02 * 0.5 / 800)
+    assert lat == pytest.approx(30.01 - 0.01 * 0.5 / 400, abs=1e-12)
+    assert lon == pytest.approx(120.0 + 0.02 * 0.5 / 800, abs=1e-12)
     rows = np.array([0.0, 12.5, 399.0])
     cols = np.array([799.0, 3.25, 0.0])
     for offset in (0.0, 0.5):

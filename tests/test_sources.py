@@ -60,12 +60,13 @@ def test_geotiff_corners(tmp_path):
     o = open_orthophoto(path, "g", 2021, None)
     assert (o.height, o.width, o.tile_width) == (100, 400, 64)
     c = o.corners
-    assert (c.tl_lon, c.tl_lat, c.br_lon, c.br_lat) == pytest.approx((113.9, 22.55, 113.904, 22.548))
+    assert (c.tl_lon, c.tl_lat, c.br_lon, c.br_lat) == pytest.approx((113.9, 22.55, 113.904, 22.548), abs=1e-12)
     # PixelIsPoint: the tie point is the centre of pixel (0, 0).
     _geotiff(path, (0, 0, 0, 113.9, 22.55, 0), (1e-5, 2e-5, 0),
              geokeys=(1, 1, 0, 2, 1024, 0, 1, 2, 1025, 0, 1, 2))
     o = open_orthophoto(path, "g", 2021, None)
-    assert o.corners.tl_lon == pytest.approx(113.9 - 0.5e-5) and o.corners.tl_lat == pytest.approx(22.55 + 1e-5)
+    assert o.corners.tl_lon == pytest.approx(113.9 - 0.5e-5, abs=1e-12)
+    assert o.corners.tl_lat == pytest.approx(22.55 + 1e-5, abs=1e-12)
     _geotiff(path, (0, 0, 0, 500000, 2500000, 0), (0.1, 0.1, 0), geokeys=(1, 1, 0, 1, 1024, 0, 1, 1))
     with pytest.raises(georef.GeorefError, match="projected CRS"):
         open_orthophoto(path, "g", 2021, None)

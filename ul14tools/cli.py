@@ -114,6 +114,20 @@ def _cmd_synth(args) -> int:
 
 
 def _cmd_predict(args) -> int:
+    if (args.method is None) == (args.checkpoint is None):
+        print("ul14 predict: give either --method or --checkpoint", file=sys.stderr)
+        return EXIT_INPUT
+    if args.checkpoint is not None:
+        from .models.infer import predict_with_model
+        from .models.train import load_model
+        import torch
+
+        device = "cuda" if torch.cuda.is_available() else "cpu"
+        model, _ = load_model(args.checkpoint, device=device)
+        path = predict_with_model(model, args.data, args.out, device=device, heatmaps=args.heatmaps,
+                                  show_progress=not args.no_progress)
+        print(f"wrote {path}")
+        return 0
     from .baselines.predict import predict_split
 
     result = predict_split(args.data, args.method, args.out, workers=args.workers, seed=args.seed,
@@ -152,6 +166,31 @@ def _cmd_export_mcap(args) -> int:
     from .export import export_mcap
 
     print(f"wrote {export_mcap(args.data, args.pred, args.out)}")
+    return 0
+
+
+def _cmd_train(args) -> int:
+    from .models.train import TrainConfig, train
+
+    options = {}
+    if args.no_pyramid:
+        options["pyramid"] = False
+    if args.branches:
+        options["branches"] = tuple(args.branches.split(","))
+    if args.equal_fusion:
+        options["fusion"] = "equal"
+    if args.no_upsample:
+        options["upsample"] = False
+    if args.backbone:
+        options["backbone"] = args.backbone
+    cfg = TrainConfig(model=args.model, data=str(args.data), out=str(args.out),
+                      val=str(args.val) if args.val else None, epochs=args.epochs, batch_size=args.batch_size,
+                      lr=args.lr, center_r=args.center_r, negative_weight=args.negative_weight,
+                      hanning=not args.balance_loss, sat_size=args.sat_size, uav_size=args.uav_size,
+                      pretrained=str(args.pretrained) if args.pretrained else None, model_options=options,
+                      seed=args.seed, workers=args.workers, max_steps=args.max_steps)
+    result = train(cfg, resume=args.resume, show_progress=not args.no_progress)
+    print(f"trained {result['epochs']} epoch(s), {result['step']} steps; checkpoint {result['checkpoint']}")
     return 0
 
 
@@ -270,10 +309,12 @@ def build_parser() -> argparse.ArgumentParser:
                    help="largest label-to-GPS distance in pixels (default 1.5)")
     p.set_defaults(func=_cmd_validate)
 
-    p = sub.add_parser("predict", help="predict a split with a training-free method",
-                       description="Run a method that needs no training over a test split and "
-                                   "write a submission CSV (query,satellite,row,col).")
-    p.add_argument("--method", required=True, choices=("center", "random", "ncc", "sift"))
+    p = sub.add_parser("predict", help="predict a split with a method or a trained model",
+                       description="Run a training-free method or a trained checkpoint over a "
+                                   "test split and write a submission CSV (query,satellite,row,col).")
+    p.add_argument("--method", choices=("center", "random", "ncc", "sift"), help="a training-free method")
+    p.add_argument("--checkpoint", type=Path, help="a trained model's checkpoint (ul14 train)")
+    p.add_argument("--heatmaps", type=Path, help="with --checkpoint: write each heatmap as a PNG here")
     p.add_argument("--data", required=True, type=Path, help="the folder holding the query folders")
     p.add_argument("--out", required=True, type=Path, help="predictions CSV to write")
     p.add_argument("--workers", type=int, default=1, help="processes (default 1)")
@@ -323,6 +364,34 @@ def build_parser() -> argparse.ArgumentParser:
     q.add_argument("--data", required=True, type=Path)
     q.add_argument("--out", required=True, type=Path)
     q.set_defaults(func=_cmd_export_mcap)
+
+    p = sub.add_parser("train", help="train FPI or WAMF-FPI (extra 'models')",
+                       description="Train a reference model with the paper's schedule; runs on the "
+                                   "CPU, a GPU, or several under torchrun.")
+    p.add_argument("--model", required=True, choices=("fpi", "wamf-fpi"))
+    p.add_argument("--data", required=True, type=Path, help="a train split")
+    p.add_argument("--val", type=Path, help="a test-style split scored (RDS) after every epoch")
+    p.add_argument("--out", required=True, type=Path, help="folder for last.pt and history.json")
+    p.add_argument("--epochs", type=int, default=24)
+    p.add_argument("--batch-size", type=int, default=16, help="in total over all processes")
+    p.add_argument("--lr", type=float, default=4e-4, help="backbone lr; 1.5 x after the backbone")
+    p.add_argument("--pretrained", type=Path, help="local backbone weights (nothing is downloaded)")
+    p.add_argument("--backbone", help="another timm backbone (a pyramid one for wamf-fpi)")
+    p.add_argument("--sat-size", type=int, default=400)
+    p.add_argument("--uav-size", type=int, default=128)
+    p.add_argument("--center-r", type=int, help="side of the positive square (default 33 at 400 px)")
+    p.add_argument("--negative-weight", type=float, default=15.0, help="NG (default 15)")
+    p.add_argument("--balance-loss", action="store_true", help="balance loss instead of Hanning loss")
+    p.add_argument("--no-pyramid", action="store_true", help="ablation: no feature pyramid")
+    p.add_argument("--branches", help="ablation: a subset of A1,A2,A3")
+    p.add_argument("--equal-fusion", action="store_true", help="ablation: fixed equal fusion weights")
+    p.add_argument("--no-upsample", action="store_true", help="ablation: loss on the 101 x 101 map")
+    p.add_argument("--resume", action="store_true", help="continue from OUT/last.pt")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--workers", type=int, default=0, help="data-loading processes")
+    p.add_argument("--max-steps", type=int, help="stop after this many optimiser steps")
+    p.add_argument("--no-progress", action="store_true")
+    p.set_defaults(func=_cmd_train)
 
     p = sub.add_parser("models", help="the reference models (extra 'models')",
                        description="Inspect the FPI and WAMF-FPI reference models.")

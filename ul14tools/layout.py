@@ -105,12 +105,14 @@ def parse_query_name(name: str) -> tuple[str, int, int]:
 
 
 def natural_key(name: str):
-    """Sort ``2.jpg`` before ``10.jpg``."""
-    stem, _, ext = name.partition(".")
-    if stem.isdigit():  # the usual "<i>.jpg": skip the regular expression
-        return ("", int(stem), "." + ext if _ else "")
+    """Sort ``2.jpg`` before ``10.jpg``; names equal as numbers (``1.jpg``, ``01.jpg``) are
+    ordered by the name itself, so the order never depends on how they were listed."""
+    stem, dot, ext = name.partition(".")
+    if stem.isdigit() and not any(ch.isdigit() for ch in ext):
+        # the usual "<i>.jpg": the key the regular expression below would give, only faster
+        return ("", int(stem), dot + ext, name)
     parts = re.split(r"(\d+)", name)
-    return tuple(int(t) if i % 2 else t for i, t in enumerate(parts))
+    return (*(int(t) if i % 2 else t for i, t in enumerate(parts)), name)
 
 
 def query_dirs(split_root: Path) -> list[Path]:
@@ -145,11 +147,18 @@ def _number(value, problems: list[str], file, item: str) -> float | None:
             if kind is bool:
                 raise TypeError
             value = float(value)  # the authors store some fields as numeric strings
+        except OverflowError:
+            problems.append(f"{file}: {item}: not finite ({value!r})")
+            return None
         except (TypeError, ValueError):
             problems.append(f"{file}: {item}: expected a number, got {value!r}")
             return None
-    if not math.isfinite(value):
-        problems.append(f"{file}: {item}: not finite ({value!r})")
+    try:
+        finite = math.isfinite(value)
+    except OverflowError:  # an integer too large for a float
+        finite = False
+    if not finite:
+        problems.append(f"{file}: {item}: not finite ({str(value)[:40]})")
         return None
     return float(value)
 

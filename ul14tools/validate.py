@@ -48,8 +48,11 @@ def _expected_views(root: Path, views: int | None) -> int | None:
         return views or None
     record = root / "build.json"
     if record.is_file():
-        data = json.loads(record.read_text(encoding="utf-8"))
-        return len(data["map_sizes"]) if data.get("kind") == "test" else None
+        try:
+            data = json.loads(record.read_text(encoding="utf-8"))
+            return len(data["map_sizes"]) if data.get("kind") == "test" else None
+        except (OSError, ValueError, KeyError, TypeError):
+            return 12 if root.name in ("test", "val") else None  # an unreadable record: the UL14 rule
     return 12 if root.name in ("test", "val") else None
 
 

@@ -44,12 +44,32 @@ def parse_shard(text: str) -> tuple[int, int]:
     return i, n
 
 
+def _read_record(path: Path) -> dict:
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, ValueError) as exc:
+        raise ProblemsError([f"{path}: unreadable build record: {exc}"], what="refusing to build") from None
+    if not isinstance(data, dict):
+        raise ProblemsError([f"{path}: not a build record"], what="refusing to build")
+    return data
+
+
 def _check_record(split_dir: Path, opts: BuildOptions) -> None:
-    """A resumed build must continue with the same options; never mix two data sets."""
+    """A resumed build must continue with the same options; never mix two data sets, and
+    never let train and test share a place."""
+    other = split_dir.parent / ("test" if opts.kind == "train" else "train") / BUILD_RECORD
+    if other.is_file():
+        theirs = set(_read_record(other).get("places", []))
+        mine = set(opts.places)
+        shared = sorted(mine & theirs) if "*" not in mine | theirs else sorted(mine | theirs)
+        if shared:
+            raise ProblemsError([f"{other}: the {other.parent.name} split of this data set already holds "
+                                 f"place(s) {', '.join(shared)}; train and test places must differ"],
+                                what="refusing to build")
     path = split_dir / BUILD_RECORD
     wanted = opts.record()
     if path.is_file():
-        have = json.loads(path.read_text(encoding="utf-8"))
+        have = _read_record(path)
         if have != wanted:
             diff = sorted(k for k in set(have) | set(wanted) if have.get(k) != wanted.get(k))
             raise ProblemsError([f"{path}: this split was built with other options "
@@ -60,27 +80,34 @@ def _check_record(split_dir: Path, opts: BuildOptions) -> None:
         atomic.write_text(path, json.dumps(wanted, indent=2, sort_keys=True) + "\n")
 
 
-def _build_chunk(plans: list[QueryPlan], split_dir: Path, opts: BuildOptions, progress=None) -> list[str]:
-    """Build some queries in this process; returns the problems met."""
+def _build_chunk(plans: list[QueryPlan], split_dir: Path, opts: BuildOptions,
+                 progress=None) -> tuple[list[str], list[str]]:
+    """Build some queries in this process; returns (problems met, names of queries given up)."""
     # Imported here: with several workers the parent only plans and never needs OpenCV.
     from .sweep import sweep
     from .writer import QueryWriter
 
     writer = QueryWriter(split_dir, opts.jpeg_quality)
-    problems, started = [], []
+    problems, started, failed = [], [], set()
     for plan in plans:
         try:
             writer.start(plan, opts.uav_size)
             started.append(plan)
         except ValueError as exc:
             problems.append(str(exc))
+            failed.add(plan.name)
 
     def on_view(plan, view, pixels):
         if writer.add_view(plan, view, pixels) and progress is not None:
             progress(1)
 
-    sweep(started, opts.downsample, on_view)
-    return problems
+    def on_error(message, affected):
+        unfinished = [p.name for p in affected if writer.abandon(p.name)]
+        failed.update(unfinished)
+        problems.append(f"{message}; skipped queries: {', '.join(unfinished) or 'none'}")
+
+    sweep(started, opts.downsample, on_view, on_error)
+    return problems, sorted(failed)
 
 
 _EVENTS = None  # the progress queue of a worker process
@@ -91,10 +118,10 @@ def _init_worker(events) -> None:
     _EVENTS = events
 
 
-def _worker(plans, split_dir, opts) -> list[str]:
-    problems = _build_chunk(plans, split_dir, opts, progress=lambda n: _EVENTS.put(n))
+def _worker(plans, split_dir, opts) -> tuple[list[str], list[str]]:
+    result = _build_chunk(plans, split_dir, opts, progress=lambda n: _EVENTS.put(n))
     _EVENTS.put(0)  # this chunk is done
-    return problems
+    return result
 
 
 def _chunks(plans: list[QueryPlan], n: int) -> list[list[QueryPlan]]:
@@ -124,8 +151,10 @@ def build_split(src, dest, opts: BuildOptions, workers: int = 1, shard: tuple[in
         result.built += k
         bar.update(k)
 
+    failed: list[str] = []
     if workers <= 1 or len(todo) < 2:
-        problems += _build_chunk(todo, split_dir, opts, progress=advance)
+        more, failed = _build_chunk(todo, split_dir, opts, progress=advance)
+        problems += more
     else:
         ctx = mp.get_context("spawn")
         events = ctx.Queue()
@@ -146,12 +175,17 @@ def build_split(src, dest, opts: BuildOptions, workers: int = 1, shard: tuple[in
                 else:
                     running -= 1
             for f in futures:
-                problems += f.result()
+                more, gave_up = f.result()
+                problems += more
+                failed += gave_up
     bar.close()
     partial = split_dir / PARTIAL
     if partial.is_dir() and not any(partial.iterdir()):
         shutil.rmtree(partial)
-    result.complete = all((split_dir / p.name).is_dir() for p in plans)
+    # Settled: built, or given up with a reported problem. A split whose every query is settled
+    # gets its manifest, so one bad UAV image does not leave it without a fingerprint forever.
+    gave_up = set(failed)
+    result.complete = all((split_dir / p.name).is_dir() or p.name in gave_up for p in plans)
     _write_report(split_dir, shard, result)
     if result.complete:
         split = read_test_split(split_dir)

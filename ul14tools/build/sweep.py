@@ -68,8 +68,11 @@ def cut_view(band: Band, view: ViewPlan) -> np.ndarray:
 
 
 def sweep(plans: Iterable[QueryPlan], factor: int,
-          on_view: Callable[[QueryPlan, ViewPlan, np.ndarray], None]) -> None:
-    """Call ``on_view`` for every view of every plan, one orthophoto at a time."""
+          on_view: Callable[[QueryPlan, ViewPlan, np.ndarray], None],
+          on_error: Callable[[str, list[QueryPlan]], None] | None = None) -> None:
+    """Call ``on_view`` for every view of every plan, one orthophoto at a time. An orthophoto
+    that cannot be read is reported through ``on_error`` (message, queries it leaves unfinished)
+    and the sweep goes on with the next one; without ``on_error`` the error propagates."""
     by_ortho: dict = {}
     for plan in plans:
         for view in plan.views:
@@ -78,5 +81,10 @@ def sweep(plans: Iterable[QueryPlan], factor: int,
         jobs = sorted(by_ortho[path], key=lambda job: (job[1].box.top, job[0].name, job[1].name))
         ortho = jobs[0][1].ortho
         band = Band(ortho, factor, min(v.box.left for _, v in jobs), max(v.box.right for _, v in jobs))
-        for plan, view in jobs:
-            on_view(plan, view, cut_view(band, view))
+        try:
+            for plan, view in jobs:
+                on_view(plan, view, cut_view(band, view))
+        except (OSError, ValueError, cv2.error) as exc:
+            if on_error is None:
+                raise
+            on_error(f"{ortho.path}: {exc}", sorted({p.name: p for p, _ in jobs}.values(), key=lambda p: p.name))

@@ -78,6 +78,14 @@ class QueryWriter:
         self._publish(plan)
         return True
 
+    def abandon(self, name: str) -> bool:
+        """Drop a query that cannot be finished; True if it was still pending."""
+        if name not in self.pending:
+            return False
+        del self.pending[name]
+        shutil.rmtree(self.partial(name), ignore_errors=True)
+        return True
+
     def _publish(self, plan: QueryPlan) -> None:
         folder = self.partial(plan.name)
         final = self.split_dir / plan.name

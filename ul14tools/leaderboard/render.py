@@ -3,14 +3,13 @@ curves, example overlays) that opens from disk with no server and no network."""
 from __future__ import annotations
 
 import html
-import json
 import shutil
+import tempfile
 from pathlib import Path
 
-import numpy as np
 
 from .. import atomic
-from .board import Entry, load_board, load_entries, reported_rows, slug
+from .board import Entry, LeaderboardError, load_board, load_entries, reported_rows, slug
 
 MA_KEYS = ("3", "5", "10", "20", "30", "40", "50")
 
@@ -159,13 +158,41 @@ def _html_table(cls: str, head: list[str], rows: list[list[str]]) -> str:
     return f'<table class="{cls}"><thead><tr>{th}</tr></thead><tbody>{body}</tbody></table>'
 
 
+ASSETS = "assets"
+ASSETS_MARKER = ".written-by-ul14-leaderboard-render"
+
+
 def render(board: Path, out: Path | None = None) -> tuple[Path, Path]:
-    """Write README.md, index.html and assets/ into ``out`` (default: the board itself)."""
+    """Write README.md, index.html and assets/ into ``out`` (default: the board itself).
+
+    Everything is rendered into a temporary folder first and swapped in at the end, so a
+    failure leaves the previous page intact; an ``assets`` folder that this renderer did not
+    write is never touched."""
     board = Path(board)
     out = Path(out) if out is not None else board
-    assets = out / "assets"
-    if assets.exists():
-        shutil.rmtree(assets)
+    final_assets = out / ASSETS
+    if final_assets.exists() and not (final_assets / ASSETS_MARKER).exists():
+        raise LeaderboardError([f"{final_assets}: exists and was not written by 'ul14 leaderboard render'; "
+                                "choose another --out"])
+    out.mkdir(parents=True, exist_ok=True)
+    staging = Path(tempfile.mkdtemp(prefix=".render-", dir=out))
+    try:
+        index_html, readme_md = _render_into(board, staging / ASSETS)
+        (staging / ASSETS / ASSETS_MARKER).write_text("rendered by ul14 leaderboard render\n")
+        old = None
+        if final_assets.exists():
+            old = staging / "old-assets"
+            final_assets.rename(old)
+        (staging / ASSETS).rename(final_assets)
+        atomic.write_text(out / "index.html", index_html)
+        atomic.write_text(out / "README.md", readme_md)
+    finally:
+        shutil.rmtree(staging, ignore_errors=True)
+    return out / "README.md", out / "index.html"
+
+
+def _render_into(board: Path, assets: Path) -> tuple[str, str]:
+    """(index.html text, README.md text); plots and examples are written into ``assets``."""
     assets.mkdir(parents=True)
     parts = [f"<!doctype html><html><head><meta charset='utf-8'><title>ul14tools leaderboard</title>"
              f"<style>{_STYLE}</style><script>{_SCRIPT}</script></head><body>",
@@ -185,8 +212,8 @@ def render(board: Path, out: Path | None = None) -> tuple[Path, Path]:
                      f"MA versus threshold: {name}")
         per_scale = assets / f"section{n}-ma-per-scale.png"
         _plot_scales(per_scale, rows, f"MA versus threshold per map size: {name}")
-        parts.append(f"<h3>MA versus threshold</h3><img alt='MA curves' src='assets/{curves.name}'>")
-        parts.append(f"<h3>Per map size</h3><img alt='MA curves per map size' src='assets/{per_scale.name}'>")
+        parts.append(f"<h3>MA versus threshold</h3><img alt='MA curves' src='{ASSETS}/{curves.name}'>")
+        parts.append(f"<h3>Per map size</h3><img alt='MA curves per map size' src='{ASSETS}/{per_scale.name}'>")
         examples = [e for e in rows if e.example and (e.path.parent / e.example).is_file()]
         if examples:
             parts.append("<h3>Examples</h3><p>Red: true position; blue: prediction.</p>")
@@ -194,7 +221,7 @@ def render(board: Path, out: Path | None = None) -> tuple[Path, Path]:
             target = assets / f"example-{slug(e.method)}-{e.protocol}{Path(e.example).suffix}"
             shutil.copyfile(e.path.parent / e.example, target)
             parts.append(f"<h4>{html.escape(e.method)}</h4><img alt='example {html.escape(e.method)}' "
-                         f"src='assets/{target.name}'>")
+                         f"src='{ASSETS}/{target.name}'>")
     rep = reported_rows()
     parts.append("<h2>Reported on UL14 (not reproduced here)</h2>"
                  f"<p class='reported'>{html.escape(rep['source'])}; {html.escape(rep['dataset'])}. "
@@ -205,10 +232,6 @@ def render(board: Path, out: Path | None = None) -> tuple[Path, Path]:
     reported_png = assets / "reported-ma.png"
     _plot_curves(reported_png, [(r["method"], r["ma"]) for r in rep["rows"] if len(r["ma"]) > 2],
                  "Reported MA versus threshold (UL14, WAMF-FPI paper)")
-    parts.append(f"<img alt='reported MA curves' src='assets/{reported_png.name}'>")
+    parts.append(f"<img alt='reported MA curves' src='{ASSETS}/{reported_png.name}'>")
     parts.append("</body></html>")
-    index = out / "index.html"
-    atomic.write_text(index, "\n".join(parts) + "\n")
-    readme = out / "README.md"
-    atomic.write_text(readme, to_markdown(board))
-    return readme, index
+    return "\n".join(parts) + "\n", to_markdown(board)

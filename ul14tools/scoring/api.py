@@ -36,6 +36,9 @@ def _check_outputs(data: Path, pred_path: Path, outputs: list[Path | None]) -> N
     for given, path in zip(chosen, resolved):
         if path.is_relative_to(data):
             problems.append(f"{given}: lies inside the data set {data}; refusing to write there")
+    for given, path in zip(chosen, resolved):
+        if path.is_dir():
+            problems.append(f"{given}: is a folder; name a file")
     if len(set(resolved)) != len(resolved):
         problems.append("two outputs name the same file: " + ", ".join(map(str, chosen)))
     if problems:
@@ -56,13 +59,13 @@ def score_files(data, pred, protocol="ul14", thresholds=DEFAULT_THRESHOLDS_M,
     markdown = reporting.to_markdown(report)
     rendered = {}
     if json_path is not None:
-        rendered[json_path] = reporting.to_json(report, submission=str(pred))
+        rendered[json_path] = reporting.to_json(report, submission=str(pred)).encode("utf-8")
     if csv_path is not None:
-        rendered[csv_path] = reporting.to_csv(report)
-    for path, text in rendered.items():
-        atomic.write_text(path, text)
+        rendered[csv_path] = reporting.to_csv(report).encode("utf-8")
     if plot_path is not None:
-        reporting.write_plot(results, report, plot_path)
+        rendered[plot_path] = reporting.plot_png(results, report)
+    for path, data in rendered.items():  # everything rendered: now write, each atomically
+        atomic.write_bytes(path, data)
     if out is not None:
         out.write(markdown + "\n")
     return report

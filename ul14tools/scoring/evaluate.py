@@ -44,7 +44,9 @@ def evaluate(truth: GroundTruth, preds: Aligned, protocol: Protocol) -> PairResu
         lat, lon = geo.pixel_to_latlon(row, col, *corners, *size, offset=protocol.pixel_offset)
     else:
         lat, lon = preds.a, preds.b
-        row, col = geo.latlon_to_pixel(lat, lon, *corners, *size, offset=protocol.pixel_offset)
+        # RDS compares with labels, which follow the UL14 pixel-index convention whatever the
+        # protocol: a position is turned into the pixel a label for it would carry.
+        row, col = geo.latlon_to_pixel(lat, lon, *corners, *size, offset=0.0)
     covered = preds.covered
     error = np.full(len(truth), np.inf)
     error[covered] = protocol.distance_m(truth.uav_lat[covered], truth.uav_lon[covered],

@@ -7,7 +7,7 @@ import json
 
 import numpy as np
 
-from .. import __version__, atomic
+from .. import __version__
 from .evaluate import PairResults
 from .summary import Report, Summary, threshold_key
 
@@ -101,8 +101,8 @@ def to_csv(report: Report) -> str:
     return out.getvalue()
 
 
-def write_plot(results: PairResults, report: Report, path) -> None:
-    """MA-versus-threshold curves, one per map size and one overall, as a PNG."""
+def plot_png(results: PairResults, report: Report) -> bytes:
+    """MA-versus-threshold curves, one per map size and one overall, as PNG bytes."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -129,6 +129,7 @@ def write_plot(results: PairResults, report: Report, path) -> None:
     ax.set_title(f"MA versus threshold, protocol {report.protocol['name']}")
     ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0)
     fig.tight_layout()
-    with atomic.atomic_path(path) as tmp:
-        fig.savefig(tmp, format="png")
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png")
     plt.close(fig)
+    return buf.getvalue()

@@ -95,6 +95,9 @@ def _value(raw, column: str, where: str, problems: _Problems) -> float:
         return math.nan
     try:
         value = float(raw)
+    except OverflowError:
+        problems.add("non-finite value", where, f"column {column!r}: {str(raw)[:40]} is not finite")
+        return math.nan
     except (TypeError, ValueError):
         problems.add("non-numeric value", where, f"column {column!r}: {raw!r} is not a number")
         return math.nan

@@ -74,6 +74,6 @@ def corners_from_geotiff(path: Path, height: int, width: int) -> Corners | None:
     i, j, _, x, y, _ = tie[:6]
     sx, sy = scale[0], scale[1]
     if geokeys.get(_GEOKEY_RASTER_TYPE) == _RASTER_PIXEL_IS_POINT:
-        i, j = i - 0.5, j - 0.5  # the tie point names a pixel centre
+        i, j = i + 0.5, j + 0.5  # the tie point names the centre of pixel (i, j)
     tl_lon, tl_lat = x - i * sx, y + j * sy
     return Corners(tl_lon=tl_lon, tl_lat=tl_lat, br_lon=tl_lon + sx * width, br_lat=tl_lat - sy * height)

@@ -52,7 +52,7 @@ class Orthophoto:
         if inp is None:
             raise OSError(f"{self.path}: cannot open: {oiio.geterror()}")
         try:
-            nch = min(self.channels, 3)
+            nch = 3 if self.channels >= 3 else 1  # grey (+ alpha): the grey channel only
             if self.tile_width:
                 th, tw = self.tile_height, self.tile_width
                 r0, c0 = row0 // th * th, col0 // tw * tw

@@ -12,11 +12,12 @@ def read_positions_csv(path: Path, problems: list[str]) -> dict[Path, GpsFix]:
     path = Path(path)
     out: dict[Path, GpsFix] = {}
     try:
-        rows = list(csv.DictReader(path.read_text(encoding="utf-8-sig").splitlines()))
+        reader = csv.DictReader(path.read_text(encoding="utf-8-sig").splitlines())
+        rows = [(reader.line_num, row) for row in reader]  # line_num: true lines, blanks counted
     except (OSError, UnicodeDecodeError) as exc:
         problems.append(f"{path}: unreadable: {exc}")
         return out
-    for no, row in enumerate(rows, start=2):
+    for no, row in rows:
         try:
             image = (path.parent / row["image"]).resolve()
             lat, lon = float(row["lat"]), float(row["lon"])
