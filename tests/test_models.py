@@ -43,7 +43,9 @@ def test_full_size_shapes_of_every_stage():
         u = model.uav_branch(uav)
         assert [tuple(f.shape[1:]) for f in s] == [(64, 100, 100), (128, 50, 50), (320, 25, 25)]
         assert [tuple(f.shape[1:]) for f in u] == [(64, 32, 32), (128, 16, 16), (320, 8, 8)]
-        assert [tuple(f.shape[1:]) for f in model.sat_neck(s)] == [(64, 100, 100), (64, 50, 50), (64, 25, 25)]
+        assert {k: tuple(f.shape[1:]) for k, f in model.uav_neck(u).items()} == \
+            {0: (64, 32, 32), 1: (64, 16, 16), 2: (64, 8, 8)}
+        assert {k: tuple(f.shape[1:]) for k, f in model.sat_neck(s).items()} == {0: (64, 100, 100)}
         maps = model.correlation_maps(uav, sat)
         assert [tuple(m.shape) for m in maps] == [(1, 1, 101, 101)] * 3
         assert tuple(model(uav, sat).shape) == (1, 1, 400, 400)
@@ -77,6 +79,19 @@ def test_ablation_switches(options, shape):
         assert model.branches == ("A3",)
     with pytest.raises(ValueError):
         _small(branches=("A4",))
+
+
+@pytest.mark.parametrize("name, options", [("wamf-fpi", {}), ("wamf-fpi", {"branches": ("A2",)}),
+                                           ("wamf-fpi", {"pyramid": False}), ("wamf-fpi", {"fusion": "equal"}),
+                                           ("fpi", {})])
+def test_every_parameter_takes_part_in_the_loss(name, options):
+    """DistributedDataParallel only averages gradients it sees: an unused parameter would
+    silently leave part of the model unsynchronised across processes."""
+    model = _small(name, **options)
+    out = model(torch.randn(2, 3, 32, 32), torch.randn(2, 3, 64, 64))
+    out.square().mean().backward()
+    unused = [n for n, p in model.named_parameters() if p.requires_grad and p.grad is None]
+    assert unused == []
 
 
 def test_fusion_weights_stay_normalised_while_training():

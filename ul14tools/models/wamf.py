@@ -21,21 +21,31 @@ from .backbones import PyramidBackbone
 from .xcorr import cross_correlation
 
 BRANCHES = ("A1", "A2", "A3")
+_UAV_LEVEL = {"A1": 2, "A2": 1, "A3": 0}  # U1 = 1/16 (coarsest), U2 = 1/8, U3 = 1/4 (finest)
 
 
 class FeaturePyramid(nn.Module):
-    def __init__(self, in_channels: list[int], out_channels: int = 64):
-        super().__init__()
-        self.lateral = nn.ModuleList(nn.Conv2d(c, out_channels, 1) for c in in_channels)
-        self.smooth = nn.ModuleList(nn.Conv2d(out_channels, out_channels, 3, padding=1) for _ in in_channels)
+    """Lateral 1 x 1 convs, top-down sum, and a 3 x 3 smoothing conv for each level in
+    ``outputs`` only: a level nobody reads gets no conv, so every parameter takes part in the
+    loss (DistributedDataParallel relies on that, and the parameter count stays honest)."""
 
-    def forward(self, feats: list[torch.Tensor]) -> list[torch.Tensor]:
-        """Finest first, as the backbone gives them."""
-        lat = [conv(f) for conv, f in zip(self.lateral, feats)]
-        out = [lat[-1]]
-        for f in reversed(lat[:-1]):
-            out.insert(0, f + F.interpolate(out[0], size=f.shape[-2:], mode="nearest"))
-        return [conv(f) for conv, f in zip(self.smooth, out)]
+    def __init__(self, in_channels: list[int], out_channels: int = 64, outputs: tuple[int, ...] = (0, 1, 2)):
+        super().__init__()
+        self.outputs = tuple(sorted(outputs))
+        self.first = self.outputs[0]  # levels finer than every output are never needed
+        self.lateral = nn.ModuleDict({str(i): nn.Conv2d(c, out_channels, 1)
+                                      for i, c in enumerate(in_channels) if i >= self.first})
+        self.smooth = nn.ModuleDict({str(i): nn.Conv2d(out_channels, out_channels, 3, padding=1)
+                                     for i in self.outputs})
+
+    def forward(self, feats: list[torch.Tensor]) -> dict[int, torch.Tensor]:
+        """Finest level first, as the backbone gives them; returns {level: map} for ``outputs``."""
+        top = len(feats) - 1
+        merged = {top: self.lateral[str(top)](feats[top])}
+        for i in range(top - 1, self.first - 1, -1):
+            lat = self.lateral[str(i)](feats[i])
+            merged[i] = lat + F.interpolate(merged[i + 1], size=lat.shape[-2:], mode="nearest")
+        return {i: self.smooth[str(i)](merged[i]) for i in self.outputs}
 
 
 class WAMFFPI(nn.Module):
@@ -53,9 +63,9 @@ class WAMFFPI(nn.Module):
         self.pyramid = pyramid
         chans = self.sat_branch.channels
         if pyramid:
-            self.sat_neck = FeaturePyramid(chans, channels)
-            self.uav_neck = FeaturePyramid(chans, channels)
             self.branches = tuple(b for b in BRANCHES if b in branches)
+            self.sat_neck = FeaturePyramid(chans, channels, outputs=(0,))  # only S, the finest
+            self.uav_neck = FeaturePyramid(chans, channels, outputs=tuple(sorted(_UAV_LEVEL[b] for b in self.branches)))
         else:
             self.branches = ("A1",)  # last stage with last stage: one map
         self.fusion = fusion
@@ -74,9 +84,8 @@ class WAMFFPI(nn.Module):
         if not self.pyramid:
             return [cross_correlation(u_feats[-1], s_feats[-1]) * self.xcorr_scale]
         s = self.sat_neck(s_feats)[0]  # finest satellite level (S3 in the paper)
-        u3, u2, u1 = self.uav_neck(u_feats)  # 1/4, 1/8, 1/16 of the UAV image
-        by_name = {"A1": u1, "A2": u2, "A3": u3}
-        return [cross_correlation(by_name[b], s) * self.xcorr_scale for b in self.branches]
+        u = self.uav_neck(u_feats)
+        return [cross_correlation(u[_UAV_LEVEL[b]], s) * self.xcorr_scale for b in self.branches]
 
     def forward(self, uav: torch.Tensor, sat: torch.Tensor) -> torch.Tensor:
         maps = self.correlation_maps(uav, sat)

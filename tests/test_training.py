@@ -1,0 +1,131 @@
+"""Training and inference on the CPU: data, checkpoints and resume, predict -> score, DDP."""
+import json
+import os
+import socket
+
+import numpy as np
+import pytest
+
+if os.environ.get("CI"):
+    import torch
+else:
+    torch = pytest.importorskip("torch")
+
+from ul14tools.build import BuildOptions, build_split  # noqa: E402
+from ul14tools.cli import main  # noqa: E402
+from ul14tools.models.data import TrainDataset  # noqa: E402
+from ul14tools.models.infer import predict_with_model  # noqa: E402
+from ul14tools.models.train import TrainConfig, build_model, load_model, loss_on_batch, train  # noqa: E402
+from ul14tools.synth.tree import SynthSpec, write_synth_sources  # noqa: E402
+
+
+@pytest.fixture(scope="module")
+def splits(tmp_path_factory):
+    root = tmp_path_factory.mktemp("train")
+    write_synth_sources(root / "src", seed=2, spec=SynthSpec(places=2, queries=1, world_px=800, uav_size=96))
+    build_split(root / "src", root / "ds", BuildOptions(kind="train", places=("Alder",), seed=0, train_window=160),
+                show_progress=False)
+    build_split(root / "src", root / "ds", BuildOptions(kind="test", places=("Birch",), seed=0, map_sizes=(150, 250),
+                                                       out_size=64), show_progress=False)
+    return root / "ds" / "train", root / "ds" / "test"
+
+
+def _cfg(splits, out, **kw):
+    train_dir, test_dir = splits
+    base = dict(model="wamf-fpi", data=str(train_dir), out=str(out), epochs=2, batch_size=2, sat_size=64,
+                uav_size=32, seed=1)
+    base.update(kw)
+    return TrainConfig(**base)
+
+
+def test_training_crops_keep_the_uav_inside_and_are_deterministic(splits):
+    ds = TrainDataset(splits[0], sat_size=64, uav_size=32, window_reference=1280, seed=4)
+    assert len(ds) == 3
+    a = ds[1]
+    b = ds[1]
+    torch.testing.assert_close(a[1], b[1])
+    assert a[0].shape == (3, 32, 32) and a[1].shape == (3, 64, 64)
+    ds.set_epoch(1)
+    assert not torch.equal(ds[1][1], a[1])
+    for epoch in range(5):
+        ds.set_epoch(epoch)
+        for i in range(len(ds)):
+            row, col = ds[i][2].tolist()
+            # the UAV lies in the central 90 % of the crop (plus rounding)
+            assert 0.05 * 64 - 1 <= row <= 0.95 * 64 + 1 and 0.05 * 64 - 1 <= col <= 0.95 * 64 + 1
+
+
+def test_resume_gives_the_same_model_as_one_run(splits, tmp_path):
+    straight = train(_cfg(splits, tmp_path / "a"), show_progress=False)
+    assert straight["epochs"] == 2 and (tmp_path / "a" / "last.pt").is_file()
+    train(_cfg(splits, tmp_path / "b", epochs=1), show_progress=False)
+    resumed = train(_cfg(splits, tmp_path / "b"), resume=True, show_progress=False)
+    assert [h["epoch"] for h in resumed["history"]] == [1, 2]
+    a, _ = load_model(tmp_path / "a" / "last.pt")
+    b, _ = load_model(tmp_path / "b" / "last.pt")
+    for (name, pa), (_, pb) in zip(a.state_dict().items(), b.state_dict().items()):
+        torch.testing.assert_close(pa, pb, msg=name)
+    history = json.loads((tmp_path / "a" / "history.json").read_text())
+    assert len(history) == 2 and all(np.isfinite(h["loss"]) for h in history)
+
+
+def test_predict_from_a_checkpoint_and_score(splits, tmp_path, capsys):
+    train_dir, test_dir = splits
+    assert main(["train", "--model", "fpi", "--data", str(train_dir), "--val", str(test_dir), "--out",
+                 str(tmp_path / "run"), "--epochs", "1", "--batch-size", "2", "--sat-size", "64",
+                 "--uav-size", "32", "--no-progress"]) == 0
+    history = json.loads((tmp_path / "run" / "history.json").read_text())
+    assert 0 <= history[0]["val_rds"] <= 1
+    pred = tmp_path / "pred.csv"
+    assert main(["predict", "--checkpoint", str(tmp_path / "run" / "last.pt"), "--data", str(test_dir),
+                 "--out", str(pred), "--heatmaps", str(tmp_path / "heat"), "--no-progress"]) == 0
+    assert len(list((tmp_path / "heat").glob("*.png"))) == 6
+    out = tmp_path / "r.json"
+    assert main(["score", "--data", str(test_dir), "--pred", str(pred), "--json", str(out)]) == 0
+    assert json.loads(out.read_text())["overall"]["rds"] == pytest.approx(history[0]["val_rds"])
+    # the same model in memory predicts the same file
+    model, _ = load_model(tmp_path / "run" / "last.pt")
+    again = predict_with_model(model, test_dir, tmp_path / "again.csv", show_progress=False)
+    assert again.read_text() == pred.read_text()
+    assert main(["predict", "--data", str(test_dir), "--out", str(pred)]) == 2  # neither method nor model
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _ddp_worker(rank, world, port, cfg, batch, out_dir):
+    os.environ.update(MASTER_ADDR="127.0.0.1", MASTER_PORT=str(port), WORLD_SIZE=str(world), RANK=str(rank),
+                      LOCAL_RANK=str(rank))
+    import torch.distributed as dist
+    dist.init_process_group("gloo", rank=rank, world_size=world)
+    torch.manual_seed(0)
+    model = build_model(cfg)
+    net = torch.nn.parallel.DistributedDataParallel(model)
+    uav, sat, labels = (t[rank::world] for t in batch)
+    loss_on_batch(net, uav, sat, labels, cfg, core=model).backward()
+    if rank == 0:
+        torch.save({"weights": model.state_dict(),
+                    "grads": {n: p.grad for n, p in model.named_parameters() if p.grad is not None}},
+                   out_dir / "ddp.pt")
+    dist.destroy_process_group()
+
+
+def test_ddp_on_two_cpu_processes_equals_one_process(splits, tmp_path):
+    cfg = _cfg(splits, tmp_path)
+    ds = TrainDataset(splits[0], sat_size=64, uav_size=32, seed=0)
+    items = [ds[i % len(ds)] for i in range(4)]
+    batch = tuple(torch.stack([it[k] for it in items]) for k in range(3))
+    torch.multiprocessing.start_processes(_ddp_worker, args=(2, _free_port(), cfg, batch, tmp_path), nprocs=2,
+                                          start_method="spawn")
+    saved = torch.load(tmp_path / "ddp.pt", weights_only=True)
+    model = build_model(cfg)
+    model.load_state_dict(saved["weights"])  # the very weights the two processes trained
+    loss_on_batch(model, *batch, cfg).backward()
+    single = {n: p.grad for n, p in model.named_parameters() if p.grad is not None}
+    ddp = saved["grads"]
+    assert set(ddp) == set(single) and len(single) > 100
+    for name in single:
+        torch.testing.assert_close(ddp[name], single[name], rtol=1e-4, atol=1e-6, msg=lambda m: f"{name}: {m}")
