@@ -91,8 +91,8 @@ def test_demo_runs_and_refuses_foreign_folders(capsys, tmp_path):
     from ul14tools.synth.tree import SynthSpec
 
     out = tmp_path / "demo"
-    small = SynthSpec(places=1, queries=1, world_px=1024, uav_size=128)
-    summary = run_demo(out, synth=small, workers=1)
+    small = SynthSpec(places=2, queries=1, world_px=1024, uav_size=128)
+    summary = run_demo(out, synth=small, workers=1, models=False)
     assert set(summary) == {"center", "random", "ncc", "sift"}
     for method in summary:
         assert 0 < summary[method]["overall"]["rds"] < 1
@@ -101,7 +101,7 @@ def test_demo_runs_and_refuses_foreign_folders(capsys, tmp_path):
     assert (out / "leaderboard" / "index.html").is_file()
     assert len(list((out / "leaderboard" / "entries").glob("*.json"))) == 4
     assert len(list(out.glob("replay-*.mcap"))) == 1
-    run_demo(out, synth=small, workers=1)  # its own folder may be rewritten
+    run_demo(out, synth=small, workers=1, models=False)  # its own folder may be rewritten
     foreign = tmp_path / "mine"
     foreign.mkdir()
     (foreign / "precious.txt").write_text("keep")

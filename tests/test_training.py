@@ -129,3 +129,16 @@ def test_ddp_on_two_cpu_processes_equals_one_process(splits, tmp_path):
     assert set(ddp) == set(single) and len(single) > 100
     for name in single:
         torch.testing.assert_close(ddp[name], single[name], rtol=1e-4, atol=1e-6, msg=lambda m: f"{name}: {m}")
+
+
+def test_demo_with_the_models(tmp_path):
+    from ul14tools.demo import run_demo
+
+    small = SynthSpec(places=3, queries=1, world_px=900, uav_size=96)
+    summary = run_demo(tmp_path / "demo", synth=small, workers=1, models=True, model_epochs=1)
+    assert {"fpi", "wamf-fpi"} <= set(summary)
+    for name in ("fpi", "wamf-fpi"):
+        assert 0 <= summary[name]["overall"]["rds"] <= 1
+        assert (tmp_path / "demo" / "models" / name / "last.pt").is_file()
+    entries = list((tmp_path / "demo" / "leaderboard" / "entries").glob("*.json"))
+    assert len(entries) == 6

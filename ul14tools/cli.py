@@ -211,7 +211,7 @@ def _cmd_models_summary(args) -> int:
 def _cmd_demo(args) -> int:
     from .demo import run_demo
 
-    run_demo(Path(args.out), seed=args.seed, stream=sys.stdout)
+    run_demo(Path(args.out), seed=args.seed, stream=sys.stdout, models=args.models)
     return 0
 
 
@@ -409,6 +409,9 @@ def build_parser() -> argparse.ArgumentParser:
                                    "scores, tables and plots.")
     p.add_argument("--out", default="demo-output", help="output folder (default demo-output)")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--models", action=argparse.BooleanOptionalAction, default=None,
+                   help="also train and score FPI and WAMF-FPI briefly (default: when the models "
+                        "extra is installed)")
     p.set_defaults(func=_cmd_demo)
     return parser
 

@@ -24,7 +24,9 @@ from .scoring import api
 from .scoring.report import to_dict
 from .synth.tree import SynthSpec, write_synth_sources
 
-DEMO_SYNTH = SynthSpec(places=2, queries=3)
+DEMO_SYNTH = SynthSpec(places=3, queries=3)
+TEST_PLACES = ("Alder", "Birch")  # the third synthetic place, Cedar, is for training
+MODEL_EPOCHS = 3
 MARKER = ".ul14-demo"  # only a folder carrying this marker is ever replaced by the demo
 DESCRIPTIONS = {"center": "image centre", "random": "uniform random position (seed 0)",
                 "ncc": "multi-scale, multi-rotation normalised cross-correlation",
@@ -41,12 +43,42 @@ def _prepare(out: Path) -> None:
     (out / MARKER).write_text("written by ul14 demo; deleted and rewritten on the next run\n")
 
 
+def models_available() -> bool:
+    try:
+        import timm  # noqa: F401
+        import torch  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+def _train_models(out: Path, data: Path, seed: int, workers: int, epochs: int) -> dict[str, Path]:
+    """A short CPU run of each reference model on the training place; their predictions."""
+    from .models.infer import predict_with_model
+    from .models.train import TrainConfig, load_model, train
+
+    train_split = build_split(out / "sources", out / "data",
+                              BuildOptions(kind="train", places=("Cedar",), seed=seed, train_format="jpg"),
+                              workers=workers, show_progress=False).split_dir
+    preds = {}
+    for name in ("fpi", "wamf-fpi"):
+        run = out / "models" / name
+        train(TrainConfig(model=name, data=str(train_split), out=str(run), epochs=epochs, batch_size=8,
+                          sat_size=160, uav_size=64, seed=seed), show_progress=False)
+        model, _ = load_model(run / "last.pt")
+        preds[name] = predict_with_model(model, data, out / "predictions" / f"{name}.csv",
+                                         heatmaps=run / "heatmaps", show_progress=False)
+    return preds
+
+
 def run_demo(out: Path, seed: int = 0, stream=sys.stdout, synth: SynthSpec = DEMO_SYNTH,
-             workers: int | None = None) -> dict:
+             workers: int | None = None, models: bool | None = None, model_epochs: int = MODEL_EPOCHS) -> dict:
     out = Path(out)
     workers = workers or min(2, os.cpu_count() or 1)
+    models = models_available() if models is None else models
     _prepare(out)
-    stages = tqdm(total=3 + 2 * len(METHODS), desc="demo", unit="stage", file=sys.stderr)
+    methods = list(METHODS) + (["fpi", "wamf-fpi"] if models else [])
+    stages = tqdm(total=3 + 2 * len(methods) - (2 if models else 0), desc="demo", unit="stage", file=sys.stderr)
 
     def stage(name):
         stages.set_postfix_str(name)
@@ -55,16 +87,23 @@ def run_demo(out: Path, seed: int = 0, stream=sys.stdout, synth: SynthSpec = DEM
     write_synth_sources(out / "sources", seed=seed, spec=synth)
     stages.update()
     stage("build test")
-    data = build_split(out / "sources", out / "data", BuildOptions(kind="test", places=("*",), seed=seed),
+    test_places = tuple(p for p in TEST_PLACES if (out / "sources" / "uav" / p).is_dir()) or ("*",)
+    data = build_split(out / "sources", out / "data", BuildOptions(kind="test", places=test_places, seed=seed),
                        workers=workers, show_progress=False).split_dir
     split = read_test_split(data)
     stages.update()
     board = out / "leaderboard"
     results = {}
-    for method in METHODS:
+    trained = {}
+    if models:
+        stage("train FPI and WAMF-FPI")
+        trained = _train_models(out, data, seed, workers, model_epochs)
+        stages.update()
+    for method in methods:
         stage(f"predict {method}")
         pred = out / "predictions" / f"{method}.csv"
-        fallback = predict_split(split, method, pred, workers=workers, seed=seed, show_progress=False)
+        fallback = None if method in trained else \
+            predict_split(split, method, pred, workers=workers, seed=seed, show_progress=False)
         stages.update()
         stage(f"score {method}")
         result_json = out / "results" / f"{method}.json"
@@ -72,7 +111,10 @@ def run_demo(out: Path, seed: int = 0, stream=sys.stdout, synth: SynthSpec = DEM
                                  csv_path=out / "results" / f"{method}.csv",
                                  plot_path=out / "results" / f"{method}-ma.png", out=None)
         example = render_overlay(data, pred, out / "results" / f"{method}-overlay.png")
-        notes = DESCRIPTIONS[method]
+        notes = DESCRIPTIONS.get(method, "")
+        if method in trained:
+            notes = f"{method.upper()} trained {model_epochs} epochs on the CPU from random weights, 160 px input"
+            example = sorted((out / "models" / method / "heatmaps").glob("*.png"))[0]
         if method == "sift":
             notes += f"; {100 * fallback.fallback_share:.1f} % of views fell back to NCC"
         add_entry(board, result_json, method, notes=notes, example=example,
@@ -90,7 +132,8 @@ def run_demo(out: Path, seed: int = 0, stream=sys.stdout, synth: SynthSpec = DEM
     for method, res in results.items():
         o = res["overall"]
         ma = [f"{100 * o['ma'][k]:.2f}" for k in ("3", "5", "10", "20", "50")]
-        table.append(f"| {method} | {100 * o['rds']:.2f} | " + " | ".join(ma) + f" | {DESCRIPTIONS[method]} |")
+        what = DESCRIPTIONS.get(method, f"trained {model_epochs} epochs on the CPU (short demo run)")
+        table.append(f"| {method} | {100 * o['rds']:.2f} | " + " | ".join(ma) + f" | {what} |")
     summary = "\n".join(table) + "\n"
     (out / "summary.md").write_text(summary, encoding="utf-8")
     (out / "summary.json").write_text(json.dumps(results, indent=2) + "\n", encoding="utf-8")

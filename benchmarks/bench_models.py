@@ -1,0 +1,106 @@
+"""Reference models: inference latency per pair on this machine, and size beside Table 2.
+
+Run: .venv/bin/python benchmarks/bench_models.py [--repeats 5] [--batch 1] [--out-md F]
+
+Both models are timed in the same process, alternately, at the paper's input sizes (satellite
+400 x 400, UAV 128 x 128), after warm-up runs, with torch.no_grad(); the figure is the median
+seconds per (UAV, satellite) pair. On a GPU (when present) the same is done with CUDA
+synchronisation, plus training steps per second at batch 16 with mixed precision.
+"""
+from __future__ import annotations
+
+import argparse
+import datetime
+import os
+import platform
+import statistics
+import time
+
+import torch
+
+from ul14tools.models import create_model
+from ul14tools.models.losses import batch_targets, weighted_bce
+from ul14tools.models.summary import summarize_model, to_markdown
+
+
+def _sync(device):
+    if device.type == "cuda":
+        torch.cuda.synchronize()
+
+
+def latency(model, device, batch: int, repeats: int, warmup: int = 2) -> list[float]:
+    uav = torch.randn(batch, 3, model.uav_size, model.uav_size, device=device)
+    sat = torch.randn(batch, 3, model.sat_size, model.sat_size, device=device)
+    times = []
+    with torch.no_grad():
+        for i in range(warmup + repeats):
+            _sync(device)
+            t = time.perf_counter()
+            model(uav, sat)
+            _sync(device)
+            if i >= warmup:
+                times.append((time.perf_counter() - t) / batch)
+    return times
+
+
+def train_steps_per_s(model, device, batch: int = 16, steps: int = 10) -> float:
+    opt = torch.optim.AdamW(model.parameters(), lr=4e-4)
+    scaler = torch.amp.GradScaler("cuda")
+    uav = torch.randn(batch, 3, model.uav_size, model.uav_size, device=device)
+    sat = torch.randn(batch, 3, model.sat_size, model.sat_size, device=device)
+    model.train()
+    for i in range(steps + 2):
+        if i == 2:
+            _sync(device)
+            start = time.perf_counter()
+        with torch.autocast("cuda"):
+            out = model(uav, sat)
+        size = out.shape[-1]
+        target, weight = batch_targets(size, size, [size // 2] * batch, [size // 3] * batch,
+                                       33 if size == 400 else 1, 15.0, True, device=device)
+        loss = weighted_bce(out, target, weight)
+        opt.zero_grad()
+        scaler.scale(loss).backward()
+        scaler.step(opt)
+        scaler.update()
+    _sync(device)
+    return steps / (time.perf_counter() - start)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--repeats", type=int, default=5)
+    parser.add_argument("--batch", type=int, default=1)
+    parser.add_argument("--out-md", help="also write the Markdown block here")
+    args = parser.parse_args()
+    devices = [torch.device("cpu")] + ([torch.device("cuda")] if torch.cuda.is_available() else [])
+    torch.manual_seed(0)
+    lines = [f"Date {datetime.date.today()}; {platform.machine()}, os.cpu_count() = {os.cpu_count()}, "
+             f"torch {torch.__version__} ({torch.get_num_threads()} CPU threads); batch {args.batch}, "
+             f"{args.repeats} timed runs after 2 warm-up runs, median seconds per pair.", ""]
+    for device in devices:
+        models = {name: create_model(name).to(device).eval() for name in ("fpi", "wamf-fpi")}
+        runs = {name: [] for name in models}
+        for _ in range(args.repeats):  # alternate, so that drifts of the machine hit both
+            for name, model in models.items():
+                runs[name] += latency(model, device, args.batch, 1, warmup=0 if runs[name] else 2)
+        med = {name: statistics.median(t) for name, t in runs.items()}
+        name = torch.cuda.get_device_name(0) if device.type == "cuda" else (platform.processor() or "CPU")
+        lines += [f"### Latency on {device.type} ({name})", "", "| model | s / pair (median) | min | max |",
+                  "|---|---|---|---|"]
+        lines += [f"| {m} | {med[m]:.3f} | {min(t):.3f} | {max(t):.3f} |" for m, t in runs.items()]
+        lines += ["", f"WAMF-FPI / FPI latency: **{med['wamf-fpi'] / med['fpi']:.2f} x** (paper: 1.69 x)", ""]
+        if device.type == "cuda":
+            lines += ["| model | training steps / s (batch 16, AMP) |", "|---|---|"]
+            lines += [f"| {m} | {train_steps_per_s(create_model(m).to(device), device):.2f} |" for m in models]
+            lines.append("")
+    lines += ["### Size beside Table 2", "", to_markdown([summarize_model("fpi"), summarize_model("wamf-fpi")])]
+    text = "\n".join(lines)
+    print(text)
+    if args.out_md:
+        with open(args.out_md, "w", encoding="utf-8") as f:
+            f.write(text + "\n")
+
+
+if __name__ == "__main__":
+    main()
