@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import OpenImageIO as oiio
 
-from ..atomic import atomic_path
+from .oiio_write import write_image
 
 
 @dataclass(frozen=True)
@@ -40,14 +40,7 @@ def write_jpeg(path: Path, rgb: np.ndarray, gps: GpsFix | None = None, quality: 
         if gps.altitude_m is not None:
             spec.attribute("GPS:Altitude", float(abs(gps.altitude_m)))
             spec.attribute("GPS:AltitudeRef", 0 if gps.altitude_m >= 0 else 1)
-    with atomic_path(path) as tmp:
-        out = oiio.ImageOutput.create("x.jpg")
-        if out is None or not out.open(str(tmp), spec):
-            raise OSError(f"{path}: cannot write JPEG: {oiio.geterror()}")
-        ok = out.write_image(np.ascontiguousarray(rgb))
-        out.close()
-        if not ok:
-            raise OSError(f"{path}: JPEG write failed: {oiio.geterror()}")
+    write_image(path, rgb, spec, "x.jpg")
 
 
 def read_gps(path: Path) -> GpsFix:

@@ -126,7 +126,7 @@ def write_tiled_tiff(path: Path, image: np.ndarray, tile: int = 256, compression
 
     ``date_time`` ("YYYY:MM:DD HH:MM:SS") is stored as the TIFF DateTime; without it the writer
     stamps the current time and two writes of the same pixels differ."""
-    from ..atomic import atomic_path
+    from .oiio_write import write_image
 
     h, w = image.shape[:2]
     spec = oiio.ImageSpec(w, h, image.shape[2], oiio.UINT8)
@@ -134,14 +134,7 @@ def write_tiled_tiff(path: Path, image: np.ndarray, tile: int = 256, compression
     spec.attribute("compression", compression)
     if date_time is not None:
         spec.attribute("DateTime", date_time)
-    with atomic_path(path) as tmp:
-        out = oiio.ImageOutput.create(str(path))
-        if out is None or not out.open(str(tmp), spec):
-            raise OSError(f"{path}: cannot write: {oiio.geterror()}")
-        ok = out.write_image(np.ascontiguousarray(image))
-        out.close()
-        if not ok:
-            raise OSError(f"{path}: write failed: {oiio.geterror()}")
+    write_image(path, image, spec, "x.tif")
 
 
 def source_rows_per_strip(ortho: Orthophoto, factor: int) -> int:
