@@ -19,16 +19,17 @@ from ul14tools.models.summary import count_linear_conv_macs, summarize_model  # 
 from ul14tools.models.xcorr import cross_correlation  # noqa: E402
 
 
-@pytest.mark.parametrize("k, pad", [(8, None), (5, None), (4, 0)])
-def test_cross_correlation_equals_a_per_sample_loop(k, pad):
+@pytest.mark.parametrize("method", ["direct", "fft", "auto"])
+@pytest.mark.parametrize("k, pad", [(8, None), (5, None), (4, 0), (16, None)])
+def test_cross_correlation_equals_a_per_sample_loop(k, pad, method):
     g = torch.Generator().manual_seed(k)
     uav = torch.randn(3, 6, k, k, generator=g, dtype=torch.float64)
     sat = torch.randn(3, 6, 20, 17, generator=g, dtype=torch.float64)
-    got = cross_correlation(uav, sat, padding=pad)
+    got = cross_correlation(uav, sat, padding=pad, method=method)
     p = k // 2 if pad is None else pad
     for b in range(3):  # the naive way: one conv per sample, summed over channels
         ref = F.conv2d(sat[b:b + 1], uav[b:b + 1], padding=p)
-        torch.testing.assert_close(got[b:b + 1], ref, rtol=1e-12, atol=1e-12)
+        torch.testing.assert_close(got[b:b + 1], ref, rtol=1e-10, atol=1e-10)
     assert got.shape == (3, 1, 20 + 2 * p - k + 1, 17 + 2 * p - k + 1)
     with pytest.raises(ValueError, match="batch and channels differ"):
         cross_correlation(uav[:2], sat)

@@ -142,3 +142,22 @@ def test_demo_with_the_models(tmp_path):
         assert (tmp_path / "demo" / "models" / name / "last.pt").is_file()
     entries = list((tmp_path / "demo" / "leaderboard" / "entries").glob("*.json"))
     assert len(entries) == 6
+
+
+def test_training_under_torchrun_with_two_cpu_processes(splits, tmp_path):
+    import subprocess
+    import sys
+
+    train_dir, _ = splits
+    out = tmp_path / "ddp"
+    cmd = [sys.executable, "-m", "torch.distributed.run", "--nproc_per_node", "2", "--master_addr", "127.0.0.1",
+           "--master_port", str(_free_port()), "-m", "ul14tools.cli", "train", "--model", "wamf-fpi", "--data",
+           str(train_dir), "--out", str(out), "--epochs", "1", "--batch-size", "2", "--sat-size", "64",
+           "--uav-size", "32", "--no-progress"]
+    done = subprocess.run(cmd, capture_output=True, text=True, timeout=600, env={**os.environ, "OMP_NUM_THREADS": "1"})
+    assert done.returncode == 0, done.stderr[-2000:]
+    history = json.loads((out / "history.json").read_text())
+    # 3 samples padded to 4 by the sampler: 2 per process, batch 2 in total = 1 per process and step
+    assert history[0]["step"] == 2
+    model, cfg = load_model(out / "last.pt")
+    assert cfg.model == "wamf-fpi"

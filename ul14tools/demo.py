@@ -11,8 +11,6 @@ import shutil
 import sys
 from pathlib import Path
 
-from tqdm import tqdm
-
 from .baselines.predict import METHODS, predict_split
 from .build import BuildOptions, build_split
 from .export import export_mcap
@@ -64,10 +62,10 @@ def _train_models(out: Path, data: Path, seed: int, workers: int, epochs: int) -
     for name in ("fpi", "wamf-fpi"):
         run = out / "models" / name
         train(TrainConfig(model=name, data=str(train_split), out=str(run), epochs=epochs, batch_size=8,
-                          sat_size=160, uav_size=64, seed=seed), show_progress=False)
+                          sat_size=160, uav_size=64, seed=seed), show_progress=True)
         model, _ = load_model(run / "last.pt")
         preds[name] = predict_with_model(model, data, out / "predictions" / f"{name}.csv",
-                                         heatmaps=run / "heatmaps", show_progress=False)
+                                         heatmaps=run / "heatmaps", show_progress=True)
     return preds
 
 
@@ -78,33 +76,32 @@ def run_demo(out: Path, seed: int = 0, stream=sys.stdout, synth: SynthSpec = DEM
     models = models_available() if models is None else models
     _prepare(out)
     methods = list(METHODS) + (["fpi", "wamf-fpi"] if models else [])
-    stages = tqdm(total=3 + 2 * len(methods) - (2 if models else 0), desc="demo", unit="stage", file=sys.stderr)
+    total = 3 + 2 * len(methods) + (1 if models else 0)
+    done = [0]
 
-    def stage(name):
-        stages.set_postfix_str(name)
+    def stage(name):  # each stage shows its own progress bar; this numbers the stages
+        done[0] += 1
+        print(f"[{done[0]}/{total}] {name}", file=sys.stderr, flush=True)
 
     stage("synth")
-    write_synth_sources(out / "sources", seed=seed, spec=synth)
-    stages.update()
+    write_synth_sources(out / "sources", seed=seed, spec=synth,
+                        progress=lambda place: print(f"  wrote {place}", file=sys.stderr))
     stage("build test")
     test_places = tuple(p for p in TEST_PLACES if (out / "sources" / "uav" / p).is_dir()) or ("*",)
     data = build_split(out / "sources", out / "data", BuildOptions(kind="test", places=test_places, seed=seed),
-                       workers=workers, show_progress=False).split_dir
+                       workers=workers, show_progress=True).split_dir
     split = read_test_split(data)
-    stages.update()
     board = out / "leaderboard"
     results = {}
     trained = {}
     if models:
         stage("train FPI and WAMF-FPI")
         trained = _train_models(out, data, seed, workers, model_epochs)
-        stages.update()
     for method in methods:
         stage(f"predict {method}")
         pred = out / "predictions" / f"{method}.csv"
         fallback = None if method in trained else \
-            predict_split(split, method, pred, workers=workers, seed=seed, show_progress=False)
-        stages.update()
+            predict_split(split, method, pred, workers=workers, seed=seed, show_progress=True)
         stage(f"score {method}")
         result_json = out / "results" / f"{method}.json"
         report = api.score_files(data, pred, json_path=result_json,
@@ -120,13 +117,10 @@ def run_demo(out: Path, seed: int = 0, stream=sys.stdout, synth: SynthSpec = DEM
         add_entry(board, result_json, method, notes=notes, example=example,
                   new_dataset="synthetic demo world")
         results[method] = to_dict(report)
-        stages.update()
     stage("leaderboard and MCAP")
     readme, index = render(board)
     best = max(results, key=lambda m: results[m]["overall"]["rds"])
     replay = export_mcap(data, out / "predictions" / f"{best}.csv", out / f"replay-{best}.mcap")
-    stages.update()
-    stages.close()
     table = ["| method | RDS | MA@3 | MA@5 | MA@10 | MA@20 | MA@50 | what |",
              "|---|---|---|---|---|---|---|---|"]
     for method, res in results.items():

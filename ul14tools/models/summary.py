@@ -18,6 +18,7 @@ from torch import nn
 from torch.utils.flop_counter import FlopCounterMode
 
 from . import create_model
+from .xcorr import direct_only
 
 PAPER = {"fpi": {"params_m": 44.48, "gmacs": 14.88, "rds": 57.22},
          "wamf-fpi": {"params_m": 48.5, "gmacs": 13.32, "rds": 65.33}}
@@ -54,7 +55,7 @@ def count_all_macs(model: nn.Module, *inputs) -> int:
         m.fused_attn = False
     counter = FlopCounterMode(display=False)
     try:
-        with torch.no_grad(), counter:
+        with torch.no_grad(), direct_only(), counter:  # correlations counted as convolutions
             model(*inputs)
     finally:
         for m in fused:

@@ -92,15 +92,18 @@ def param_groups(model, cfg: TrainConfig) -> list[dict]:
 
 
 def _setup_distributed():
+    """(world size, rank, device, whether this call started the process group)."""
     world = int(os.environ.get("WORLD_SIZE", "1"))
+    started = False
     if world > 1 and not dist.is_initialized():
         dist.init_process_group("nccl" if torch.cuda.is_available() else "gloo")
+        started = True
     rank = dist.get_rank() if dist.is_initialized() else 0
     local = int(os.environ.get("LOCAL_RANK", "0"))
     device = torch.device(f"cuda:{local}") if torch.cuda.is_available() else torch.device("cpu")
     if device.type == "cuda":
         torch.cuda.set_device(device)
-    return world, rank, device
+    return world, rank, device, started
 
 
 def save_checkpoint(path: Path, model, opt, sched, scaler, epoch: int, step: int, cfg: TrainConfig,
@@ -128,7 +131,7 @@ def load_model(checkpoint: str | Path, device="cpu"):
 
 
 def train(cfg: TrainConfig, resume: bool = False, show_progress: bool = True) -> dict:
-    world, rank, device = _setup_distributed()
+    world, rank, device, started = _setup_distributed()
     if cfg.batch_size % world:
         raise ValueError(f"batch size {cfg.batch_size} does not split over {world} processes")
     torch.manual_seed(cfg.seed)
@@ -204,4 +207,6 @@ def train(cfg: TrainConfig, resume: bool = False, show_progress: bool = True) ->
             break
     if dist.is_initialized():
         dist.barrier()
+        if started:
+            dist.destroy_process_group()
     return {"epochs": len(history), "step": step, "history": history, "checkpoint": str(ckpt)}

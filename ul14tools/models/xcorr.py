@@ -4,17 +4,49 @@ from __future__ import annotations
 import torch
 import torch.nn.functional as F
 
+#: From this kernel side on, the FFT is faster than a direct convolution on a CPU (measured:
+#: a 32 x 32 kernel over 100 x 100 x 64 takes 176 ms direct, a few ms by FFT).
+FFT_FROM = 12
+_FORCE_DIRECT = False
 
-def cross_correlation(uav: torch.Tensor, sat: torch.Tensor, padding: int | None = None) -> torch.Tensor:
+
+class direct_only:
+    """Within this context "auto" always convolves directly (for counting multiply-adds)."""
+
+    def __enter__(self):
+        global _FORCE_DIRECT
+        self._before, _FORCE_DIRECT = _FORCE_DIRECT, True
+
+    def __exit__(self, *exc):
+        global _FORCE_DIRECT
+        _FORCE_DIRECT = self._before
+
+
+def cross_correlation(uav: torch.Tensor, sat: torch.Tensor, padding: int | None = None,
+                      method: str = "auto") -> torch.Tensor:
     """Slide each sample's UAV map (B, C, k, k) over its own satellite map (B, C, H, W).
 
-    One grouped convolution for the whole batch (groups = B), no Python loop: the satellite maps
-    become the B * C channels of one image and the UAV maps its B filters. ``padding`` defaults
-    to k // 2 ("half the kernel"), giving H + 2 * (k // 2) - k + 1 rows. Returns (B, 1, H', W').
+    ``padding`` defaults to k // 2 ("half the kernel"), giving H + 2 * (k // 2) - k + 1 rows.
+    ``method``: "direct" is one grouped convolution for the whole batch (groups = B: the
+    satellite maps become the B * C channels of one image, the UAV maps its B filters);
+    "fft" multiplies spectra, summed over channels; "auto" picks by kernel size. Returns
+    (B, 1, H', W'). Both give the same numbers up to rounding (tests check it).
     """
     b, c, kh, kw = uav.shape
     if sat.shape[:2] != (b, c):
         raise ValueError(f"batch and channels differ: UAV {tuple(uav.shape)}, satellite {tuple(sat.shape)}")
-    pad = (kh // 2, kw // 2) if padding is None else (padding, padding)
-    out = F.conv2d(sat.reshape(1, b * c, *sat.shape[2:]), uav, padding=pad, groups=b)
-    return out.reshape(b, 1, *out.shape[2:])
+    ph, pw = (kh // 2, kw // 2) if padding is None else (padding, padding)
+    if method == "auto":
+        method = "fft" if min(kh, kw) >= FFT_FROM and not _FORCE_DIRECT else "direct"
+    if method == "direct":
+        out = F.conv2d(sat.reshape(1, b * c, *sat.shape[2:]), uav, padding=(ph, pw), groups=b)
+        return out.reshape(b, 1, *out.shape[2:])
+    if method != "fft":
+        raise ValueError(f"method must be auto, direct or fft, not {method!r}")
+    padded = F.pad(sat, (pw, pw, ph, ph))
+    hp, wp = padded.shape[-2:]
+    dtype = padded.dtype
+    spec_s = torch.fft.rfft2(padded.float() if dtype == torch.half else padded, s=(hp, wp))
+    spec_k = torch.fft.rfft2(uav.float() if dtype == torch.half else uav, s=(hp, wp))
+    full = torch.fft.irfft2((spec_s * spec_k.conj()).sum(1, keepdim=True), s=(hp, wp))
+    return full[..., :hp - kh + 1, :wp - kw + 1].to(dtype)
