@@ -31,11 +31,12 @@ def _sections(board: Path):
 
 def _row_cells(e: Entry) -> list[str]:
     o = e.result["overall"]
+    about = "; ".join(x for x in (e.notes, e.paper, e.url) if x)
     return [e.method, e.protocol, _pct(o["rds"])] + [_pct(o["ma"].get(k)) for k in MA_KEYS] + \
-        [_pct(o.get("coverage", 1.0)), e.added]
+        [_pct(o.get("coverage", 1.0)), e.added, about]
 
 
-HEAD = ["method", "protocol", "RDS"] + [f"MA@{k}" for k in MA_KEYS] + ["coverage", "added"]
+HEAD = ["method", "protocol", "RDS"] + [f"MA@{k}" for k in MA_KEYS] + ["coverage", "added", "notes"]
 
 
 def _scales(e: Entry) -> list[str]:
