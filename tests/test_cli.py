@@ -17,7 +17,9 @@ UL14 = Path(sys.executable).with_name("ul14")
 
 
 @pytest.mark.parametrize("command", [[], ["score"], ["fixture"], ["manifest"], ["demo"], ["synth"],
-                                     ["build"], ["validate"]])
+                                     ["build"], ["validate"], ["predict"], ["overlay"], ["leaderboard"],
+                                     ["leaderboard", "add"], ["leaderboard", "render"], ["export"],
+                                     ["export", "mcap"], ["train"], ["models"], ["models", "summary"]])
 def test_every_command_has_help(command):
     exe = [str(UL14)] if UL14.exists() else [sys.executable, "-m", "ul14tools.cli"]
     done = subprocess.run(exe + command + ["--help"], capture_output=True, text=True)
