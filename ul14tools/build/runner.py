@@ -165,13 +165,13 @@ def build_split(src, dest, opts: BuildOptions, workers: int = 1, shard: tuple[in
             running = len(futures)
             while running:
                 try:
-                    n = events.get(timeout=0.5)
+                    finished = events.get(timeout=0.5)  # queries done, or 0 when a chunk ends
                 except queue.Empty:  # a worker that died leaves a failed future, raised below
                     if any(f.done() and f.exception() for f in futures):
                         break
                     continue
-                if n:
-                    advance(n)
+                if finished:
+                    advance(finished)
                 else:
                     running -= 1
             for f in futures:
