@@ -103,13 +103,19 @@ def test_fusion_weights_stay_normalised_while_training():
     with torch.no_grad():
         model.fusion_logits.copy_(torch.tensor([2.0, -1.0, 0.5]))
     opt = torch.optim.SGD([model.fusion_logits], lr=10.0)
+    uav, sat = torch.randn(2, 3, 32, 32), torch.randn(2, 3, 64, 64)
     for _ in range(3):
-        out = model(torch.randn(2, 3, 32, 32), torch.randn(2, 3, 64, 64))
+        out = model(uav, sat)
         opt.zero_grad()
         out.mean().backward()
         opt.step()
         w = model.fusion_weights().detach()
         assert torch.all(w > 0) and float(w.sum()) == pytest.approx(1.0, abs=1e-6)
+    with torch.no_grad():  # and the heatmap is exactly that weighted sum of A1..A3
+        maps = model.correlation_maps(uav, sat)
+        fused = sum(wi * m for wi, m in zip(model.fusion_weights(), maps))
+        torch.testing.assert_close(model(uav, sat, upsample=False), fused)
+    assert not torch.allclose(model.fusion_weights(), torch.full((3,), 1 / 3))
 
 
 def test_hanning_window_by_hand():
@@ -209,3 +215,63 @@ def test_summary_beside_table_2():
 def test_unknown_model():
     with pytest.raises(ValueError, match="unknown model"):
         create_model("resnet")
+
+
+@pytest.mark.parametrize("k, a", [(4, 0), (4, 5), (8, 3), (16, 0)])
+def test_correlation_peak_lands_on_the_matched_position(k, a):
+    """Plant the UAV's feature patch at satellite cells a .. a + k - 1; the argmax cell, mapped by
+    cell_position, must be the patch centre: (a + k / 2) cells x stride pixels."""
+    from ul14tools.models.xcorr import cell_position
+
+    g = torch.Generator().manual_seed(a)
+    n, stride = 24, 4
+    sat = torch.randn(1, 8, n, n, generator=g, dtype=torch.float64)
+    uav = sat[:, :, a:a + k, 2:2 + k].clone()
+    heat = cross_correlation(uav, sat)
+    cells = heat.shape[-1]
+    assert cells == n + 1
+    i, j = divmod(int(torch.argmax(heat)), cells)
+    assert cell_position(i, cells, n * stride) == (a + k / 2) * stride
+    assert cell_position(j, cells, n * stride) == (2 + k / 2) * stride
+
+
+def test_labels_go_to_the_nearest_cell_and_back():
+    from ul14tools.models.train import labels_on_map
+    from ul14tools.models.xcorr import cell_position
+
+    pixels = torch.arange(0, 400).repeat(2, 1).T
+    cells = labels_on_map(pixels, 26, 400)
+    back = cell_position(cells[:, 0].double(), 26, 400)
+    assert float((back - pixels[:, 0]).abs().max()) <= 400 / 25 / 2 + 1e-9  # within half a cell
+    torch.testing.assert_close(labels_on_map(pixels, 400, 400), pixels)  # same-size maps: identity
+
+
+def test_center_r_scales_from_the_400_pixel_reference():
+    from ul14tools.models.train import TrainConfig, center_r_for
+
+    cfg = TrainConfig(model="wamf-fpi", data="", out="")
+    wamf, fpi = _small(), _small("fpi")
+    assert center_r_for(wamf, 400, cfg) == 33
+    assert center_r_for(wamf, 160, cfg) == 13  # 33 * 160 / 400 = 13.2
+    assert center_r_for(wamf, 101, cfg) == 9   # 8.3, made odd
+    assert center_r_for(fpi, 26, cfg) == 1
+    assert center_r_for(wamf, 200, TrainConfig(model="wamf-fpi", data="", out="", center_r=21)) == 11
+
+
+def test_correlation_does_not_overflow_in_half_precision():
+    g = torch.Generator().manual_seed(0)
+    uav = (torch.randn(1, 64, 32, 32, generator=g) * 1.2).half()
+    sat = (torch.randn(1, 64, 100, 100, generator=g) * 1.2).half()
+    sat[:, :, 20:52, 30:62] = uav[0]  # a strong match: 65,536 products of about 1.4
+    out = cross_correlation(uav, sat, scale=0.001)
+    assert out.dtype == torch.float32 and torch.isfinite(out).all() and float(out.max()) > 65.504 * 1.2 / 1.2
+
+
+def test_weights_of_another_variant_are_refused(tmp_path):
+    import timm
+
+    other = timm.create_model("twins_pcpvt_small", pretrained=False, depths=[2, 2, 2, 2])
+    path = tmp_path / "other.pth"
+    torch.save(other.state_dict(), path)
+    with pytest.raises(ValueError, match="tensors of Twins are missing or of another shape"):
+        PyramidBackbone("twins_pcpvt_small", pretrained=str(path))

@@ -38,6 +38,20 @@ def _cfg(splits, out, **kw):
     return TrainConfig(**base)
 
 
+def test_training_labels_are_rounded_like_the_builders(splits):
+    ds = TrainDataset(splits[0], sat_size=64, uav_size=32, seed=4)
+    from ul14tools.crop import draw_view_box
+    s = ds.samples[0]
+    rng = np.random.default_rng([4, 0, 0])
+    k = int(rng.integers(len(s.windows)))
+    window_side = 160
+    size = max(8, int(rng.uniform(512, 1000) * window_side / 1280))
+    row, col = s.labels[k]
+    box = draw_view_box(rng, row, col, size, 0.9)
+    expected = [round((row - box.top) * 64 / size), round((col - box.left) * 64 / size)]
+    assert ds[0][2].tolist() == expected
+
+
 def test_training_crops_keep_the_uav_inside_and_are_deterministic(splits):
     ds = TrainDataset(splits[0], sat_size=64, uav_size=32, window_reference=1280, seed=4)
     assert len(ds) == 3
@@ -56,10 +70,12 @@ def test_training_crops_keep_the_uav_inside_and_are_deterministic(splits):
 
 
 def test_resume_gives_the_same_model_as_one_run(splits, tmp_path):
-    straight = train(_cfg(splits, tmp_path / "a"), show_progress=False)
+    # milestones=(1,): the learning rate drops after epoch 1, so resuming must restore the
+    # scheduler as well as the weights and the optimiser
+    straight = train(_cfg(splits, tmp_path / "a", milestones=(1,)), show_progress=False)
     assert straight["epochs"] == 2 and (tmp_path / "a" / "last.pt").is_file()
-    train(_cfg(splits, tmp_path / "b", epochs=1), show_progress=False)
-    resumed = train(_cfg(splits, tmp_path / "b"), resume=True, show_progress=False)
+    train(_cfg(splits, tmp_path / "b", epochs=1, milestones=(1,)), show_progress=False)
+    resumed = train(_cfg(splits, tmp_path / "b", milestones=(1,)), resume=True, show_progress=False)
     assert [h["epoch"] for h in resumed["history"]] == [1, 2]
     a, _ = load_model(tmp_path / "a" / "last.pt")
     b, _ = load_model(tmp_path / "b" / "last.pt")
@@ -67,6 +83,9 @@ def test_resume_gives_the_same_model_as_one_run(splits, tmp_path):
         torch.testing.assert_close(pa, pb, msg=name)
     history = json.loads((tmp_path / "a" / "history.json").read_text())
     assert len(history) == 2 and all(np.isfinite(h["loss"]) for h in history)
+    states = [torch.load(tmp_path / run / "last.pt", weights_only=True) for run in ("a", "b")]
+    assert [g["lr"] for g in states[0]["optimizer"]["param_groups"]] == \
+        [g["lr"] for g in states[1]["optimizer"]["param_groups"]] == pytest.approx([4e-4 * 0.2, 6e-4 * 0.2])
 
 
 def test_predict_from_a_checkpoint_and_score(splits, tmp_path, capsys):

@@ -32,6 +32,11 @@ def load_local_weights(model: nn.Module, path: str | Path) -> None:
     usable = {k: v for k, v in state.items() if k in own and own[k].shape == v.shape}
     if not usable:
         raise ValueError(f"{path}: none of its {len(state)} tensors fit {type(model).__name__}")
+    missing = [k for k in own if k not in usable]
+    if missing:  # a checkpoint of another variant would leave layers at random values
+        raise ValueError(f"{path}: {len(missing)} of the {len(own)} tensors of {type(model).__name__} "
+                         f"are missing or of another shape (first: {', '.join(missing[:3])}); "
+                         "is it a checkpoint of this backbone?")
     model.load_state_dict(usable, strict=False)
 
 

@@ -101,5 +101,7 @@ class TrainDataset(torch.utils.data.Dataset):
         box = draw_view_box(rng, row, col, size, self.cover_rate)
         crop = crop_with_mean_padding(window, box.top, box.left, size, size)
         f = self.sat_size / size
-        label = (min(int((row - box.top) * f), self.sat_size - 1), min(int((col - box.left) * f), self.sat_size - 1))
+        # rounded, as the builder rounds its labels
+        label = tuple(int(min(max(round((v - start) * f), 0), self.sat_size - 1))
+                      for v, start in ((row, box.top), (col, box.left)))
         return uav_tensor(s.uav, self.uav_size), to_tensor(crop, self.sat_size), torch.tensor(label)

@@ -25,7 +25,7 @@ class FPI(nn.Module):
     def forward(self, uav: torch.Tensor, sat: torch.Tensor) -> torch.Tensor:
         s = self.sat_branch(sat)[-1]
         u = self.uav_branch(uav)[-1]
-        return cross_correlation(u, s) * self.xcorr_scale
+        return cross_correlation(u, s, scale=self.xcorr_scale)
 
     def backbone_parameters(self):
         return list(self.sat_branch.parameters()) + list(self.uav_branch.parameters())

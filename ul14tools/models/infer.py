@@ -1,7 +1,11 @@
 """``ul14 predict --checkpoint``: batched inference writing the harness's submission format.
 
-Heatmap -> sigmoid -> resized (bilinear) to the stored satellite image -> argmax: the integer
-(row, col) of the authors' evaluation, written as ``query,satellite,row,col``.
+The position is the argmax cell of the correlation map before any upsampling, mapped to the
+input position that cell stands for (``xcorr.cell_position``: cell i of n + 1 cells is input
+pixel i * size / n) and then to the stored image's pixels. (The authors resize the heatmap to
+the image and take its argmax pixel, which shifts FPI's answer by up to half a cell and
+WAMF-FPI's nearest-upsampled one by up to 4 px at the far edge.) Written as
+``query,satellite,row,col`` in the UL14 pixel-index convention.
 """
 from __future__ import annotations
 
@@ -16,6 +20,14 @@ from tqdm import tqdm
 from .. import atomic
 from ..layout import read_test_split
 from .data import load_rgb, to_tensor, uav_tensor
+from .xcorr import cell_position
+
+
+def coarse_logits(model, uav, sats):
+    """Heatmap logits before any upsampling to the input size."""
+    if hasattr(model, "fusion_weights"):  # WAMF-FPI: its fused correlation map
+        return model(uav, sats, upsample=False).float()
+    return model(uav, sats).float()
 
 
 @torch.no_grad()
@@ -32,13 +44,20 @@ def predict_with_model(model, data, out, device="cpu", batch_size: int = 12, hea
         for i in range(0, len(views), batch_size):
             chunk = views[i:i + batch_size]
             sats = torch.stack([to_tensor(load_rgb(v.path), model.sat_size) for v in chunk]).to(device)
-            logits = model(uav.expand(len(chunk), -1, -1, -1), sats).float()
+            logits = coarse_logits(model, uav.expand(len(chunk), -1, -1, -1), sats)
+            cells = logits.shape[-1]
             for v, heat in zip(chunk, torch.sigmoid(logits)):
-                full = F.interpolate(heat[None], size=(v.height, v.width), mode="bilinear", align_corners=False)[0, 0]
-                idx = int(torch.argmax(full))
-                row, col = divmod(idx, v.width)
-                lines.append(f"{q.name},{v.name},{row},{col}")
+                i, j = divmod(int(torch.argmax(heat)), cells)
+                if cells == model.sat_size:  # a map at the input's own size: pixel = cell
+                    r, c = float(i), float(j)
+                else:
+                    r, c = cell_position(i, cells, model.sat_size), cell_position(j, cells, model.sat_size)
+                row = min(r * v.height / model.sat_size, v.height - 1)
+                col = min(c * v.width / model.sat_size, v.width - 1)
+                lines.append(f"{q.name},{v.name},{row:.2f},{col:.2f}")
                 if heatmaps is not None:
+                    full = F.interpolate(heat[None], size=(v.height, v.width), mode="bilinear",
+                                         align_corners=False)[0, 0]
                     img = (full.cpu().numpy() * 255).clip(0, 255).astype(np.uint8)
                     ok, buf = cv2.imencode(".png", cv2.applyColorMap(img, cv2.COLORMAP_JET))
                     atomic.write_bytes(Path(heatmaps) / f"{q.name}_{Path(v.name).stem}.png", buf.tobytes())

@@ -21,6 +21,7 @@ from .. import atomic
 from . import create_model
 from .data import TrainDataset
 from .losses import batch_targets, weighted_bce
+from .xcorr import nearest_cell
 
 CHECKPOINT = "last.pt"
 
@@ -59,17 +60,23 @@ def build_model(cfg: TrainConfig):
     return create_model(cfg.model, **cfg.model_kwargs())
 
 
+REFERENCE_SIZE = 400  # Center-R is given for a 400 x 400 heatmap, as in the paper
+
+
 def center_r_for(model, map_size: int, cfg: TrainConfig) -> int:
-    """Center-R scaled from the model's own (33 for a 400-pixel map) to the map it outputs."""
-    if cfg.center_r is not None:
-        return cfg.center_r
-    r = max(1, round(model.center_r * map_size / model.sat_size))
+    """Center-R (``--center-r`` or the model's: 33, FPI 1) given for a 400-pixel map, scaled to
+    the heatmap's size and made odd so that it centres on the label cell."""
+    r_ref = cfg.center_r if cfg.center_r is not None else model.center_r
+    r = max(1, round(r_ref * map_size / REFERENCE_SIZE))
     return r if r % 2 else r + 1
 
 
 def labels_on_map(labels: torch.Tensor, map_size: int, sat_size: int) -> torch.Tensor:
-    """Label pixels of the satellite image -> cells of a coarser heatmap."""
-    return torch.clamp((labels.float() * map_size / sat_size).long(), 0, map_size - 1)
+    """Label pixels of the satellite input -> cells of the heatmap: the same pixel when the map
+    has the input's size, else the nearest cell of a correlation map (``xcorr.nearest_cell``)."""
+    if map_size == sat_size:
+        return labels.long()
+    return nearest_cell(labels, map_size, sat_size)
 
 
 def loss_on_batch(model, uav, sat, labels, cfg: TrainConfig, core=None) -> torch.Tensor:

@@ -82,16 +82,18 @@ class WAMFFPI(nn.Module):
     def correlation_maps(self, uav: torch.Tensor, sat: torch.Tensor) -> list[torch.Tensor]:
         s_feats, u_feats = self.sat_branch(sat), self.uav_branch(uav)
         if not self.pyramid:
-            return [cross_correlation(u_feats[-1], s_feats[-1]) * self.xcorr_scale]
+            return [cross_correlation(u_feats[-1], s_feats[-1], scale=self.xcorr_scale)]
         s = self.sat_neck(s_feats)[0]  # finest satellite level (S3 in the paper)
         u = self.uav_neck(u_feats)
-        return [cross_correlation(u[_UAV_LEVEL[b]], s) * self.xcorr_scale for b in self.branches]
+        return [cross_correlation(u[_UAV_LEVEL[b]], s, scale=self.xcorr_scale) for b in self.branches]
 
-    def forward(self, uav: torch.Tensor, sat: torch.Tensor) -> torch.Tensor:
+    def forward(self, uav: torch.Tensor, sat: torch.Tensor, upsample: bool | None = None) -> torch.Tensor:
+        """Heatmap logits; ``upsample=False`` returns the fused correlation map (101 x 101)
+        whatever the model's setting, which inference uses to find the position."""
         maps = self.correlation_maps(uav, sat)
-        w = self.fusion_weights().to(maps[0].dtype)
+        w = self.fusion_weights().to(maps[0].device, maps[0].dtype)
         fused = sum(wi * m for wi, m in zip(w, maps))
-        if self.upsample:
+        if self.upsample if upsample is None else upsample:
             fused = F.interpolate(fused, size=sat.shape[-2:], mode="nearest")
         return fused
 
