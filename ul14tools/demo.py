@@ -69,9 +69,10 @@ def _train_models(out: Path, data: Path, seed: int, workers: int, epochs: int) -
     return preds
 
 
-def run_demo(out: Path, seed: int = 0, stream=sys.stdout, synth: SynthSpec = DEMO_SYNTH,
+def run_demo(out: Path, seed: int = 0, stream=None, synth: SynthSpec = DEMO_SYNTH,
              workers: int | None = None, models: bool | None = None, model_epochs: int = MODEL_EPOCHS) -> dict:
     out = Path(out)
+    stream = stream if stream is not None else sys.stdout  # looked up now, not at import
     workers = workers or min(2, os.cpu_count() or 1)
     models = models_available() if models is None else models
     _prepare(out)

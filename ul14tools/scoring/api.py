@@ -47,8 +47,9 @@ def _check_outputs(data: Path, pred_path: Path, outputs: list[Path | None]) -> N
 
 def score_files(data, pred, protocol="ul14", thresholds=DEFAULT_THRESHOLDS_M,
                 allow_missing=False, json_path=None, csv_path=None, plot_path=None,
-                out=sys.stdout) -> Report:
-    """Read a split and a predictions file, print Markdown, write the requested outputs.
+                out="stdout") -> Report:
+    """Read a split and a predictions file, print Markdown (to ``out``: standard output by
+    default, None for silence), write the requested outputs.
 
     Every output is rendered before any is written, and each is written atomically, so a
     failure leaves no output file behind.
@@ -66,6 +67,8 @@ def score_files(data, pred, protocol="ul14", thresholds=DEFAULT_THRESHOLDS_M,
         rendered[plot_path] = reporting.plot_png(results, report)
     for path, data in rendered.items():  # everything rendered: now write, each atomically
         atomic.write_bytes(path, data)
+    if out == "stdout":  # looked up at call time: sys.stdout may have been replaced since import
+        out = sys.stdout
     if out is not None:
         out.write(markdown + "\n")
     return report
