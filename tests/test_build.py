@@ -8,7 +8,6 @@ import numpy as np
 import pytest
 
 from conftest import write_rows
-from ul14tools import geo
 from ul14tools.build import BuildOptions, build_split
 from ul14tools.build import sweep as sweep_module
 from ul14tools.build.plan import plan_all

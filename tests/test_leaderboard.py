@@ -10,7 +10,6 @@ from pathlib import Path
 import pytest
 
 from ul14tools.cli import main
-from ul14tools.export import export_mcap
 from ul14tools.fixtures import write_predictions_csv
 from ul14tools.layout import read_test_split
 

@@ -1,5 +1,4 @@
 """Reference models on the CPU with small inputs: shapes, correlation, fusion, losses, training."""
-import math
 import os
 
 import numpy as np

@@ -5,7 +5,6 @@ import shutil
 import numpy as np
 import pytest
 
-from conftest import write_rows
 from ul14tools.build import BuildOptions, build_split
 from ul14tools.cli import main
 from ul14tools.errors import ProblemsError

@@ -13,7 +13,6 @@ still come out exact.
 from __future__ import annotations
 
 import json
-import math
 import shutil
 import tempfile
 from dataclasses import dataclass
