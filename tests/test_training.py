@@ -92,7 +92,10 @@ def test_predict_from_a_checkpoint_and_score(splits, tmp_path, capsys):
     train_dir, test_dir = splits
     assert main(["train", "--model", "fpi", "--data", str(train_dir), "--val", str(test_dir), "--out",
                  str(tmp_path / "run"), "--epochs", "1", "--batch-size", "2", "--sat-size", "64",
-                 "--uav-size", "32", "--no-progress"]) == 0
+                 "--uav-size", "32", "--milestones", "1", "--no-progress"]) == 0
+    state = torch.load(tmp_path / "run" / "last.pt", weights_only=True)
+    assert state["config"]["milestones"] == (1,)
+    assert [g["lr"] for g in state["optimizer"]["param_groups"]] == pytest.approx([4e-4 * 0.2, 6e-4 * 0.2])
     history = json.loads((tmp_path / "run" / "history.json").read_text())
     assert 0 <= history[0]["val_rds"] <= 1
     pred = tmp_path / "pred.csv"

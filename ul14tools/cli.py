@@ -185,7 +185,7 @@ def _cmd_train(args) -> int:
         options["backbone"] = args.backbone
     cfg = TrainConfig(model=args.model, data=str(args.data), out=str(args.out),
                       val=str(args.val) if args.val else None, epochs=args.epochs, batch_size=args.batch_size,
-                      lr=args.lr, center_r=args.center_r, negative_weight=args.negative_weight,
+                      lr=args.lr, milestones=tuple(args.milestones), center_r=args.center_r, negative_weight=args.negative_weight,
                       hanning=not args.balance_loss, sat_size=args.sat_size, uav_size=args.uav_size,
                       pretrained=str(args.pretrained) if args.pretrained else None, model_options=options,
                       seed=args.seed, workers=args.workers, max_steps=args.max_steps)
@@ -375,6 +375,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--epochs", type=int, default=24)
     p.add_argument("--batch-size", type=int, default=16, help="in total over all processes")
     p.add_argument("--lr", type=float, default=4e-4, help="backbone lr; 1.5 x after the backbone")
+    p.add_argument("--milestones", type=_int_list, default=(10, 14, 16),
+                   help="epochs after which the lr is divided by 5 (default 10,14,16)")
     p.add_argument("--pretrained", type=Path, help="local backbone weights (nothing is downloaded)")
     p.add_argument("--backbone", help="another timm backbone (a pyramid one for wamf-fpi)")
     p.add_argument("--sat-size", type=int, default=400)
