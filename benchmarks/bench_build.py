@@ -42,11 +42,9 @@ Run:  .venv/bin/python benchmarks/bench_build.py [--size 16384] [--queries 100] 
 from __future__ import annotations
 
 import argparse
-import datetime
 import json
 import math
 import os
-import platform
 import resource
 import shutil
 import subprocess
@@ -55,6 +53,8 @@ import tempfile
 import time
 import zlib
 from pathlib import Path
+
+from common import machine_info, write_markdown  # benchmarks/common.py
 
 PLACE = "Bench"
 YEAR = 2019
@@ -405,30 +405,6 @@ def count_outputs(split: Path) -> tuple[int, int]:
 # --------------------------------------------------------------------------------------------
 # Report.
 # --------------------------------------------------------------------------------------------
-def machine_info(loadavg: str) -> dict:
-    model = ""
-    mem = ""
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.lower().startswith("model name"):
-                model = line.split(":", 1)[1].strip()
-                break
-        for line in Path("/proc/meminfo").read_text().splitlines():
-            if line.startswith("MemTotal:"):
-                mem = f"{int(line.split()[1]) / 1024 / 1024:.1f} GiB"
-                break
-    except OSError:
-        pass
-    try:
-        usable = len(os.sched_getaffinity(0))
-    except AttributeError:
-        usable = None
-    return {"machine": platform.machine(), "cpu_model": model, "cpu_count": os.cpu_count(),
-            "usable_cpus": usable, "memory": mem, "python": platform.python_version(),
-            "system": platform.system(), "loadavg": loadavg,
-            "date": datetime.date.today().isoformat()}
-
-
 def _shown_path(path: str) -> str:
     try:
         return Path(path).absolute().relative_to(Path.cwd()).as_posix()
@@ -554,10 +530,7 @@ def _run(args, workdir: Path) -> int:
     md = render(args, setup, ours, naive, base, expected, info, checks)
     print()
     print(md)
-    if args.out_md:
-        Path(args.out_md).parent.mkdir(parents=True, exist_ok=True)
-        Path(args.out_md).write_text(md, encoding="utf-8")
-        print(f"wrote {args.out_md}")
+    write_markdown(args.out_md, md)
     (logs / f"result-w{args.workers}.json").write_text(
         json.dumps({"ours": ours, "naive": naive, "imports_only": base, "views": expected, "setup": setup,
                     "machine": info}, indent=2) + "\n", encoding="utf-8")

@@ -24,11 +24,9 @@ from __future__ import annotations
 
 import argparse
 import csv
-import datetime
 import json
 import math
 import os
-import platform
 import shutil
 import statistics
 import subprocess
@@ -36,6 +34,8 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+
+from common import machine_info, write_markdown  # benchmarks/common.py
 
 VIEWS_PER_QUERY = 12
 HEIGHTS = (80, 90, 100)
@@ -187,27 +187,6 @@ def compare(naive: dict, harness: dict, label: str) -> list[str]:
     return problems
 
 
-def machine_info(loadavg: str = "n/a") -> dict:
-    processor = platform.processor() or ""
-    model = ""
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.lower().startswith("model name"):
-                model = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-    try:
-        usable = len(os.sched_getaffinity(0))
-    except AttributeError:
-        usable = None
-    return {"processor": processor, "machine": platform.machine(), "cpu_model": model,
-            "cpu_count": os.cpu_count(), "usable_cpus": usable,
-            "python": platform.python_version(), "system": platform.system(),
-            "loadavg": loadavg,
-            "date": datetime.date.today().isoformat()}
-
-
 def _shown_path(path: str) -> str:
     """``path`` relative to the current folder when it lies inside it, else as given."""
     try:
@@ -341,10 +320,7 @@ def _run(args, workdir: Path, data: Path) -> int:
     print(f"target: under {TARGET_SECONDS:g} s with manifest (median {med_a:.3f} s, best "
           f"{best_a:.3f} s): {verdict_t}; at least {TARGET_SPEEDUP:g}x faster than naive "
           f"(median {speedup:.1f}x): {verdict_s}")
-    if args.out_md:
-        Path(args.out_md).parent.mkdir(parents=True, exist_ok=True)
-        Path(args.out_md).write_text(md, encoding="utf-8")
-        print(f"wrote {args.out_md}")
+    write_markdown(args.out_md, md)
     return 0
 
 

@@ -1,0 +1,39 @@
+"""What every benchmark script reports the same way: the machine, and the Markdown result."""
+from __future__ import annotations
+
+import datetime
+import os
+import platform
+from pathlib import Path
+
+
+def machine_info(loadavg: str = "n/a") -> dict:
+    """CPU model, core counts, memory, Python and date, read from /proc where available."""
+    model = mem = ""
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.lower().startswith("model name"):
+                model = line.split(":", 1)[1].strip()
+                break
+        for line in Path("/proc/meminfo").read_text().splitlines():
+            if line.startswith("MemTotal:"):
+                mem = f"{int(line.split()[1]) / 1024 / 1024:.1f} GiB"
+                break
+    except OSError:
+        pass
+    try:
+        usable = len(os.sched_getaffinity(0))
+    except AttributeError:
+        usable = None
+    return {"processor": platform.processor() or "", "machine": platform.machine(), "cpu_model": model,
+            "cpu_count": os.cpu_count(), "usable_cpus": usable, "memory": mem,
+            "python": platform.python_version(), "system": platform.system(), "loadavg": loadavg,
+            "date": datetime.date.today().isoformat()}
+
+
+def write_markdown(path, text: str) -> None:
+    """Write the result block given with --out-md."""
+    if path:
+        Path(path).parent.mkdir(parents=True, exist_ok=True)
+        Path(path).write_text(text, encoding="utf-8")
+        print(f"wrote {path}")
