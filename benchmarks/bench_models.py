@@ -4,8 +4,10 @@ Run: .venv/bin/python benchmarks/bench_models.py [--repeats 5] [--batch 1] [--ou
 
 Both models are timed in the same process, alternately, at the paper's input sizes (satellite
 400 x 400, UAV 128 x 128), after warm-up runs, with torch.no_grad(); the figure is the median
-seconds per (UAV, satellite) pair. On a GPU (when present) the same is done with CUDA
-synchronisation, plus training steps per second at batch 16 with mixed precision.
+seconds per (UAV, satellite) pair, for each model as built (NCHW weights) and as ``ul14 predict
+--checkpoint`` runs it (``for_inference``: channels-last weights on the CPU). On a GPU (when
+present) the same is done with CUDA synchronisation, plus training steps per second at batch 16
+with mixed precision.
 """
 from __future__ import annotations
 
@@ -19,6 +21,7 @@ import time
 import torch
 
 from ul14tools.models import create_model
+from ul14tools.models.infer import for_inference
 from ul14tools.models.losses import batch_targets, weighted_bce
 from ul14tools.models.summary import summarize_model, to_markdown
 
@@ -79,20 +82,34 @@ def main() -> None:
              f"torch {torch.__version__} ({torch.get_num_threads()} CPU threads); batch {args.batch}, "
              f"{args.repeats} timed runs after 2 warm-up runs, median seconds per pair.", ""]
     for device in devices:
-        models = {name: create_model(name).to(device).eval() for name in ("fpi", "wamf-fpi")}
-        runs = {name: [] for name in models}
-        for _ in range(args.repeats):  # alternate, so that drifts of the machine hit both
-            for name, model in models.items():
-                runs[name] += latency(model, device, args.batch, 1, warmup=0 if runs[name] else 2)
-        med = {name: statistics.median(t) for name, t in runs.items()}
+        # as built (NCHW weights), and as `ul14 predict --checkpoint` runs them (for_inference:
+        # channels-last weights on the CPU; on a GPU the same as built)
+        layouts = ("as built", "for_inference") if device.type == "cpu" else ("as built",)
+        models = {}
+        for name in ("fpi", "wamf-fpi"):
+            torch.manual_seed(0)
+            base = create_model(name).to(device).eval()
+            models[(name, "as built")] = base
+            if "for_inference" in layouts:
+                torch.manual_seed(0)
+                models[(name, "for_inference")] = for_inference(create_model(name).to(device), device)
+        runs = {key: [] for key in models}
+        for _ in range(args.repeats):  # alternate, so that drifts of the machine hit all alike
+            for key, model in models.items():
+                runs[key] += latency(model, device, args.batch, 1, warmup=0 if runs[key] else 2)
+        med = {key: statistics.median(t) for key, t in runs.items()}
         name = torch.cuda.get_device_name(0) if device.type == "cuda" else (platform.processor() or "CPU")
-        lines += [f"### Latency on {device.type} ({name})", "", "| model | s / pair (median) | min | max |",
-                  "|---|---|---|---|"]
-        lines += [f"| {m} | {med[m]:.3f} | {min(t):.3f} | {max(t):.3f} |" for m, t in runs.items()]
-        lines += ["", f"WAMF-FPI / FPI latency: **{med['wamf-fpi'] / med['fpi']:.2f} x** (paper: 1.69 x)", ""]
+        lines += [f"### Latency on {device.type} ({name})", "", "| model | layout | s / pair (median) | min | max |",
+                  "|---|---|---|---|---|"]
+        lines += [f"| {m} | {lay} | {med[(m, lay)]:.3f} | {min(t):.3f} | {max(t):.3f} |" for (m, lay), t in runs.items()]
+        lines.append("")
+        for lay in layouts:
+            ratio = med[("wamf-fpi", lay)] / med[("fpi", lay)]
+            lines.append(f"- WAMF-FPI / FPI latency, {lay}: **{ratio:.2f} x** (paper: 1.69 x)")
+        lines.append("")
         if device.type == "cuda":
             lines += ["| model | training steps / s (batch 16, AMP) |", "|---|---|"]
-            lines += [f"| {m} | {train_steps_per_s(create_model(m).to(device), device):.2f} |" for m in models]
+            lines += [f"| {m} | {train_steps_per_s(create_model(m).to(device), device):.2f} |" for m in ("fpi", "wamf-fpi")]
             lines.append("")
     lines += ["### Size beside Table 2", "", to_markdown([summarize_model("fpi"), summarize_model("wamf-fpi")])]
     text = "\n".join(lines)

@@ -274,3 +274,40 @@ def test_weights_of_another_variant_are_refused(tmp_path):
     torch.save(other.state_dict(), path)
     with pytest.raises(ValueError, match="tensors of Twins are missing or of another shape"):
         PyramidBackbone("twins_pcpvt_small", pretrained=str(path))
+
+
+def test_pyramid_levels_are_chosen_by_stride():
+    from ul14tools.models.backbones import pyramid_indices
+
+    pcpvt = [{"reduction": r} for r in (4, 8, 16, 32)]
+    cnn = [{"reduction": r} for r in (2, 4, 8, 16, 32)]  # a ResNet's stem comes first
+    assert pyramid_indices(pcpvt, 3) == (0, 1, 2)
+    assert pyramid_indices(cnn, 3) == (1, 2, 3)
+    with pytest.raises(ValueError, match="stride 16"):
+        pyramid_indices([{"reduction": r} for r in (4, 8)], 3)
+
+
+def test_a_cnn_backbone_gives_the_same_geometry_as_pcpvt():
+    backbone = PyramidBackbone("resnet18")
+    feats = backbone(torch.randn(1, 3, 64, 64))
+    assert [tuple(f.shape[-2:]) for f in feats] == [(16, 16), (8, 8), (4, 4)]
+    assert backbone.channels == [64, 128, 256]
+    model = _small(backbone="resnet18", upsample=False).eval()
+    with torch.no_grad():
+        assert tuple(model(torch.randn(2, 3, 32, 32), torch.randn(2, 3, 64, 64)).shape) == (2, 1, 17, 17)
+
+
+@pytest.mark.parametrize("name", ["fpi", "wamf-fpi"])
+def test_inference_layout_changes_no_result(name):
+    from ul14tools.models.infer import coarse_logits, for_inference
+
+    torch.manual_seed(3)
+    model = _small(name).eval()
+    uav, sat = torch.randn(2, 3, 32, 32), torch.randn(2, 3, 64, 64)
+    with torch.no_grad():
+        before = coarse_logits(model, uav, sat)
+        conv = next(m for m in model.modules() if isinstance(m, nn.Conv2d) and m.kernel_size != (1, 1))
+        assert not conv.weight.is_contiguous(memory_format=torch.channels_last)
+        for_inference(model)
+        assert conv.weight.is_contiguous(memory_format=torch.channels_last)
+        torch.testing.assert_close(coarse_logits(model, uav, sat), before, rtol=1e-4, atol=1e-6)

@@ -107,6 +107,8 @@ def test_predict_from_a_checkpoint_and_score(splits, tmp_path, capsys):
     assert json.loads(out.read_text())["overall"]["rds"] == pytest.approx(history[0]["val_rds"])
     # the same model in memory predicts the same file
     model, _ = load_model(tmp_path / "run" / "last.pt")
+    patch_embed = model.sat_branch.model.patch_embed.proj.weight
+    assert patch_embed.is_contiguous(memory_format=torch.channels_last)  # for_inference on the CPU
     again = predict_with_model(model, test_dir, tmp_path / "again.csv", show_progress=False)
     assert again.read_text() == pred.read_text()
     assert main(["predict", "--data", str(test_dir), "--out", str(pred)]) == 2  # neither method nor model
@@ -183,3 +185,102 @@ def test_training_under_torchrun_with_two_cpu_processes(splits, tmp_path):
     assert history[0]["step"] == 2
     model, cfg = load_model(out / "last.pt")
     assert cfg.model == "wamf-fpi"
+
+
+@pytest.mark.parametrize("turns", range(4))
+@pytest.mark.parametrize("transpose", [False, True])
+@pytest.mark.parametrize("label", [(2, 6), (0, 3), (5, 0), (8, 8)])
+def test_dihedral_moves_the_label_with_the_images(turns, transpose, label):
+    """Each pixel holds its own centre (row + 0.5, col + 0.5); after the symmetry, the map from
+    new to old centres is read off the images themselves and inverted, which moves the label as
+    a position (measured from the top-left edge, as heatmap cells are), independently of the
+    index arithmetic in ``dihedral``."""
+    from ul14tools.models.data import dihedral
+
+    n = 9
+    rows, cols = torch.meshgrid(torch.arange(n) + 0.5, torch.arange(n) + 0.5, indexing="ij")
+    sat = torch.stack([rows, cols, torch.zeros_like(rows)]).double()
+    uav = torch.randn(3, n, n).double()
+    new_uav, new_sat, new_label = dihedral(uav, sat, label, turns, transpose)
+    new_centres = torch.stack([rows.flatten(), cols.flatten(), torch.ones(n * n)], 1).double()
+    old_centres = new_sat[:2].reshape(2, -1).T
+    affine = torch.linalg.lstsq(new_centres, old_centres).solution.T  # old = A @ new + b
+    a, b = affine[:, :2], affine[:, 2]
+    expected = torch.linalg.solve(a, torch.tensor(label).double() - b).round().long().clamp(max=n - 1)
+    assert new_label == tuple(expected.tolist())
+    # the UAV image is turned exactly as the satellite image
+    sat_in_the_uav_slot, _, _ = dihedral(sat, uav, label, turns, transpose)
+    torch.testing.assert_close(new_sat, sat_in_the_uav_slot)
+    if turns or transpose:
+        assert not torch.equal(new_uav, uav)
+
+
+def test_the_eight_symmetries_differ():
+    from ul14tools.models.data import dihedral
+
+    img = torch.arange(3 * 5 * 5).reshape(3, 5, 5).float()
+    seen = {dihedral(img, img, (1, 2), t, f)[1].numpy().tobytes() for t in range(4) for f in (False, True)}
+    assert len(seen) == 8
+
+
+def test_uav_rotation_turns_about_the_centre_counter_clockwise():
+    from ul14tools.models.data import rotate_about_centre
+
+    img = np.zeros((21, 31, 3), np.uint8)
+    img[10, 15] = 255          # the centre
+    img[10, 20] = 128          # 5 px right of it
+    out = rotate_about_centre(img, 90.0)
+    assert out[10, 15, 0] == 255
+    assert out[5, 15, 0] == 128  # right of centre -> above it after a quarter turn counter-clockwise
+    assert out[10, 20, 0] == 0
+
+
+def test_augmentation_keeps_the_crops_of_a_plain_run(splits):
+    from ul14tools.models.data import dihedral
+
+    plain = TrainDataset(splits[0], sat_size=64, uav_size=32, seed=4)
+    turned = TrainDataset(splits[0], sat_size=64, uav_size=32, seed=4, augment=("uav-rotation",))
+    both = TrainDataset(splits[0], sat_size=64, uav_size=32, seed=4, augment=("uav-rotation", "dihedral"))
+    for i in range(len(plain)):
+        a, b, c = plain[i], turned[i], both[i]
+        torch.testing.assert_close(a[1], b[1])  # same satellite crop and label
+        assert a[2].tolist() == b[2].tolist()
+        assert not torch.equal(a[0], b[0])      # another heading of the same photo
+        torch.testing.assert_close(b[0], turned[i][0])  # deterministic
+        # the dihedral view is a symmetry of the plain one, its label within a pixel of the
+        # plain label's image under that symmetry (the exact rule: test above)
+        matches = [(t, f) for t in range(4) for f in (False, True)
+                   if torch.equal(dihedral(a[0], a[1], (0, 0), t, f)[1], c[1])]
+        assert matches
+        moved = dihedral(a[0], a[1], tuple(a[2].tolist()), *matches[0])[2]
+        assert moved == tuple(c[2].tolist())
+        torch.testing.assert_close(dihedral(b[0], b[1], (0, 0), *matches[0])[0], c[0])  # UAV alike
+    with pytest.raises(ValueError, match="unknown augmentation"):
+        TrainDataset(splits[0], augment=("mixup",))
+
+
+def test_train_refuses_an_unknown_augmentation(splits, tmp_path, capsys):
+    with pytest.raises(SystemExit) as exc:
+        main(["train", "--model", "wamf-fpi", "--data", str(splits[0]), "--out", str(tmp_path / "o"),
+              "--augment", "uav-rotation,mixup"])
+    assert exc.value.code == 2
+    assert "unknown augmentation 'mixup'" in capsys.readouterr().err
+    assert not (tmp_path / "o").exists()
+
+
+def test_a_checkpoint_whose_weights_do_not_fit_is_refused(splits, tmp_path):
+    train(_cfg(splits, tmp_path / "run", epochs=1, max_steps=1), show_progress=False)
+    state = torch.load(tmp_path / "run" / "last.pt", weights_only=True)
+    dropped = next(k for k in state["model"] if "lateral" in k)
+    del state["model"][dropped]
+    torch.save(state, tmp_path / "bad.pt")
+    with pytest.raises(ValueError, match=r"bad\.pt: its weights do not fit"):
+        load_model(tmp_path / "bad.pt")
+
+
+def test_the_cli_offers_exactly_the_datasets_augmentations(splits):
+    from ul14tools.cli import _augment_list
+    from ul14tools.models import AUGMENTATIONS
+
+    assert _augment_list(",".join(AUGMENTATIONS)) == AUGMENTATIONS
+    TrainDataset(splits[0], sat_size=64, uav_size=32, augment=AUGMENTATIONS)[0]  # accepted there too

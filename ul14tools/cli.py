@@ -169,6 +169,16 @@ def _cmd_export_mcap(args) -> int:
     return 0
 
 
+def _augment_list(text: str) -> tuple[str, ...]:
+    from .models import AUGMENTATIONS  # the package's __init__ imports no torch
+
+    names = tuple(t.strip() for t in text.split(",") if t.strip())
+    bad = [n for n in names if n not in AUGMENTATIONS]
+    if bad:
+        raise argparse.ArgumentTypeError(f"unknown augmentation {bad[0]!r}; choose from {', '.join(AUGMENTATIONS)}")
+    return names
+
+
 def _cmd_train(args) -> int:
     from .models.train import TrainConfig, train
 
@@ -187,7 +197,7 @@ def _cmd_train(args) -> int:
                       val=str(args.val) if args.val else None, epochs=args.epochs, batch_size=args.batch_size,
                       lr=args.lr, milestones=tuple(args.milestones), center_r=args.center_r, negative_weight=args.negative_weight,
                       hanning=not args.balance_loss, sat_size=args.sat_size, uav_size=args.uav_size,
-                      pretrained=str(args.pretrained) if args.pretrained else None, model_options=options,
+                      augment=args.augment, pretrained=str(args.pretrained) if args.pretrained else None, model_options=options,
                       seed=args.seed, workers=args.workers, max_steps=args.max_steps)
     result = train(cfg, resume=args.resume, show_progress=not args.no_progress)
     print(f"trained {result['epochs']} epoch(s), {result['step']} steps; checkpoint {result['checkpoint']}")
@@ -378,12 +388,16 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--milestones", type=_int_list, default=(10, 14, 16),
                    help="epochs after which the lr is divided by 5 (default 10,14,16)")
     p.add_argument("--pretrained", type=Path, help="local backbone weights (nothing is downloaded)")
-    p.add_argument("--backbone", help="another timm backbone (a pyramid one for wamf-fpi)")
+    p.add_argument("--backbone", help="another timm backbone: for wamf-fpi one with feature levels at "
+                                      "strides 4, 8, 16 (e.g. resnet18); for fpi a ViT")
     p.add_argument("--sat-size", type=int, default=400)
     p.add_argument("--uav-size", type=int, default=128)
     p.add_argument("--center-r", type=int, help="side of the positive square (default 33 at 400 px)")
     p.add_argument("--negative-weight", type=float, default=15.0, help="NG (default 15)")
     p.add_argument("--balance-loss", action="store_true", help="balance loss instead of Hanning loss")
+    p.add_argument("--augment", type=_augment_list, default=(),
+                   help="not in the paper: uav-rotation (UAV photo turned by a random angle), dihedral "
+                        "(both images flipped / quarter-turned together); comma-separated")
     p.add_argument("--no-pyramid", action="store_true", help="ablation: no feature pyramid")
     p.add_argument("--branches", help="ablation: a subset of A1,A2,A3")
     p.add_argument("--equal-fusion", action="store_true", help="ablation: fixed equal fusion weights")

@@ -6,6 +6,8 @@
 from __future__ import annotations
 
 MODELS = ("fpi", "wamf-fpi")
+#: training augmentations (``ul14 train --augment``; models.data); none in the paper
+AUGMENTATIONS = ("uav-rotation", "dihedral")
 
 
 def create_model(name: str, **options):

@@ -40,16 +40,28 @@ def load_local_weights(model: nn.Module, path: str | Path) -> None:
     model.load_state_dict(usable, strict=False)
 
 
+def pyramid_indices(feature_info, stages: int) -> tuple[int, ...]:
+    """Indices of the ``stages`` feature levels at strides 4, 8, 16, ...: the first three stages
+    of PCPVT-S; for a CNN whose first level is the stride-2 stem, the stages after it."""
+    by_reduction = {f["reduction"]: i for i, f in enumerate(feature_info)}
+    wanted = [4 * 2 ** k for k in range(stages)]
+    missing = [r for r in wanted if r not in by_reduction]
+    if missing:
+        have = ", ".join(str(f["reduction"]) for f in feature_info)
+        raise ValueError(f"backbone has no feature level at stride {missing[0]} (it has {have})")
+    return tuple(by_reduction[r] for r in wanted)
+
+
 class PyramidBackbone(nn.Module):
-    """The first ``stages`` stages of a pyramid transformer (default PCPVT-S): maps at 1/4,
-    1/8, 1/16 ... of the input."""
+    """The stages of a pyramid backbone (default PCPVT-S, its first three) that give maps at
+    1/4, 1/8, 1/16 ... of the input; any timm model with ``forward_intermediates``."""
 
     def __init__(self, name: str = "twins_pcpvt_small", stages: int = 3, pretrained: str | None = None):
         super().__init__()
         self.model = timm.create_model(name, pretrained=False, num_classes=0)
         if pretrained:
             load_local_weights(self.model, pretrained)
-        self.indices = tuple(range(stages))
+        self.indices = pyramid_indices(self.model.feature_info, stages)
         self.model.prune_intermediate_layers(indices=self.indices, prune_head=True)
         self.channels = [self.model.feature_info[i]["num_chs"] for i in self.indices]
 

@@ -16,6 +16,7 @@ import torch
 from ..crop import crop_with_mean_padding, draw_view_box
 from ..errors import LayoutError
 from ..layout import LABELS_FILE, read_test_split, read_train_split
+from . import AUGMENTATIONS
 
 IMAGENET_MEAN = np.array([0.485, 0.456, 0.406], np.float32)
 IMAGENET_STD = np.array([0.229, 0.224, 0.225], np.float32)
@@ -36,12 +37,40 @@ def to_tensor(rgb: np.ndarray, size: int) -> torch.Tensor:
     return torch.from_numpy(np.ascontiguousarray(x.transpose(2, 0, 1)))
 
 
-def uav_tensor(path: Path, size: int) -> torch.Tensor:
-    """The centre square of the UAV photo at the model's input size."""
+def rotate_about_centre(img: np.ndarray, degrees: float) -> np.ndarray:
+    """The image turned counter-clockwise about its centre, same size, edges reflected (the
+    UAV stays at the centre, so its label does not move)."""
+    h, w = img.shape[:2]
+    m = cv2.getRotationMatrix2D(((w - 1) / 2, (h - 1) / 2), degrees, 1.0)
+    return cv2.warpAffine(img, m, (w, h), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REFLECT_101)
+
+
+def uav_tensor(path: Path, size: int, rotate_deg: float = 0.0) -> torch.Tensor:
+    """The centre square of the UAV photo at the model's input size (turned first, if asked)."""
     img = load_rgb(path)
+    if rotate_deg:
+        img = rotate_about_centre(img, rotate_deg)
     h, w = img.shape[:2]
     s = min(h, w)
     return to_tensor(img[(h - s) // 2:(h - s) // 2 + s, (w - s) // 2:(w - s) // 2 + s], size)
+
+
+def dihedral(uav: torch.Tensor, sat: torch.Tensor, label: tuple[int, int], turns: int, transpose: bool):
+    """One of the 8 symmetries of the square applied to both images alike (the scene stays the
+    same, the UAV's heading and the map's north change) and the label moved with them: first an
+    optional transpose, then ``turns`` quarter turns counter-clockwise.
+
+    Labels are positions measured from the image's top-left edge (the cells of a heatmap sit
+    at 0 .. n, ``xcorr.cell_position``), so a quarter turn takes column c to row n - c (not
+    n - 1 - c, which would follow the pixel whose top-left corner it is); n itself is kept
+    inside the image as n - 1, as the crop's labels are."""
+    n = sat.shape[-1]
+    r, c = label
+    if transpose:
+        uav, sat, (r, c) = uav.transpose(-1, -2), sat.transpose(-1, -2), (c, r)
+    for _ in range(turns % 4):  # torch.rot90: new[i, j] = old[j, n - 1 - i]
+        uav, sat, (r, c) = torch.rot90(uav, 1, (-2, -1)), torch.rot90(sat, 1, (-2, -1)), (n - c, r)
+    return uav.contiguous(), sat.contiguous(), (min(r, n - 1), min(c, n - 1))
 
 
 @dataclass(frozen=True)
@@ -72,10 +101,20 @@ def train_samples(split_dir: Path) -> list[TrainSample]:
 
 
 class TrainDataset(torch.utils.data.Dataset):
-    """Random views of the train windows; deterministic for (seed, epoch, index)."""
+    """Random views of the train windows; deterministic for (seed, epoch, index).
+
+    ``augment`` (none by default, as in the paper) may name "uav-rotation" (the UAV photo turned
+    by a random angle about its centre, a new heading for the same position) and "dihedral"
+    (both images flipped / turned by quarter turns together, the label moved with them).
+    """
 
     def __init__(self, split_dir, sat_size: int = 400, uav_size: int = 128, cover_rate: float = 0.9,
-                 map_size_range: tuple[int, int] = (512, 1000), window_reference: int = 1280, seed: int = 0):
+                 map_size_range: tuple[int, int] = (512, 1000), window_reference: int = 1280, seed: int = 0,
+                 augment: tuple[str, ...] = ()):
+        unknown = [a for a in augment if a not in AUGMENTATIONS]
+        if unknown:
+            raise ValueError(f"unknown augmentation {unknown[0]!r}; choose from {', '.join(AUGMENTATIONS)}")
+        self.augment = tuple(augment)
         self.samples = train_samples(split_dir)
         if not self.samples:
             raise LayoutError([f"{split_dir}: no training pairs"])
@@ -104,4 +143,9 @@ class TrainDataset(torch.utils.data.Dataset):
         # rounded, as the builder rounds its labels
         label = tuple(int(min(max(round((v - start) * f), 0), self.sat_size - 1))
                       for v, start in ((row, box.top), (col, box.left)))
-        return uav_tensor(s.uav, self.uav_size), to_tensor(crop, self.sat_size), torch.tensor(label)
+        # drawn after the crop, so that the crops stay those of a run without augmentation
+        angle = float(rng.uniform(0.0, 360.0)) if "uav-rotation" in self.augment else 0.0
+        uav, sat = uav_tensor(s.uav, self.uav_size, angle), to_tensor(crop, self.sat_size)
+        if "dihedral" in self.augment:
+            uav, sat, label = dihedral(uav, sat, label, int(rng.integers(4)), bool(rng.integers(2)))
+        return uav, sat, torch.tensor(label)

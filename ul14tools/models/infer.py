@@ -23,6 +23,17 @@ from .data import load_rgb, to_tensor, uav_tensor
 from .xcorr import cell_position
 
 
+def for_inference(model, device="cpu"):
+    """Eval mode and, on the CPU, convolution weights in channels-last layout: oneDNN runs
+    PCPVT-S's strided convolutions (patch embeddings, attention sub-sampling; kernel = stride)
+    several times faster in that layout than in NCHW, which takes WAMF-FPI's latency below FPI's
+    (benchmarks/bench_models.py). Same arithmetic, another memory order."""
+    model.eval()
+    if torch.device(device).type == "cpu":
+        model.to(memory_format=torch.channels_last)
+    return model
+
+
 def coarse_logits(model, uav, sats):
     """Heatmap logits before any upsampling to the input size."""
     if hasattr(model, "fusion_weights"):  # WAMF-FPI: its fused correlation map

@@ -44,6 +44,7 @@ class TrainConfig:
     hanning: bool = True
     sat_size: int = 400
     uav_size: int = 128
+    augment: tuple[str, ...] = ()  # data.AUGMENTATIONS; none in the paper
     pretrained: str | None = None
     model_options: dict = field(default_factory=dict)
     seed: int = 0
@@ -131,10 +132,17 @@ def load_model(checkpoint: str | Path, device="cpu"):
     if not isinstance(state, dict) or state.get("format") != "ul14tools-checkpoint/1":
         raise ValueError(f"{path}: not a ul14tools checkpoint")
     cfg = TrainConfig(**{**state["config"], "pretrained": None,
-                         "milestones": tuple(state["config"]["milestones"])})
+                         "milestones": tuple(state["config"]["milestones"]),
+                         "augment": tuple(state["config"].get("augment", ()))})
     model = build_model(cfg).to(device)
-    model.load_state_dict(state["model"])
-    return model.eval(), cfg
+    try:
+        model.load_state_dict(state["model"])
+    except RuntimeError as exc:  # e.g. a checkpoint of an older ul14tools with other layers
+        first = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        raise ValueError(f"{path}: its weights do not fit the model its config describes ({first})") from exc
+    from .infer import for_inference
+
+    return for_inference(model, device), cfg
 
 
 def train(cfg: TrainConfig, resume: bool = False, show_progress: bool = True) -> dict:
@@ -163,7 +171,7 @@ def train(cfg: TrainConfig, resume: bool = False, show_progress: bool = True) ->
     net = model
     if world > 1:
         net = torch.nn.parallel.DistributedDataParallel(model, device_ids=[device.index] if device.type == "cuda" else None)
-    dataset = TrainDataset(cfg.data, cfg.sat_size, cfg.uav_size, seed=cfg.seed)
+    dataset = TrainDataset(cfg.data, cfg.sat_size, cfg.uav_size, seed=cfg.seed, augment=tuple(cfg.augment))
     sampler = torch.utils.data.DistributedSampler(dataset, seed=cfg.seed) if world > 1 else None
     generator = torch.Generator().manual_seed(cfg.seed)
     for epoch in range(start_epoch, cfg.epochs):
