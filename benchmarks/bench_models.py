@@ -1,13 +1,15 @@
 """Reference models: inference latency per pair on this machine, and size beside Table 2.
 
-Run: .venv/bin/python benchmarks/bench_models.py [--repeats 5] [--batch 1] [--out-md F]
+Run: .venv/bin/python benchmarks/bench_models.py [--repeats 5] [--batch 1] [--allocator keep|default]
+     [--out-md F]
 
 Both models are timed in the same process, alternately, at the paper's input sizes (satellite
 400 x 400, UAV 128 x 128), after warm-up runs, with torch.no_grad(); the figure is the median
 seconds per (UAV, satellite) pair, for each model as built (NCHW weights) and as ``ul14 predict
---checkpoint`` runs it (``for_inference``: channels-last weights on the CPU). On a GPU (when
-present) the same is done with CUDA synchronisation, plus training steps per second at batch 16
-with mixed precision.
+--checkpoint`` runs it (``for_inference``: channels-last weights on the CPU), in a process whose
+allocator is set as that command sets it (``--allocator keep``, the default) or left as glibc
+ships it (``--allocator default``). On a GPU (when present) the same is done with CUDA
+synchronisation, plus training steps per second at batch 16 with mixed precision.
 """
 from __future__ import annotations
 
@@ -21,6 +23,7 @@ import time
 import torch
 
 from ul14tools.models import create_model
+from ul14tools.models.allocator import keep_freed_memory
 from ul14tools.models.infer import for_inference
 from ul14tools.models.losses import batch_targets, weighted_bce
 from ul14tools.models.summary import summarize_model, to_markdown
@@ -75,12 +78,17 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--batch", type=int, default=1)
     parser.add_argument("--out-md", help="also write the Markdown block here")
+    parser.add_argument("--allocator", choices=("keep", "default"), default="keep",
+                        help="keep: glibc keeps freed memory, as `ul14 predict --checkpoint` sets it "
+                             "(models/allocator.py); default: glibc as it comes")
     args = parser.parse_args()
+    kept = keep_freed_memory() if args.allocator == "keep" else False
     devices = [torch.device("cpu")] + ([torch.device("cuda")] if torch.cuda.is_available() else [])
     torch.manual_seed(0)
     lines = [f"Date {datetime.date.today()}; {platform.machine()}, os.cpu_count() = {os.cpu_count()}, "
              f"torch {torch.__version__} ({torch.get_num_threads()} CPU threads); batch {args.batch}, "
-             f"{args.repeats} timed runs after 2 warm-up runs, median seconds per pair.", ""]
+             f"{args.repeats} timed runs after 2 warm-up runs, median seconds per pair; allocator: "
+             f"{'glibc keeps freed memory (keep_freed_memory)' if kept else 'as it comes'}.", ""]
     for device in devices:
         # as built (NCHW weights), and as `ul14 predict --checkpoint` runs them (for_inference:
         # channels-last weights on the CPU; on a GPU the same as built)

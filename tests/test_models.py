@@ -311,3 +311,29 @@ def test_inference_layout_changes_no_result(name):
         for_inference(model)
         assert conv.weight.is_contiguous(memory_format=torch.channels_last)
         torch.testing.assert_close(coarse_logits(model, uav, sat), before, rtol=1e-4, atol=1e-6)
+
+
+def test_allocator_tuning_reports_what_it_did(monkeypatch):
+    import ctypes
+    import sys
+
+    from ul14tools.models import allocator
+
+    if sys.platform.startswith("linux"):
+        assert allocator.keep_freed_memory() is True  # glibc accepts both settings
+    calls = []
+
+    class FakeLibc:
+        def mallopt(self, param, value):
+            calls.append((param, value))
+            return 0  # refused
+
+    monkeypatch.setattr(ctypes, "CDLL", lambda name: FakeLibc())
+    assert allocator.keep_freed_memory() is False
+    assert calls[0] == (-3, 32 * 1024 * 1024)
+
+    def missing(name):
+        raise OSError("no C library")
+
+    monkeypatch.setattr(ctypes, "CDLL", missing)
+    assert allocator.keep_freed_memory() is False

@@ -118,11 +118,14 @@ def _cmd_predict(args) -> int:
         print("ul14 predict: give either --method or --checkpoint", file=sys.stderr)
         return EXIT_INPUT
     if args.checkpoint is not None:
+        from .models.allocator import keep_freed_memory
         from .models.infer import predict_with_model
         from .models.train import load_model
         import torch
 
         device = "cuda" if torch.cuda.is_available() else "cpu"
+        if device == "cpu":
+            keep_freed_memory()  # a whole process of inference: reuse freed activations
         model, _ = load_model(args.checkpoint, device=device)
         path = predict_with_model(model, args.data, args.out, device=device, heatmaps=args.heatmaps,
                                   show_progress=not args.no_progress)
