@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import math
 import shutil
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -85,8 +84,7 @@ def make_test_split(dest: str | Path, seed: int = 0, spec: FixtureSpec = Fixture
     rng = np.random.default_rng(seed)
     sat_bytes = [_jpeg(rng, spec.image_size) for _ in range(4)]
     uav_bytes = _jpeg(rng, 32)
-    dest.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{dest.name}.", suffix=".partial", dir=dest.parent))
+    tmp = atomic.staging_dir(dest)
     try:
         queries = _write_queries(tmp, dest, rng, spec, sat_bytes, uav_bytes)
     except BaseException:

@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import json
 import shutil
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -73,8 +72,7 @@ def write_synth_sources(dest: str | Path, seed: int, spec: SynthSpec = SynthSpec
         raise ValueError(f"--places must be between 1 and {len(PLACES)}")
     if spec.queries < 1 or spec.world_px < 512:
         raise ValueError("need at least one query per height and a world of at least 512 px")
-    dest.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{dest.name}.", suffix=".partial", dir=dest.parent))
+    tmp = atomic.staging_dir(dest)
     try:
         truth = _write(tmp, seed, spec, progress)
         atomic.write_text(tmp / "synth.json", json.dumps(truth, indent=1) + "\n")

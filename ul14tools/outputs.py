@@ -1,0 +1,155 @@
+"""The one guard every writing command calls before it writes anything.
+
+An output is refused when it
+- is one of the command's inputs (the same path after resolving symlinks, or the same file
+  through a hard link),
+- lies inside one of the command's input folders, or inside any UL14 split, query folder or
+  source tree (found by their markers on the way up from the output),
+- is an existing file that the command did not write itself, unless ``overwrite`` is given,
+- cannot be written (an existing folder where a file is wanted, a parent that is a file or
+  not writable), or two outputs name the same path.
+
+All outputs of one command are checked together, before any work starts, so that a refusal
+leaves nothing written.
+"""
+from __future__ import annotations
+
+import os
+import re
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable, Iterable
+
+from .errors import ProblemsError
+from .splitmeta import META_DIR
+
+# A query folder name as the UL14 layout spells it (layout.parse_query_name is the full rule).
+_QUERY_NAME = re.compile(r"^.+_\d+_\d+$")
+_SCAN_LIMIT = 4  # query-named entries looked into per folder: one real one is proof enough
+
+
+class OutputRefused(ProblemsError):
+    """An output path would destroy or corrupt data; one line per refused path."""
+
+    what = "refusing to write"
+
+    def _format(self) -> str:
+        return "\n".join(self.problems)
+
+
+@dataclass(frozen=True)
+class Output:
+    """One path a command is about to write.
+
+    ``folder``: the command fills a folder here (a run folder, a heatmap folder) instead of
+    writing one file. ``ours``: tells whether an existing file at this path was written by
+    this command before (and so may be replaced without ``overwrite``). ``may_be_tree``: the
+    path itself may already be a split (``ul14 build`` resuming its own split); its
+    ancestors are still checked."""
+
+    path: Path
+    flag: str = "--out"
+    folder: bool = False
+    ours: Callable[[Path], bool] | None = None
+    may_be_tree: bool = False
+
+
+def _is_query_folder(d: Path) -> bool:
+    return (d / "labels.json").is_file() or (d / "GPS_info.json").is_file() \
+        or ((d / "UAV").is_dir() and (d / "Satellite").is_dir())
+
+
+def _is_source_tree(d: Path) -> bool:
+    return (d / "satellite").is_dir() and ((d / "uav").is_dir() or (d / "flights").is_dir()) \
+        or (d / "PosInfo.txt").is_file()
+
+
+def _is_split(d: Path) -> bool:
+    if (d / META_DIR).is_dir() or (d / ".partial").is_dir():
+        return True
+    try:
+        with os.scandir(d) as entries:
+            seen = 0
+            for entry in entries:
+                if _QUERY_NAME.match(entry.name) and entry.is_dir():
+                    if _is_query_folder(Path(entry.path)):
+                        return True
+                    seen += 1
+                    if seen >= _SCAN_LIMIT:
+                        return False
+    except OSError:
+        return False
+    return False
+
+
+def protected_tree(folder: Path) -> str | None:
+    """What ``folder`` is, if it is data that no output may land in: None otherwise."""
+    if _is_query_folder(folder):
+        return "query folder"
+    if _is_source_tree(folder):
+        return "source tree"
+    if _is_split(folder):
+        return "split"
+    return None
+
+
+def _same_file(a: Path, b: Path) -> bool:
+    try:
+        return os.path.samefile(a, b)
+    except OSError:
+        return False
+
+
+def _nearest_existing(path: Path) -> Path:
+    while not path.exists() and path != path.parent:
+        path = path.parent
+    return path
+
+
+def _problems_of(out: Output, inputs: list[tuple[Path, Path]], overwrite: bool) -> list[str]:
+    given = Path(out.path)
+    path = given.resolve()
+    where = f"refusing to write {given} ({out.flag})"
+    for raw, resolved in inputs:
+        if path == resolved or _same_file(path, resolved):
+            return [f"{where}: it is the input {raw}"]
+    for raw, resolved in inputs:
+        if resolved.is_dir() and path.is_relative_to(resolved):
+            return [f"{where}: it lies inside the input folder {raw}"]
+    first = path if not out.may_be_tree else path.parent
+    for folder in (first, *first.parents):
+        if folder.is_dir():
+            kind = protected_tree(folder)
+            if kind is not None:
+                place = "it is" if folder == path else "it lies inside"
+                return [f"{where}: {place} the {kind} {folder}"]
+    if not out.folder:
+        if path.is_dir():
+            return [f"{where}: it is a folder; name a file"]
+        if path.exists() and not overwrite and not (out.ours is not None and out.ours(path)):
+            return [f"{where}: the file exists; pass --overwrite to replace it"]
+    elif path.exists() and not path.is_dir():
+        return [f"{where}: it is a file; name a folder"]
+    parent = _nearest_existing(path.parent)
+    if not parent.is_dir():
+        return [f"{where}: {parent} is not a folder"]
+    if not os.access(parent, os.W_OK | os.X_OK):
+        return [f"{where}: the folder {parent} is not writable"]
+    return []
+
+
+def check_outputs(outputs: Iterable[Output | Path | str | None],
+                  inputs: Iterable[Path | str | None] = (), overwrite: bool = False) -> None:
+    """Raise :class:`OutputRefused` naming every output that must not be written."""
+    chosen = [o if isinstance(o, Output) else Output(Path(o)) for o in outputs if o is not None]
+    sources = [(Path(p), Path(p).resolve()) for p in inputs if p is not None]
+    problems: list[str] = []
+    for out in chosen:
+        problems += _problems_of(out, sources, overwrite)
+    resolved = [Path(o.path).resolve() for o in chosen]
+    for k, path in enumerate(resolved):
+        if path in resolved[:k]:
+            problems.append(f"refusing to write {chosen[k].path} ({chosen[k].flag}): another "
+                            f"output names the same path")
+    if problems:
+        raise OutputRefused(problems)

@@ -1,0 +1,51 @@
+"""Where a split keeps what is not a query folder: build record, reports, manifest, locks.
+
+The UL14 authors' loaders take every entry of ``glob(<split>/*)`` as a query folder, so a split
+folder holds query folders only. Everything else lives in one dot-named folder inside it, which
+that glob skips::
+
+    <split>/.ul14tools/build.json           the options of the build (resume must match)
+    <split>/.ul14tools/build-report*.json   what each run (or shard) built and skipped
+    <split>/.ul14tools/manifest.json        image sizes and fingerprint (written when complete)
+
+Splits written by ul14tools before this layout kept these files in the split folder itself;
+readers look there too (``legacy``), writers never do.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+META_DIR = ".ul14tools"
+BUILD_RECORD = "build.json"
+MANIFEST = "manifest.json"
+
+
+def meta_dir(split: str | Path) -> Path:
+    return Path(split) / META_DIR
+
+
+def build_record_path(split: str | Path) -> Path:
+    return meta_dir(split) / BUILD_RECORD
+
+
+def manifest_path(split: str | Path) -> Path:
+    return meta_dir(split) / MANIFEST
+
+
+def report_path(split: str | Path, shard: tuple[int, int] = (1, 1)) -> Path:
+    i, n = shard
+    name = "build-report.json" if (i, n) == (1, 1) else f"build-report-{i}of{n}.json"
+    return meta_dir(split) / name
+
+
+def legacy(path: Path) -> Path:
+    """The same file where earlier versions wrote it (directly in the split folder)."""
+    return path.parent.parent / path.name
+
+
+def existing(path: Path) -> Path | None:
+    """``path`` if it is a file, else its legacy location if that is, else None."""
+    for candidate in (path, legacy(path)):
+        if candidate.is_file():
+            return candidate
+    return None
