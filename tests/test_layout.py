@@ -1,11 +1,13 @@
 import json
+import os
 import shutil
 
 import pytest
 
-from ul14tools import layout
+from ul14tools import layout, manifest, splitmeta
+from ul14tools.cli import main
 from ul14tools.errors import LayoutError
-from ul14tools.manifest import MANIFEST_NAME, ImageSizes, write_manifest
+from ul14tools.manifest import MANIFEST_FORMAT, ImageSizes, write_manifest
 
 
 def _edit_json(path, change):
@@ -42,7 +44,7 @@ def test_round_trip_through_write_query_json(small_split_dir, tmp_path):
     split = layout.read_test_split(small_split_dir)
     dest = tmp_path / "copy"
     shutil.copytree(small_split_dir, dest)
-    (dest / MANIFEST_NAME).unlink()
+    splitmeta.manifest_path(dest).unlink()
     for q in split.queries:
         (dest / q.name / "labels.json").unlink()
         layout.write_query_json(dest / q.name, q)
@@ -126,7 +128,7 @@ def test_bad_query_folder_name(split_copy):
 
 def test_unreadable_image(split_copy):
     (split_copy / "Birch_90_0" / "Satellite" / "3.jpg").write_bytes(b"this is not an image")
-    (split_copy / MANIFEST_NAME).unlink()
+    splitmeta.manifest_path(split_copy).unlink()
     assert "Birch_90_0/Satellite/3.jpg" in _problems(split_copy)
 
 
@@ -150,7 +152,7 @@ def test_manifest_is_used_only_while_file_sizes_match(split_copy):
 
 
 def test_malformed_manifest_entries_are_ignored(split_copy):
-    path = split_copy / MANIFEST_NAME
+    path = splitmeta.manifest_path(split_copy)
     data = json.loads(path.read_text())
     data["images"]["Alder_80_0/Satellite/0.jpg"] = ["a", 1, 2]
     data["images"]["Alder_80_0/Satellite/1.jpg"] = [999, 999]
@@ -167,10 +169,10 @@ def test_malformed_manifest_entries_are_ignored(split_copy):
 
 
 def test_manifest_round_trip(split_copy):
-    (split_copy / MANIFEST_NAME).unlink()
+    splitmeta.manifest_path(split_copy).unlink()
     split = layout.read_test_split(split_copy)
-    write_manifest(split)
-    data = json.loads((split_copy / MANIFEST_NAME).read_text())
+    assert write_manifest(split) == splitmeta.manifest_path(split_copy)
+    data = json.loads(splitmeta.manifest_path(split_copy).read_text())
     assert data["fingerprint"] == split.fingerprint() and len(data["images"]) == 144
     sizes = ImageSizes(split_copy)
     layout.read_query(split_copy / "Alder_80_0", sizes, [])
@@ -190,4 +192,126 @@ def test_reads_train_split(tmp_path):
     (tmp_path / "PlaceA_90_3" / "Satellite" / "0.tif").unlink()
     (tmp_path / "PlaceA_90_3" / "Satellite" / "1.tif").unlink()
     with pytest.raises(LayoutError, match="PlaceA_90_3/Satellite: no satellite image"):
+        layout.read_train_split(tmp_path)
+
+
+# --- where the manifest lives ----------------------------------------------------------------
+
+def _only_query_folders(split_dir) -> bool:
+    """The UL14 authors' loader takes every non-dot entry of the split for a query folder."""
+    return all(p.is_dir() for p in split_dir.iterdir() if not p.name.startswith("."))
+
+
+def test_manifest_is_written_into_the_metadata_folder(split_copy):
+    splitmeta.manifest_path(split_copy).unlink()
+    target = write_manifest(layout.read_test_split(split_copy))
+    assert target == split_copy / ".ul14tools" / "manifest.json" and target.is_file()
+    assert not (split_copy / "manifest.json").exists() and _only_query_folders(split_copy)
+
+
+def test_manifest_at_the_legacy_place_is_still_read(split_copy):
+    splitmeta.manifest_path(split_copy).rename(split_copy / "manifest.json")
+    sizes = ImageSizes(split_copy)
+    layout.read_query(split_copy / "Alder_80_0", sizes, [])
+    assert sizes.hits == 12 and sizes.misses == 0
+
+
+def test_manifest_in_the_metadata_folder_wins_over_the_legacy_one(split_copy):
+    legacy = split_copy / "manifest.json"
+    legacy.write_text(json.dumps({"format": MANIFEST_FORMAT, "images": {}}))
+    sizes = ImageSizes(split_copy)
+    layout.read_query(split_copy / "Alder_80_0", sizes, [])
+    assert sizes.hits == 12
+
+
+def test_writing_the_manifest_drops_our_legacy_one(split_copy):
+    splitmeta.manifest_path(split_copy).rename(split_copy / "manifest.json")
+    write_manifest(layout.read_test_split(split_copy))
+    assert not (split_copy / "manifest.json").exists()
+    assert splitmeta.manifest_path(split_copy).is_file() and _only_query_folders(split_copy)
+
+
+def test_writing_the_manifest_keeps_a_user_file_of_that_name(split_copy):
+    user_file = split_copy / "manifest.json"
+    user_file.write_text("my own notes\n")
+    write_manifest(layout.read_test_split(split_copy))
+    assert user_file.read_text() == "my own notes\n"
+
+
+def test_manifest_command_writes_into_the_metadata_folder(split_copy, capsys):
+    path = splitmeta.manifest_path(split_copy)
+    path.unlink()
+    assert main(["manifest", str(split_copy)]) == 0
+    assert str(path) in capsys.readouterr().out
+    assert json.loads(path.read_text())["fingerprint"] == layout.read_test_split(split_copy).fingerprint()
+
+
+def test_scoring_reads_sizes_from_the_manifest_in_the_metadata_folder(split_copy, oracle_csv,
+                                                                      monkeypatch, capsys):
+    def no_header_reads(path):
+        raise AssertionError(f"read the header of {path}: the manifest was not used")
+
+    assert splitmeta.manifest_path(split_copy).is_file()
+    monkeypatch.setattr(manifest, "read_image_size", no_header_reads)
+    assert main(["score", "--data", str(split_copy), "--pred", str(oracle_csv)]) == 0
+    sizes = ImageSizes(split_copy)
+    for q in layout.query_dirs(split_copy):
+        layout.read_query(q, sizes, [])
+    assert sizes.hits == 144 and sizes.misses == 0
+
+
+def test_metadata_files_at_the_legacy_place_are_not_query_folders(split_copy):
+    for name in ("manifest.json", "build.json", "build-report.json"):
+        (split_copy / name).write_text("{}")
+    split = layout.read_test_split(split_copy)
+    assert len(split.queries) == 12 and all(q.name.count("_") == 2 for q in split.queries)
+
+
+# --- names that are not UTF-8 ----------------------------------------------------------------
+
+def _non_utf8_copy(split_dir, name: bytes = b"Alder_80_\xff1"):
+    """Copy query Alder_80_0 under a name whose bytes are not UTF-8; returns that name."""
+    target = os.path.join(os.fsencode(split_dir), name)
+    shutil.copytree(split_dir / "Alder_80_0", os.fsdecode(target))
+    return name
+
+
+def test_non_utf8_query_folder_is_named(split_copy):
+    _non_utf8_copy(split_copy, b"\xffAlder_80_1")  # matches <Place>_<Height>_<Index>
+    msg = _problems(split_copy)
+    assert "entry b'\\xffAlder_80_1': name is not valid UTF-8" in msg
+    msg.encode("utf-8")  # printable
+
+
+def test_score_refuses_a_non_utf8_query_folder(split_copy, oracle_csv, capsys):
+    _non_utf8_copy(split_copy)
+    assert main(["score", "--data", str(split_copy), "--pred", str(oracle_csv)]) == 2
+    err = capsys.readouterr().err
+    assert "entry b'Alder_80_\\xff1': name is not valid UTF-8" in err and "Traceback" not in err
+
+
+def test_non_utf8_uav_image_name_is_named(split_copy):
+    uav = split_copy / "Alder_80_0" / "UAV"
+    os.rename(uav / "0.JPG", os.path.join(os.fsencode(uav), b"\xfe.JPG"))
+    assert "entry b'\\xfe.JPG': name is not valid UTF-8" in _problems(split_copy)
+
+
+def test_view_name_with_a_lone_surrogate_is_named(split_copy):
+    labels = split_copy / "Alder_80_0" / "labels.json"
+    labels.write_text(labels.read_text().replace('"0.jpg"', '"\\udcff.jpg"', 1))
+    gps = split_copy / "Alder_80_0" / "GPS_info.json"
+    gps.write_text(gps.read_text().replace('"0.jpg"', '"\\udcff.jpg"', 1))
+    msg = _problems(split_copy)
+    assert "labels.json: view '\\udcff.jpg': name is not valid UTF-8" in msg
+
+
+def test_non_utf8_satellite_name_in_a_train_split_is_named(tmp_path):
+    for name in ("PlaceA_80_0", "PlaceA_90_3"):
+        (tmp_path / name / "UAV").mkdir(parents=True)
+        (tmp_path / name / "Satellite").mkdir()
+        (tmp_path / name / "UAV" / "0.JPG").write_bytes(b"x")
+    sat = os.fsencode(tmp_path / "PlaceA_90_3" / "Satellite")
+    open(os.path.join(sat, b"0\xff.tif"), "wb").close()
+    (tmp_path / "PlaceA_80_0" / "Satellite" / "0.tif").write_bytes(b"x")
+    with pytest.raises(LayoutError, match=r"entry b'0\\xff.tif': name is not valid UTF-8"):
         layout.read_train_split(tmp_path)

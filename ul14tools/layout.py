@@ -14,6 +14,7 @@ from __future__ import annotations
 import hashlib
 import json
 import math
+import os
 import re
 from dataclasses import dataclass
 from pathlib import Path
@@ -115,6 +116,30 @@ def natural_key(name: str):
     return (*(int(t) if i % 2 else t for i, t in enumerate(parts)), name)
 
 
+def _is_utf8(text: str) -> bool:
+    try:
+        text.encode("utf-8")
+    except UnicodeEncodeError:
+        return False
+    return True
+
+
+def undecodable_name(path: Path) -> str | None:
+    """A problem naming ``path`` (its name as bytes) when that name is not valid UTF-8, else None.
+
+    Such names come back from the file system as surrogate escapes, which OpenImageIO refuses
+    with a TypeError and which cannot be printed; the message shows the raw bytes instead."""
+    if _is_utf8(path.name):
+        return None
+    return f"{printable(path.parent)}: entry {os.fsencode(path.name)!r}: name is not valid UTF-8"
+
+
+def printable(path: Path) -> str:
+    """``path`` as text that can be printed: its bytes' repr when it is not valid UTF-8."""
+    text = str(path)
+    return text if _is_utf8(text) else repr(os.fsencode(text))
+
+
 def query_dirs(split_root: Path) -> list[Path]:
     root = Path(split_root)
     if not root.is_dir():
@@ -163,10 +188,26 @@ def _number(value, problems: list[str], file, item: str) -> float | None:
     return float(value)
 
 
+def _images_in(folder: Path, problems: list[str]) -> list[Path]:
+    """The image files of ``folder`` (unordered); names that are not UTF-8 are problems."""
+    images = []
+    for path in (folder.glob("*") if folder.is_dir() else ()):
+        if path.suffix.lower() not in IMAGE_SUFFIXES:
+            continue
+        bad = undecodable_name(path)
+        if bad:
+            problems.append(bad)
+        else:
+            images.append(path)
+    return images
+
+
 def _uav_image(folder: Path, problems: list[str]) -> Path | None:
     uav_dir = folder / "UAV"
-    images = sorted(p for p in uav_dir.glob("*") if p.suffix.lower() in IMAGE_SUFFIXES) \
-        if uav_dir.is_dir() else []
+    start = len(problems)
+    images = sorted(_images_in(uav_dir, problems))
+    if len(problems) > start:
+        return None
     if not images:
         problems.append(f"{uav_dir}: no UAV image")
         return None
@@ -176,6 +217,10 @@ def _uav_image(folder: Path, problems: list[str]) -> Path | None:
 def read_query(folder: Path, sizes: ImageSizes, problems: list[str]) -> Query | None:
     """Read one test/val query folder; append problems instead of raising."""
     start = len(problems)
+    bad = undecodable_name(folder)
+    if bad:
+        problems.append(bad)
+        return None
     try:
         place, height, index = parse_query_name(folder.name)
     except ValueError as exc:
@@ -218,6 +263,9 @@ def read_query(folder: Path, sizes: ImageSizes, problems: list[str]) -> Query | 
 def _read_view(folder, folder_str, labels_file, gps_file, name, label, info, sizes,
                problems) -> SatelliteView | None:
     start = len(problems)
+    if not _is_utf8(name):  # a lone surrogate escape in the JSON ("\udcff.jpg")
+        problems.append(f"{labels_file}: view {name!r}: name is not valid UTF-8")
+        return None
     row = col = None
     if type(label) is not list or len(label) != 2:
         problems.append(f"{labels_file}: {name}: expected [row, col], got {label!r}")
@@ -274,24 +322,33 @@ def read_test_split(split_root: str | Path) -> TestSplit:
     return TestSplit(root, tuple(queries))
 
 
+def read_train_pair(folder: Path, problems: list[str]) -> TrainPair | None:
+    """Read one train query folder (UAV image and satellite window(s)); append problems."""
+    bad = undecodable_name(folder)
+    if bad:
+        problems.append(bad)
+        return None
+    try:
+        place, height, index = parse_query_name(folder.name)
+    except ValueError as exc:
+        problems.append(f"{folder}: {exc}")
+        return None
+    start = len(problems)
+    uav = _uav_image(folder, problems)
+    sat_dir, sat_start = folder / "Satellite", len(problems)
+    sats = sorted(_images_in(sat_dir, problems), key=lambda p: natural_key(p.name))
+    if not sats and len(problems) == sat_start:
+        problems.append(f"{sat_dir}: no satellite image")
+    if len(problems) > start:
+        return None
+    return TrainPair(folder.name, place, height, index, uav, tuple(sats))
+
+
 def read_train_split(split_root: str | Path) -> list[TrainPair]:
     """Read the query folders of a train split (UAV image and satellite window(s))."""
     problems: list[str] = []
-    pairs = []
-    for folder in query_dirs(Path(split_root)):
-        try:
-            place, height, index = parse_query_name(folder.name)
-        except ValueError as exc:
-            problems.append(f"{folder}: {exc}")
-            continue
-        uav = _uav_image(folder, problems)
-        sat_dir = folder / "Satellite"
-        sats = sorted((p for p in sat_dir.glob("*") if p.suffix.lower() in IMAGE_SUFFIXES),
-                      key=lambda p: natural_key(p.name)) if sat_dir.is_dir() else []
-        if not sats:
-            problems.append(f"{sat_dir}: no satellite image")
-        if uav is not None and sats:
-            pairs.append(TrainPair(folder.name, place, height, index, uav, tuple(sats)))
+    pairs = [p for p in (read_train_pair(d, problems) for d in query_dirs(Path(split_root)))
+             if p is not None]
     if problems:
         raise LayoutError(problems)
     return pairs

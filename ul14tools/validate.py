@@ -1,19 +1,34 @@
-"""``ul14 validate``: is a built or downloaded split sound enough to score on?"""
+"""``ul14 validate``: is a built or downloaded split sound enough to score on?
+
+Checks, each reported as problems of a named kind:
+- structure: every entry of the split folder that is not dot-named is a query folder named
+  ``<Place>_<Height>_<Index>`` with valid UTF-8 names (the UL14 authors' loader takes every
+  entry of ``glob(<split>/*)`` for a query folder), and each query folder is readable;
+- the state of our own build, from the metadata in ``<split>/.ul14tools/`` (or its legacy
+  place): a build record without a manifest is an unfinished build, and the manifest must
+  still describe what is on disk. A downloaded split has no build metadata and is taken as is;
+- every image decodes completely, with no decoder warning, at the size the split declares;
+- views per query, and that every label lands on the UAV's GPS.
+"""
 from __future__ import annotations
 
 import json
+import os
 from collections import Counter
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import cv2
-
+from . import splitmeta
 from .errors import LayoutError
-from .layout import LABELS_FILE, TestSplit, query_dirs, read_query, read_train_split
-from .manifest import ImageSizes
+from .layout import (IMAGE_SUFFIXES, LABELS_FILE, TestSplit, parse_query_name, printable,
+                     query_dirs, read_query, read_train_pair, undecodable_name)
+from .manifest import ImageSizes, UnreadableImage, find_manifest, manifest_images, read_manifest
 from .scoring.truth import DEFAULT_TOLERANCE_PX, GroundTruth
 
 SHOWN_PER_KIND = 5
+#: Files that ul14tools wrote directly into the split folder before ``.ul14tools/`` existed.
+LEGACY_METADATA = ("build.json", "manifest.json", "build-report*.json")
+_LOADER = "the UL14 authors' loader takes every entry of the split folder for a query folder"
 
 
 @dataclass
@@ -43,66 +58,230 @@ class Validation:
         return "\n".join(lines)
 
 
+# --- the split folder itself ---------------------------------------------------------------
+
+def _check_entries(root: Path, report: Validation) -> bool:
+    """Report every entry of the split folder that is not a folder; False if unlistable."""
+    if not root.is_dir():
+        report.add("structure", f"{root}: not a folder")
+        return False
+    try:
+        entries = sorted(root.iterdir())
+    except OSError as exc:
+        report.add("structure", f"{root}: {exc}")
+        return False
+    for entry in entries:
+        if entry.name.startswith(".") or entry.is_dir():
+            continue  # dot-named entries are skipped by the authors' glob; folders are read later
+        if any(entry.match(pattern) for pattern in LEGACY_METADATA):
+            report.add("metadata in the split folder",
+                       f"{entry}: ul14tools metadata at its old place; move it into "
+                       f"{splitmeta.meta_dir(root)}/ ({_LOADER})")
+        elif (bad := undecodable_name(entry)) is not None:
+            report.add("structure", f"{bad}; and it is a {_entry_kind(entry)}, not a query folder")
+        else:
+            report.add("structure", f"{entry}: not a query folder but a {_entry_kind(entry)} ({_LOADER})")
+    return True
+
+
+def _entry_kind(path: Path) -> str:
+    if path.is_symlink() and not path.exists():
+        return "broken symbolic link"
+    return "file" if path.is_file() else "special file"
+
+
+# --- our own build's metadata --------------------------------------------------------------
+
+def _check_build_state(root: Path, folders: list[Path], report: Validation) -> dict | None:
+    """An unfinished build, or a manifest that no longer describes the disk, is a problem.
+    Returns the manifest's body where there is a readable one."""
+    record = splitmeta.existing(splitmeta.build_record_path(root))
+    manifest = find_manifest(root)
+    if manifest is None:
+        if record is not None:
+            report.add("unfinished build",
+                       f"{root}: build record {record} but no manifest: the build did not "
+                       f"complete{_planned_vs_present(root, folders)}; run the same build again "
+                       "(every shard) to finish it")
+        return None
+    try:
+        data = read_manifest(manifest)
+    except (OSError, ValueError) as exc:
+        report.add("manifest disagrees with disk", str(exc))
+        return None
+    _compare_manifest(root, manifest, data, folders, report)
+    return data
+
+
+def _planned_vs_present(root: Path, folders: list[Path]) -> str:
+    """' (build-report.json: 54 queries planned; 32 query folders present)', from the reports."""
+    planned: dict[int, list[str]] = {}
+    for folder in (splitmeta.meta_dir(root), root):
+        for path in sorted(folder.glob("build-report*.json")):
+            try:
+                n = json.loads(path.read_text(encoding="utf-8")).get("planned")
+            except (OSError, ValueError, AttributeError):
+                continue  # a report that cannot be read adds nothing to the message
+            if type(n) is int:
+                planned.setdefault(n, []).append(path.name)
+    if not planned:
+        return f" ({len(folders)} query folders present)"
+    said = "; ".join(f"{', '.join(names)}: {n} queries planned" for n, names in sorted(planned.items()))
+    return f" ({said}; {len(folders)} query folders present)"
+
+
+def _compare_manifest(root: Path, manifest: Path, data: dict, folders: list[Path],
+                      report: Validation) -> None:
+    kind = "manifest disagrees with disk"
+    images = manifest_images(data)
+    recorded = {rel.split("/", 1)[0] for rel in images}
+    present = {f.name for f in folders if _is_query_name(f)}  # others are structure problems
+    if data.get("queries") != len(recorded):
+        report.add(kind, f"{manifest}: records {data.get('queries')!r} queries but lists images "
+                         f"of {len(recorded)}")
+    for name in sorted(recorded - present):
+        report.add(kind, f"{root / name}: recorded in {manifest}, missing on disk")
+    for name in sorted(present - recorded):
+        report.add(kind, f"{printable(root / name)}: on disk, not recorded in {manifest}")
+    for rel, (_, _, size) in sorted(images.items()):
+        path = root / rel
+        try:
+            actual = os.stat(path).st_size
+        except FileNotFoundError:
+            if rel.split("/", 1)[0] in present:
+                report.add(kind, f"{path}: recorded in {manifest}, missing on disk")
+            continue
+        except OSError as exc:
+            report.add(kind, f"{path}: {exc}")
+            continue
+        if actual != size:
+            report.add(kind, f"{path}: {actual} bytes, {manifest} records {size}")
+    for name in sorted(recorded & present):
+        sat_dir = root / name / "Satellite"
+        for path in sorted(sat_dir.glob("*")) if sat_dir.is_dir() else ():
+            if path.suffix.lower() in IMAGE_SUFFIXES and f"{name}/Satellite/{path.name}" not in images:
+                report.add(kind, f"{printable(path)}: on disk, not recorded in {manifest}")
+
+
+def _is_query_name(folder: Path) -> bool:
+    try:
+        parse_query_name(folder.name)
+    except ValueError:
+        return False
+    return undecodable_name(folder) is None
+
+
+def _check_fingerprint(split: TestSplit, manifest: dict, report: Validation) -> None:
+    """The manifest's fingerprint must be that of the ground truth on disk now."""
+    recorded = manifest.get("fingerprint")
+    if recorded != split.fingerprint():
+        report.add("manifest disagrees with disk",
+                   f"{find_manifest(split.root)}: fingerprint {recorded} differs from that of the ground truth on "
+                   f"disk ({split.fingerprint()}): labels or GPS_info.json changed since it was written")
+
+
 def _expected_views(root: Path, views: int | None) -> int | None:
     if views is not None:
         return views or None
-    record = root / "build.json"
-    if record.is_file():
-        try:
-            data = json.loads(record.read_text(encoding="utf-8"))
-            return len(data["map_sizes"]) if data.get("kind") == "test" else None
-        except (OSError, ValueError, KeyError, TypeError):
-            return 12 if root.name in ("test", "val") else None  # an unreadable record: the UL14 rule
-    return 12 if root.name in ("test", "val") else None
+    ul14_rule = 12 if root.name in ("test", "val") else None
+    record = splitmeta.existing(splitmeta.build_record_path(root))
+    if record is None:
+        return ul14_rule
+    try:
+        data = json.loads(record.read_text(encoding="utf-8"))
+        return len(data["map_sizes"]) if data.get("kind") == "test" else None
+    except (OSError, ValueError, KeyError, TypeError, AttributeError):
+        return ul14_rule  # an unreadable record: the UL14 rule
+
+
+# --- images --------------------------------------------------------------------------------
+
+def decode_problem(path: Path, size: tuple[int, int] | None = None) -> tuple[str, str] | None:
+    """(kind, message) when ``path`` does not decode completely and cleanly, or decodes to
+    another (height, width) than ``size``; None when it is sound.
+
+    OpenImageIO reads every pixel and keeps what the codec said: libjpeg's "Premature end of
+    JPEG file", which OpenCV only prints while returning a grey-filled image, is an error here."""
+    import OpenImageIO as oiio  # imported here: scoring never decodes pixels
+
+    try:
+        inp = oiio.ImageInput.open(str(path))
+    except (TypeError, UnicodeError):  # OpenImageIO takes UTF-8 names only
+        return "image does not decode", f"{printable(path)}: name is not valid UTF-8"
+    if inp is None:
+        return "image does not decode", f"{path}: {_first_line(oiio.geterror()) or 'cannot open'}"
+    try:
+        spec = inp.spec()
+        pixels = inp.read_image()
+        error = inp.geterror()
+    finally:
+        inp.close()
+    if pixels is None or error:
+        return "image does not decode", f"{path}: {_first_line(error) or 'cannot read the pixels'}"
+    if size is not None and (spec.height, spec.width) != size:
+        return "image size differs", (f"{path}: decodes to {spec.width} x {spec.height}, "
+                                      f"declared {size[1]} x {size[0]}")
+    return None
+
+
+def _first_line(message: str) -> str:
+    lines = [line.strip() for line in (message or "").splitlines() if line.strip()]
+    if len(lines) > 1:
+        return f"{lines[0]} (and {len(lines) - 1} more decoder message(s))"
+    return lines[0] if lines else ""
 
 
 def _decodes(path: Path, size: tuple[int, int] | None, report: Validation) -> None:
-    img = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
-    if img is None:
-        report.add("image does not decode", f"{path}")
-    elif size is not None and img.shape[:2] != size:
-        report.add("image size differs", f"{path}: decodes to {img.shape[1]} x {img.shape[0]}, "
-                                         f"declared {size[1]} x {size[0]}")
+    problem = decode_problem(path, size)
+    if problem is not None:
+        report.add(*problem)
 
 
-def validate_split(root, views: int | None = None,
-                   tolerance_px: float = DEFAULT_TOLERANCE_PX) -> Validation:
-    root = Path(root)
-    report = Validation(root)
-    try:
-        has_labels = any((d / LABELS_FILE).is_file() for d in root.iterdir() if d.is_dir())
-    except OSError as exc:
-        report.add("structure", f"{root}: {exc}")
-        return report
-    if not has_labels:  # a released-style train split: UAV image and satellite windows only
+class _NotingSizes(ImageSizes):
+    """ImageSizes that remembers which problems were images failing to open, so that they are
+    reported as images that do not decode rather than as structure."""
+
+    def __init__(self, split_root: Path):
+        super().__init__(split_root)
+        self.unreadable: set[str] = set()
+
+    def size(self, folder, rel_in_folder):
         try:
-            pairs = read_train_split(root)
-        except LayoutError as exc:
-            for p in exc.problems:
-                report.add("structure", p)
-            return report
-        report.queries = len(pairs)
-        for pair in pairs:
-            _decodes(pair.uav_path, None, report)
-            for sat in pair.satellite_paths:
-                report.views += 1
-                _decodes(sat, None, report)
-        return report
+            return super().size(folder, rel_in_folder)
+        except UnreadableImage as exc:
+            self.unreadable.add(str(exc))
+            raise
+
+
+# --- the two kinds of split ----------------------------------------------------------------
+
+def _validate_train(folders: list[Path], report: Validation) -> None:
+    """A released-style train split: UAV image and satellite windows, no labels."""
+    problems: list[str] = []
+    pairs = [p for p in (read_train_pair(f, problems) for f in folders) if p is not None]
+    for p in problems:
+        report.add("structure", p)
+    report.queries = len(pairs)
+    for pair in pairs:
+        _decodes(pair.uav_path, None, report)
+        for sat in pair.satellite_paths:
+            report.views += 1
+            _decodes(sat, None, report)
+
+
+def _validate_test(root: Path, folders: list[Path], manifest: dict | None, views: int | None,
+                   tolerance_px: float, report: Validation) -> None:
     # Query by query, so that one broken folder does not hide the state of the others.
-    sizes, problems, queries = ImageSizes(root), [], []
-    try:
-        folders = query_dirs(root)
-    except LayoutError as exc:
-        folders, problems = [], list(exc.problems)
+    sizes, problems, queries = _NotingSizes(root), [], []
     for folder in folders:
         query = read_query(folder, sizes, problems)
         if query is not None:
             queries.append(query)
     for p in problems:
-        report.add("structure", p)
-    split = TestSplit(root, tuple(queries))
+        report.add("image does not decode" if p in sizes.unreadable else "structure", p)
     if not queries:
-        return report
+        return
+    split = TestSplit(root, tuple(queries))
     report.queries, report.views = len(split.queries), split.n_views
     expected = _expected_views(root, views)
     for q in split.queries:
@@ -111,6 +290,8 @@ def validate_split(root, views: int | None = None,
             report.add("views per query", f"{root / q.name}: {len(q.views)} views, expected {expected}")
         for v in q.views:
             _decodes(v.path, (v.height, v.width), report)
+    if manifest is not None and not problems:  # a partial read has another fingerprint anyway
+        _check_fingerprint(split, manifest, report)
     truth = GroundTruth.from_split(split)
     residual = truth.label_residual_px()
     for j in (residual > tolerance_px).nonzero()[0]:
@@ -118,4 +299,25 @@ def validate_split(root, views: int | None = None,
         report.add("label misses the UAV's GPS",
                    f"{root / q}/Satellite/{s}: label lies {residual[j]:.1f} px from the UAV's GPS "
                    f"mapped through the corners (tolerance {tolerance_px:g} px)")
+
+
+def validate_split(root, views: int | None = None,
+                   tolerance_px: float = DEFAULT_TOLERANCE_PX) -> Validation:
+    root = Path(root)
+    report = Validation(root)
+    if not _check_entries(root, report):
+        return report
+    try:
+        folders = query_dirs(root)
+    except LayoutError as exc:
+        folders = []
+        for p in exc.problems:
+            report.add("structure", p)
+    manifest = _check_build_state(root, folders, report)
+    if not folders:
+        return report
+    if any((d / LABELS_FILE).is_file() for d in folders):
+        _validate_test(root, folders, manifest, views, tolerance_px, report)
+    else:
+        _validate_train(folders, report)
     return report
