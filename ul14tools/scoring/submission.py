@@ -5,16 +5,20 @@ Accepted files (see ``docs/formats.md``):
 - CSV with a header, or JSON Lines, with ``query,satellite,row,col`` (pixels of the stored
   satellite image, floats allowed) or ``query,satellite,lat,lon`` (degrees);
 - the UL14 authors' ``GPS_pred_gt*.json`` (a JSON list with ``UAV_filename``,
-  ``Satellite_filename`` and ``Pred_GPS`` = [lon, lat]).
+  ``Satellite_filename`` and ``Pred_GPS`` = [lon, lat]), each path given alone or as the
+  list of its whole batch (see :class:`_BatchPositions`).
 
 Every problem is collected with the line (or item) it comes from; nothing is scored unless the
-whole file is valid.
+whole file is valid. Reading is streamed and bounded: it stops after ``MAX_PROBLEMS`` problems,
+and after ``max_rows`` predictions when the caller knows the data set's pair count.
 """
 from __future__ import annotations
 
 import csv
+import itertools
 import json
 import math
+import re
 from collections import Counter
 from dataclasses import dataclass
 from pathlib import Path, PurePath
@@ -28,6 +32,15 @@ from .truth import GroundTruth
 
 PIXEL_COLUMNS = ("query", "satellite", "row", "col")
 LATLON_COLUMNS = ("query", "satellite", "lat", "lon")
+#: Reading stops after this many problems (the message lists only the first 20 anyway).
+MAX_PROBLEMS = 1000
+#: No valid CSV or JSON Lines line comes near this; a longer one is refused unread.
+MAX_LINE_BYTES = 1 << 20
+
+# Plain decimal or scientific notation only: Python's float() also takes "1_0" and "١٠" (10).
+_DECIMAL = re.compile(r"[+-]?(?:[0-9]+(?:\.[0-9]*)?|\.[0-9]+)(?:[eE][+-]?[0-9]+)?")
+_NON_FINITE = re.compile(r"[+-]?(?:nan|inf|infinity)", re.IGNORECASE)
+_RANGES = {"lat": (-90.0, 90.0), "lon": (-180.0, 180.0)}
 
 
 @dataclass(frozen=True)
@@ -62,16 +75,33 @@ class _Problems:
         self.kinds[kind] += 1
         self.items.append(f"{self.path}: {where}: {text}" if where else f"{self.path}: {text}")
 
+    @property
+    def full(self) -> bool:
+        return len(self.items) >= MAX_PROBLEMS
+
+    def stop(self, where: str) -> None:
+        """Record that reading stopped early (not a problem of its own kind)."""
+        self.items.append(f"{self.path}: {where}: stopped reading after {MAX_PROBLEMS} problems")
+
     def raise_if_any(self) -> None:
         if self.items:
             raise SubmissionError(self.items, counts=dict(self.kinds))
+
+
+def _cut(text: str, limit: int = 40) -> str:
+    """Text cut short for a message: a stray quote can make a field 100 kB long."""
+    return text if len(text) <= limit else text[: limit - 3] + "..."
+
+
+def _shown(raw, limit: int = 40) -> str:
+    return _cut(repr(raw), limit)
 
 
 def _schema(columns, problems: _Problems, where: str) -> str | None:
     names = list(columns)
     dupes = sorted(n for n, c in Counter(names).items() if c > 1)
     if dupes:
-        problems.add("wrong columns", where, f"repeated column(s): {', '.join(dupes)}")
+        problems.add("wrong columns", where, f"repeated column(s): {', '.join(_cut(d) for d in dupes)}")
         return None
     for kind, wanted in (("pixel", PIXEL_COLUMNS), ("latlon", LATLON_COLUMNS)):
         if set(names) == set(wanted):
@@ -79,7 +109,7 @@ def _schema(columns, problems: _Problems, where: str) -> str | None:
     have = set(names)
     best = PIXEL_COLUMNS if {"row", "col"} & have or not {"lat", "lon"} & have else LATLON_COLUMNS
     missing = [c for c in best if c not in have]
-    extra = [c for c in names if c not in best]
+    extra = [_cut(c) for c in names if c not in best][:10]
     text = f"columns must be {','.join(PIXEL_COLUMNS)} or {','.join(LATLON_COLUMNS)}"
     if missing:
         text += f"; missing: {', '.join(missing)}"
@@ -89,48 +119,88 @@ def _schema(columns, problems: _Problems, where: str) -> str | None:
     return None
 
 
-def _value(raw, column: str, where: str, problems: _Problems) -> float:
-    if isinstance(raw, bool) or raw is None or isinstance(raw, (list, dict)):
-        problems.add("non-numeric value", where, f"column {column!r}: {raw!r} is not a number")
+def _finite(value: float, raw, column: str, where: str, problems: _Problems) -> float:
+    if not math.isfinite(value):
+        problems.add("non-finite value", where, f"column {column!r}: {_shown(raw)} is not finite")
+    return value
+
+
+def _text_number(raw: str, column: str, where: str, problems: _Problems) -> float:
+    """A CSV field: plain decimal or scientific notation, optionally padded with blanks."""
+    text = raw.strip(" \t")
+    if _DECIMAL.fullmatch(text):
+        return _finite(float(text), raw, column, where, problems)  # "1e999" is inf
+    if _NON_FINITE.fullmatch(text):
+        return _finite(math.nan, raw, column, where, problems)
+    problems.add("non-numeric value", where, f"column {column!r}: {_shown(raw)} is not a number")
+    return math.nan
+
+
+def _json_number(raw, column: str, where: str, problems: _Problems) -> float:
+    """A JSON value: a JSON number, never a string ("200") or a boolean."""
+    if isinstance(raw, bool) or not isinstance(raw, (int, float)):
+        what = "a string, not a number" if isinstance(raw, str) else "not a number"
+        problems.add("non-numeric value", where, f"column {column!r}: {_shown(raw)} is {what}")
         return math.nan
     try:
         value = float(raw)
-    except OverflowError:
-        problems.add("non-finite value", where, f"column {column!r}: {str(raw)[:40]} is not finite")
+    except OverflowError:  # an integer literal of hundreds of digits
+        problems.add("non-finite value", where, f"column {column!r}: {str(raw)[:20]}... is not finite")
         return math.nan
-    except (TypeError, ValueError):
-        problems.add("non-numeric value", where, f"column {column!r}: {raw!r} is not a number")
-        return math.nan
-    if not math.isfinite(value):
-        problems.add("non-finite value", where, f"column {column!r}: {raw!r} is not finite")
+    return _finite(value, raw, column, where, problems)
+
+
+def _in_range(value: float, column: str, where: str, problems: _Problems) -> float:
+    low, high = _RANGES[column]
+    if math.isfinite(value) and not low <= value <= high:
+        problems.add("out of range", where,
+                     f"column {column!r}: {value:.6g} is outside [{low:g}, {high:g}] degrees")
     return value
 
 
 def _name(raw, column: str, where: str, problems: _Problems) -> str | None:
     if not isinstance(raw, str) or not raw.strip():
-        problems.add("missing value", where, f"column {column!r}: empty or not text ({raw!r})")
+        problems.add("missing value", where, f"column {column!r}: empty or not text ({_shown(raw)})")
         return None
     return raw.strip()
 
 
 class _Collector:
-    def __init__(self, path: Path):
+    def __init__(self, path: Path, max_rows: int | None = None):
         self.problems = _Problems(path)
+        self.max_rows = max_rows
+        self.rows = 0
         self.kind: str | None = None
         self.keys: list[tuple[str, str]] = []
         self.a: list[float] = []
         self.b: list[float] = []
         self.lines: list[str] = []
 
+    def may_read(self, where: str) -> bool:
+        """Count one more prediction row; False (and a problem) once reading must stop."""
+        if self.problems.full:
+            self.problems.stop(where)
+            return False
+        self.rows += 1
+        if self.max_rows is not None and self.rows > self.max_rows:
+            self.problems.add("too many rows", where,
+                              f"more predictions than the data set's {self.max_rows} pairs; "
+                              "stopped reading")
+            return False
+        return True
+
     def add_record(self, record: dict, where: str) -> None:
         cols = PIXEL_COLUMNS if self.kind == "pixel" else LATLON_COLUMNS
         query = _name(record.get("query"), "query", where, self.problems)
         sat = _name(record.get("satellite"), "satellite", where, self.problems)
-        a = _value(record.get(cols[2]), cols[2], where, self.problems)
-        b = _value(record.get(cols[3]), cols[3], where, self.problems)
+        a = _json_number(record.get(cols[2]), cols[2], where, self.problems)
+        b = _json_number(record.get(cols[3]), cols[3], where, self.problems)
         self.add(query, sat, a, b, where)
 
     def add(self, query, sat, a, b, where) -> None:
+        if self.kind == "latlon":
+            _in_range(a, "lat", where, self.problems)
+            _in_range(b, "lon", where, self.problems)
         if query is None or sat is None:
             return
         self.keys.append((query, sat))
@@ -148,119 +218,368 @@ class _Collector:
                               np.array(self.b, dtype=np.float64), self.lines)
 
 
-def _read_csv(path: Path, text: str) -> RawPredictions:
-    out = _Collector(path)
-    reader = csv.reader(text.splitlines())
-    header = next(reader, None)
-    if header is None:
-        out.problems.add("empty", "", "holds no header")
-        out.problems.raise_if_any()
-    header = [h.strip() for h in header]
-    out.kind = _schema(header, out.problems, "line 1")
-    out.problems.raise_if_any()
+class _Unreadable(Exception):
+    """A line that cannot be read at all; reading stops there."""
+
+    def __init__(self, line_no: int, text: str):
+        super().__init__(text)
+        self.where = f"line {line_no}"
+
+
+def _text_lines(f):
+    """Lines of a binary file as text, each decoded on its own so that an error names its line."""
+    for line_no, line in enumerate(iter(lambda: f.readline(MAX_LINE_BYTES + 1), b""), start=1):
+        if len(line) > MAX_LINE_BYTES:
+            raise _Unreadable(line_no, f"longer than {MAX_LINE_BYTES} bytes")
+        if line_no == 1 and line.startswith(b"\xef\xbb\xbf"):
+            line = line[3:]
+        try:
+            yield line.decode("utf-8")
+        except UnicodeDecodeError as exc:
+            raise _Unreadable(line_no, f"not UTF-8 text ({exc.reason} at byte {exc.start})") from None
+
+
+def _csv_records(f, problems: _Problems):
+    """(first line of the record, fields) per CSV record; a csv.Error ends the file."""
+    reader = csv.reader(_text_lines(f), strict=True)
+    start = 1
+    try:
+        for row in reader:
+            yield start, row
+            start = reader.line_num + 1
+    except _Unreadable as exc:
+        problems.add("unreadable", exc.where, str(exc))
+    except csv.Error as exc:  # a field over csv.field_size_limit(), a quote in a bare field, ...
+        text = f"not readable as CSV: {exc}"
+        if "field larger" in str(exc) or "end of data" in str(exc):
+            text += " (an unclosed quote takes in every line after it)"
+        problems.add("unreadable", f"line {start}", text)
+
+
+def _read_csv(path: Path, f, max_rows: int | None) -> RawPredictions:
+    out = _Collector(path, max_rows)
+    problems = out.problems
+    records = _csv_records(f, problems)
+    first = next(records, None)
+    if first is None:
+        if not problems.items:
+            problems.add("empty", "", "holds no header")
+        problems.raise_if_any()
+    header = [h.strip() for h in first[1]]
+    out.kind = _schema(header, problems, "line 1")
+    problems.raise_if_any()
     cols = PIXEL_COLUMNS if out.kind == "pixel" else LATLON_COLUMNS
     iq, isat, ia, ib = (header.index(c) for c in cols)
-    problems, width = out.problems, len(header)
-    for line_no, row in enumerate(reader, start=2):
-        if len(row) != width:
-            if not row or all(not c.strip() for c in row):
-                continue
-            problems.add("wrong columns", f"line {line_no}",
-                         f"has {len(row)} field(s), the header has {width}")
-            continue
+    width = len(header)
+    for line_no, row in records:
+        if len(row) != width and all(not c.strip() for c in row):
+            continue  # a blank line
         where = f"line {line_no}"
+        if not out.may_read(where):
+            break
+        if len(row) != width:
+            problems.add("wrong columns", where, f"has {len(row)} field(s), the header has {width}")
+            continue
         out.add(_name(row[iq], "query", where, problems), _name(row[isat], "satellite", where, problems),
-                _value(row[ia], cols[2], where, problems), _value(row[ib], cols[3], where, problems),
-                where)
+                _text_number(row[ia], cols[2], where, problems),
+                _text_number(row[ib], cols[3], where, problems), where)
     return out.result()
 
 
-def _read_jsonl(path: Path, text: str) -> RawPredictions:
-    out = _Collector(path)
-    for line_no, line in enumerate(text.splitlines(), start=1):
-        if not line.strip():
-            continue
-        where = f"line {line_no}"
-        try:
-            record = json.loads(line)
-        except ValueError as exc:
-            out.problems.add("malformed JSON", where, f"malformed JSON: {exc}")
-            continue
-        if not isinstance(record, dict):
-            out.problems.add("malformed JSON", where, "expected a JSON object")
-            continue
-        kind = _schema(record.keys(), out.problems, where)
-        if kind is None:
-            continue
-        if out.kind is None:
-            out.kind = kind
-        elif kind != out.kind:
-            out.problems.add("wrong columns", where,
-                             f"uses {kind} columns, earlier lines use {out.kind} columns")
-            continue
-        out.add_record(record, where)
+class _StrictJson:
+    """A JSON decoder that records repeated keys instead of silently keeping the last value."""
+
+    def __init__(self):
+        self.repeated: list[str] = []
+        self.decoder = json.JSONDecoder(object_pairs_hook=self._object)
+
+    def _object(self, pairs):
+        obj = {}
+        for key, value in pairs:
+            if key in obj:
+                self.repeated.append(key)
+            obj[key] = value
+        return obj
+
+    def check(self, problems: _Problems, where: str) -> bool:
+        """False (and a problem) if the last value decoded repeated a key; then forget them."""
+        repeated, self.repeated = self.repeated, []
+        if repeated:
+            problems.add("repeated key", where,
+                         f"key(s) given twice: {', '.join(_shown(k) for k in dict.fromkeys(repeated))}")
+        return not repeated
+
+
+def _read_jsonl(path: Path, f, max_rows: int | None) -> RawPredictions:
+    out = _Collector(path, max_rows)
+    strict = _StrictJson()
+    try:
+        for line_no, line in enumerate(_text_lines(f), start=1):
+            if not line.strip():
+                continue
+            where = f"line {line_no}"
+            if not out.may_read(where):
+                break
+            try:
+                record = strict.decoder.decode(line)
+            except ValueError as exc:  # also an integer of over 4300 digits
+                strict.repeated.clear()
+                out.problems.add("malformed JSON", where, f"malformed JSON: {exc}")
+                continue
+            if not strict.check(out.problems, where):
+                continue
+            if not isinstance(record, dict):
+                out.problems.add("malformed JSON", where, "expected a JSON object")
+                continue
+            kind = _schema(record.keys(), out.problems, where)
+            if kind is None:
+                continue
+            if out.kind is None:
+                out.kind = kind
+            elif kind != out.kind:
+                out.problems.add("wrong columns", where,
+                                 f"uses {kind} columns, earlier lines use {out.kind} columns")
+                continue
+            out.add_record(record, where)
+    except _Unreadable as exc:
+        out.problems.add("unreadable", exc.where, str(exc))
     if out.kind is None:
         out.kind = "pixel"
     return out.result()
 
 
-def _path_field(raw):
-    # The authors' loader batches one sample, so their file stores each path as a 1-element list.
-    if isinstance(raw, list) and len(raw) == 1:
-        raw = raw[0]
-    return raw if isinstance(raw, str) else None
+_JSON_BLANKS = re.compile(r"[ \t\n\r]*")
 
 
-def _read_authors_json(path: Path, data) -> RawPredictions:
-    out = _Collector(path)
+class _JsonList:
+    """The items of a top-level JSON list, decoded one at a time so that a syntax error names
+    its item and reading can stop early; ``complete`` once the list was read to its end. The
+    caller checks each item for repeated keys (``strict.check``) before asking for the next."""
+
+    def __init__(self, text: str, strict: _StrictJson, problems: _Problems):
+        self.text, self.strict, self.problems = text, strict, problems
+        self.complete = False
+
+    def _skip(self, pos: int) -> int:
+        return _JSON_BLANKS.match(self.text, pos).end()
+
+    def _malformed(self, pos: int, text: str, where: str | None = None) -> None:
+        line = self.text.count("\n", 0, pos) + 1
+        if where is None:
+            self.problems.add("malformed JSON", f"line {line}", f"malformed JSON: {text}")
+        else:
+            self.problems.add("malformed JSON", where, f"malformed JSON: {text} (line {line})")
+
+    def __iter__(self):
+        text, decoder = self.text, self.strict.decoder
+        pos = self._skip(0)
+        if not text.startswith("[", pos):
+            try:
+                decoder.decode(text)
+            except ValueError as exc:
+                self._malformed(getattr(exc, "pos", 0), str(exc))
+            else:
+                self.problems.add("wrong columns", "",
+                                  "expected the authors' result list (GPS_pred_gt.json)")
+            return
+        pos = self._skip(pos + 1)
+        if not text.startswith("]", pos):
+            for item_no in itertools.count(1):
+                try:
+                    item, pos = decoder.raw_decode(text, pos)
+                except ValueError as exc:  # "[1,]" fails here too, on the item after the comma
+                    self.problems.add("malformed JSON", f"item {item_no}", f"malformed JSON: {exc}")
+                    return
+                yield item_no, item
+                pos = self._skip(pos)
+                if text.startswith("]", pos):
+                    break
+                if not text.startswith(",", pos):
+                    self._malformed(pos, "expected ',' or ']' after it", f"item {item_no}")
+                    return
+                pos = self._skip(pos + 1)
+        end = self._skip(pos + 1)
+        if end != len(text):
+            self._malformed(end, "extra data after the list")
+            return
+        self.complete = True
+
+
+class _BatchPositions:
+    """Which entry of a batch list is an item's own path, as the authors' newest script writes.
+
+    Their DRL ``test_meter.py`` runs the test loader (``shuffle=False``) in batches of
+    ``data_config["val_batchsize"]`` (8 in every published config); its ``collate_fn`` zips a
+    batch, so ``UAV_image_path`` and ``Satellite_image_path`` are tuples of the batch's paths, and
+    for each sample, ``for ind, map in enumerate(maps)``, it appends one item holding both whole
+    tuples: the sample's own paths are entry ``ind``. Items are appended batch after batch and
+    every batch but the last is full, so item i (counting from 0) is entry ``i mod B``, where B
+    is the length of the first item's lists; all items of a batch hold the same lists, of
+    length B, or in the last batch as many as there are items left. Their FPI ``test_meter.py``
+    loads one sample per batch: 1-entry lists, B = 1.
+    """
+
+    def __init__(self, problems: _Problems):
+        self.problems = problems
+        self.size: int | None = None  # B
+        #: (index, uav, sat) of the first item seen of the current batch
+        self.first: tuple[int, list, list] | None = None
+        self.short: tuple[int, int] | None = None  # (first index, length) of a short batch seen
+        self.short_reported = False
+        #: "single paths" or "batch lists", and the item that set it
+        self.form: tuple[str, str] | None = None
+
+    def own(self, index: int, uav: list, sat: list, where: str) -> tuple[str, str] | None:
+        """The own (UAV, satellite) paths of item ``index`` (from 0), or None after a problem."""
+        if len(uav) != len(sat) or not uav:
+            self.problems.add("wrong columns", where, f"UAV_filename lists {len(uav)} path(s), "
+                              f"Satellite_filename {len(sat)}: they must list the same batch")
+            return None
+        if self.size is None:
+            self.size = len(uav)
+        position, start = index % self.size, index - index % self.size
+        batch = f"batch of items {start + 1}-{start + self.size}"
+        if self.first is None or self.first[0] < start:
+            if self.short is not None:  # said once: every later batch would say it again
+                s, n = self.short
+                if self.short_reported:
+                    return None
+                self.short_reported = True
+                return self._bad(where, f"follows the batch of items {s + 1}-{s + n}, which lists "
+                                 f"only {n} path(s) and so must be the last")
+            if len(uav) > self.size:
+                return self._bad(where, f"lists {len(uav)} paths, more than the batch size "
+                                 f"{self.size} set by the first item")
+            self.first = (index, uav, sat)
+            if len(uav) < self.size:
+                self.short = (start, len(uav))
+        elif (uav, sat) != (self.first[1], self.first[2]):
+            return self._bad(where, f"its path lists differ from those of item {self.first[0] + 1} "
+                             f"of the same {batch}")
+        if position >= len(uav):
+            return self._bad(where, f"is entry {position + 1} of its {batch}, but the batch lists "
+                             f"only {len(uav)} path(s)")
+        return uav[position], sat[position]
+
+    def _bad(self, where: str, text: str) -> None:
+        self.problems.add("wrong columns", where,
+                          f"UAV_filename/Satellite_filename batch lists do not fit: {text}")
+        return None
+
+    def finish(self, n_items: int) -> None:
+        """The last batch must list exactly the items the file holds of it."""
+        if self.size is None or self.first is None:
+            return
+        start = (n_items - 1) // self.size * self.size
+        listed = len(self.first[1])
+        if self.first[0] >= start and listed > n_items - start:
+            self.problems.add("wrong columns", f"item {n_items}",
+                              f"the last batch (from item {start + 1}) lists {listed} paths, but "
+                              f"the file ends after {n_items - start} of its items")
+
+
+def _paths(raw) -> str | list | None:
+    """A path, a list of paths (a batch), or None."""
+    if isinstance(raw, str):
+        return raw
+    if isinstance(raw, list) and all(isinstance(p, str) for p in raw):
+        return raw
+    return None
+
+
+def _parts(path: str) -> tuple[str, ...]:
+    return PurePath(path.replace("\\", "/")).parts
+
+
+def _own_paths(item: dict, index: int, where: str, batches: _BatchPositions):
+    """The item's own (UAV, satellite) paths, from single paths or from its batch's lists; the
+    first item with paths sets which of the two forms the whole file uses."""
+    uav, sat = _paths(item.get("UAV_filename")), _paths(item.get("Satellite_filename"))
+    problems = batches.problems
+    if uav is None or sat is None or type(uav) is not type(sat):
+        problems.add("wrong columns", where, "needs UAV_filename and Satellite_filename, both "
+                     "paths or both lists of paths (the batch)")
+        return None
+    form = "batch lists" if isinstance(uav, list) else "single paths"
+    if batches.form is None:
+        batches.form = (form, where)
+    elif batches.form[0] != form:
+        problems.add("wrong columns", where,
+                     f"gives {form}, but {batches.form[1]} gives {batches.form[0]}")
+        return None
+    return batches.own(index, uav, sat, where) if isinstance(uav, list) else (uav, sat)
+
+
+def _read_authors_json(path: Path, text: str, max_rows: int | None) -> RawPredictions:
+    out = _Collector(path, max_rows)
     out.kind = "latlon"
-    for item_no, item in enumerate(data, start=1):
+    strict = _StrictJson()
+    batches = _BatchPositions(out.problems)
+    n_items = 0
+    items = _JsonList(text, strict, out.problems)
+    for item_no, item in items:
+        n_items = item_no
         where = f"item {item_no}"
+        if not out.may_read(where):
+            break
+        if not strict.check(out.problems, where):
+            continue
         if not isinstance(item, dict):
             out.problems.add("malformed JSON", where, "expected a JSON object")
             continue
-        uav = _path_field(item.get("UAV_filename"))
-        sat = _path_field(item.get("Satellite_filename"))
+        paths = _own_paths(item, item_no - 1, where, batches)
         pred = item.get("Pred_GPS")
-        if uav is None or sat is None:
-            out.problems.add("wrong columns", where,
-                             "needs UAV_filename and Satellite_filename paths")
+        if paths is None:
             continue
         if not isinstance(pred, list) or len(pred) != 2:
-            out.problems.add("wrong columns", where, f"Pred_GPS must be [lon, lat], got {pred!r}")
+            out.problems.add("wrong columns", where, f"Pred_GPS must be [lon, lat], got {_shown(pred)}")
             continue
-        uav_parts = PurePath(uav.replace("\\", "/")).parts
+        uav, sat = paths
+        uav_parts, sat_parts = _parts(uav), _parts(sat)
         if len(uav_parts) < 3 or uav_parts[-2] != "UAV":
             out.problems.add("wrong columns", where,
-                             f"UAV_filename {uav!r} is not <query>/UAV/<image>")
+                             f"UAV_filename {_shown(uav, 60)} is not <query>/UAV/<image>")
             continue
-        lon = _value(pred[0], "Pred_GPS[0]", where, out.problems)
-        lat = _value(pred[1], "Pred_GPS[1]", where, out.problems)
-        out.add(uav_parts[-3], PurePath(sat.replace("\\", "/")).name, lat, lon, where)
+        if len(sat_parts) >= 3 and sat_parts[-2] == "Satellite" and sat_parts[-3] != uav_parts[-3]:
+            out.problems.add("wrong columns", where, f"Satellite_filename {_shown(sat, 60)} is not "
+                             f"in the query folder {uav_parts[-3]!r} of UAV_filename")
+            continue
+        lon = _json_number(pred[0], "Pred_GPS[0]", where, out.problems)
+        lat = _json_number(pred[1], "Pred_GPS[1]", where, out.problems)
+        out.add(uav_parts[-3], sat_parts[-1] if sat_parts else "", lat, lon, where)
+    if items.complete:
+        batches.finish(n_items)
     return out.result()
 
 
-def read_predictions(path: str | Path) -> RawPredictions:
-    """Read a predictions file; raise :class:`SubmissionError` listing every problem."""
-    path = Path(path)
+def _whole_text(path: Path, f) -> str:
+    data = f.read()
     try:
-        text = path.read_text(encoding="utf-8-sig")
+        return data.decode("utf-8-sig")
+    except UnicodeDecodeError as exc:
+        line = data.count(b"\n", 0, exc.start) + 1
+        raise SubmissionError([f"{path}: line {line}: not UTF-8 text ({exc.reason})"]) from None
+
+
+def read_predictions(path: str | Path, max_rows: int | None = None) -> RawPredictions:
+    """Read a predictions file; raise :class:`SubmissionError` listing every problem.
+
+    ``max_rows``: the data set's pair count, if known. A valid file predicts each pair at most
+    once, so reading stops, refusing the file, at the first prediction beyond it.
+    """
+    path = Path(path)
+    suffix = path.suffix.lower()
+    try:
+        with open(path, "rb") as f:
+            if suffix in (".jsonl", ".ndjson"):
+                return _read_jsonl(path, f, max_rows)
+            if suffix == ".json":
+                return _read_authors_json(path, _whole_text(path, f), max_rows)
+            return _read_csv(path, f, max_rows)
     except FileNotFoundError:
         raise SubmissionError([f"{path}: no such file"]) from None
-    except (OSError, UnicodeDecodeError) as exc:
+    except OSError as exc:
         raise SubmissionError([f"{path}: unreadable: {exc}"]) from None
-    suffix = path.suffix.lower()
-    if suffix in (".jsonl", ".ndjson"):
-        return _read_jsonl(path, text)
-    if suffix == ".json":
-        try:
-            data = json.loads(text)
-        except ValueError as exc:
-            raise SubmissionError([f"{path}: malformed JSON: {exc}"]) from None
-        if not isinstance(data, list):
-            raise SubmissionError([f"{path}: expected the authors' result list (GPS_pred_gt.json)"])
-        return _read_authors_json(path, data)
-    return _read_csv(path, text)
 
 
 def align(raw: RawPredictions, truth: GroundTruth, protocol: Protocol,
@@ -274,13 +593,12 @@ def align(raw: RawPredictions, truth: GroundTruth, protocol: Protocol,
     seen: dict[int, str] = {}
     for i, key in enumerate(raw.keys):
         j = truth.index.get(key)
+        pair = f"query {_shown(key[0], 60)}, satellite {_shown(key[1], 60)}"
         if j is None:
-            problems.add("unknown pair", raw.lines[i],
-                         f"query {key[0]!r}, satellite {key[1]!r} is not in the data set")
+            problems.add("unknown pair", raw.lines[i], f"{pair} is not in the data set")
             continue
         if j in seen:
-            problems.add("duplicate pair", raw.lines[i],
-                         f"query {key[0]!r}, satellite {key[1]!r} already predicted on {seen[j]}")
+            problems.add("duplicate pair", raw.lines[i], f"{pair} already predicted on {seen[j]}")
             continue
         seen[j] = raw.lines[i]
         a[j], b[j] = raw.a[i], raw.b[i]
@@ -303,11 +621,10 @@ def _check_inside(raw, truth, protocol, a, b, covered, seen, problems) -> None:
     else:
         row, col = geo.latlon_to_pixel(a, b, *truth.corners(), truth.height, truth.width,
                                        offset=protocol.pixel_offset)
-    with np.errstate(invalid="ignore"):
-        bad = covered & np.isfinite(row) & np.isfinite(col) & ~(
-            (row >= -0.5) & (row <= truth.height - 0.5)
-            & (col >= -0.5) & (col <= truth.width - 0.5))
-    for j in np.flatnonzero(bad):
+    with np.errstate(invalid="ignore"):  # NaN where not covered; NaN compares False: outside
+        inside = ((row >= -0.5) & (row <= truth.height - 0.5)
+                  & (col >= -0.5) & (col <= truth.width - 0.5))
+    for j in np.flatnonzero(covered & ~inside):
         q, s = truth.keys[j]
         shown = f"row {row[j]:.6g}, col {col[j]:.6g}" if raw.kind == "pixel" else \
             f"lat {a[j]:.9g}, lon {b[j]:.9g} (pixel row {row[j]:.1f}, col {col[j]:.1f})"
