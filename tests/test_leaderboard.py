@@ -28,46 +28,79 @@ def results(small_split_dir, small_truth, tmp_path):
     return out
 
 
-def test_add_and_refusals(results, tmp_path, capsys, make_split):
+@pytest.fixture
+def board_with_two(results, tmp_path):
+    """A board holding Good and Poor on the small split."""
     board = tmp_path / "board"
-    good, poor = results["good"][0], results["poor"][0]
-    assert main(["leaderboard", "add", str(good), "--method", "Good", "--board", str(board)]) == 0
-    assert main(["leaderboard", "add", str(poor), "--method", "Poor", "--board", str(board), "--url", "http://x"]) == 0
-    entries = sorted((board / "entries").glob("*.json"))
-    assert len(entries) == 2
-    entry = json.loads(entries[0].read_text())
-    assert entry["result"] == json.loads(good.read_text()) and entry["method"] == "Good"
-    capsys.readouterr()
-    # duplicate
-    assert main(["leaderboard", "add", str(good), "--method", "Good", "--board", str(board)]) == 2
-    assert "already has a ul14 result on this data set" in capsys.readouterr().err
-    # another data set
+    assert main(["leaderboard", "add", str(results["good"][0]), "--method", "Good", "--board", str(board)]) == 0
+    assert main(["leaderboard", "add", str(results["poor"][0]), "--method", "Poor", "--board", str(board),
+                 "--url", "http://x"]) == 0
+    return board
+
+
+@pytest.fixture
+def other_result(make_split, tmp_path, capsys):
+    """A result JSON scored on a second split, so on another data set."""
     other = make_split(seed=3)
     pred = tmp_path / "o.csv"
     write_predictions_csv(pred, other, [v.label_row for q in other.queries for v in q.views],
                           [v.label_col for q in other.queries for v in q.views])
     res = tmp_path / "o.json"
-    main(["score", "--data", str(other.root), "--pred", str(pred), "--json", str(res)])
+    assert main(["score", "--data", str(other.root), "--pred", str(pred), "--json", str(res)]) == 0
     capsys.readouterr()
-    assert main(["leaderboard", "add", str(res), "--method", "Good", "--board", str(board)]) == 2
+    return res
+
+
+def _entries(board):
+    return sorted((board / "entries").glob("*.json"))
+
+
+def test_add_stores_the_result_unchanged(board_with_two, results):
+    entries = [json.loads(p.read_text()) for p in _entries(board_with_two)]
+    good = next(e for e in entries if e["method"] == "Good")
+    assert len(entries) == 2 and good["result"] == json.loads(results["good"][0].read_text())
+    assert next(e for e in entries if e["method"] == "Poor")["url"] == "http://x"
+
+
+def test_add_refuses_a_second_result_of_the_same_method(board_with_two, results, capsys):
+    capsys.readouterr()
+    assert main(["leaderboard", "add", str(results["good"][0]), "--method", "Good",
+                 "--board", str(board_with_two)]) == 2
+    assert "already has a ul14 result on this data set" in capsys.readouterr().err
+    assert len(_entries(board_with_two)) == 2
+
+
+def test_add_refuses_a_data_set_the_board_does_not_hold(board_with_two, other_result, capsys):
+    assert main(["leaderboard", "add", str(other_result), "--method", "Good",
+                 "--board", str(board_with_two)]) == 2
     assert "which this board does not hold" in capsys.readouterr().err
-    assert main(["leaderboard", "add", str(res), "--method", "Good", "--board", str(board),
+    assert len(_entries(board_with_two)) == 2
+
+
+def test_new_dataset_opens_a_section(board_with_two, other_result):
+    assert main(["leaderboard", "add", str(other_result), "--method", "Good", "--board", str(board_with_two),
                  "--new-dataset", "second"]) == 0
-    # broken results
-    data = json.loads(good.read_text())
-    for change, message in (
-            (lambda d: d.__setitem__("protocol", "mine"), "protocol must be one of"),
-            (lambda d: d["dataset"].__setitem__("fingerprint", "abc"), "dataset.fingerprint must be"),
-            (lambda d: d["overall"].__setitem__("rds", 65.3), "overall.rds: must be a fraction"),
-            (lambda d: d.pop("by_map_size"), "missing 'by_map_size'"),
-            (lambda d: d.__setitem__("format", "x"), "format must be")):
-        broken = json.loads(json.dumps(data))
-        change(broken)
-        path = tmp_path / "broken.json"
-        path.write_text(json.dumps(broken))
-        assert main(["leaderboard", "add", str(path), "--method", "B", "--board", str(board)]) == 2
-        assert message in capsys.readouterr().err
-    assert len(list((board / "entries").glob("*.json"))) == 3
+    names = [d["name"] for d in json.loads((board_with_two / "board.json").read_text())["datasets"].values()]
+    assert len(_entries(board_with_two)) == 3 and "second" in names
+
+
+@pytest.mark.parametrize("change, message", [
+    (lambda d: d.__setitem__("protocol", "mine"), "protocol must be one of"),
+    (lambda d: d["dataset"].__setitem__("fingerprint", "abc"), "dataset.fingerprint must be"),
+    (lambda d: d["overall"].__setitem__("rds", 65.3), "overall.rds: must be a fraction"),
+    (lambda d: d.pop("by_map_size"), "missing 'by_map_size'"),
+    (lambda d: d.__setitem__("format", "x"), "format must be"),
+], ids=["unknown-protocol", "bad-fingerprint", "rds-in-percent", "no-map-sizes", "wrong-format"])
+def test_add_refuses_a_broken_result(board_with_two, results, tmp_path, capsys, change, message):
+    broken = json.loads(results["good"][0].read_text())
+    change(broken)
+    path = tmp_path / "broken.json"
+    path.write_text(json.dumps(broken))
+    capsys.readouterr()
+    assert main(["leaderboard", "add", str(path), "--method", "B", "--board", str(board_with_two)]) == 2
+    err = capsys.readouterr().err
+    assert message in err and str(path) in err
+    assert len(_entries(board_with_two)) == 2
 
 
 class _Tables(HTMLParser):
@@ -126,7 +159,8 @@ def test_render_parsed_back(rendered, results):
     assert ["WAMF-FPI", "Tables 2, 5, 6", "65.33", "12.50"] == reported["rows"][2][:4]
     for src in page.images:
         assert not re.match(r"^[a-z]+://", src) and (board / src).is_file()  # local files only
-    assert any("example-good" in s for s in page.images)
+    good_entry = next(p for p in (board / "entries").glob("*.json") if json.loads(p.read_text())["method"] == "Good")
+    assert f"assets/section0-example-{good_entry.stem}.png" in page.images
     md = (board / "README.md").read_text()
     assert "| Good | ul14 |" in md and "## Reported on UL14 (not reproduced here)" in md
     assert "| WAMF-FPI | Tables 2, 5, 6 | 65.33 | 12.50 | 26.99 | 52.63 | 69.73 | 73.11 | 75.12 | 77.24 |" in md

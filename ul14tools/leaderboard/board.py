@@ -2,25 +2,37 @@
 
     <board>/board.json        the data sets this board accepts, by fingerprint
     <board>/entries/*.json    one entry each: who, where from, and the result JSON itself
+    <board>/entries/*.png     an entry's example image, re-encoded from what the user gave
+    <board>/.board.lock       flock()ed by every ``add`` around its read-modify-write
 """
 from __future__ import annotations
 
+import contextlib
 import datetime
+import fcntl
+import hashlib
 import json
+import math
+import os
 import re
-import shutil
+import unicodedata
 from dataclasses import dataclass
 from pathlib import Path
 
 from .. import atomic
 from ..errors import ProblemsError
+from ..outputs import Output, check_outputs
 from ..scoring.protocol import PROTOCOLS
 from ..scoring.report import RESULT_FORMAT
 
 BOARD_FORMAT = "ul14tools-board/1"
 ENTRY_FORMAT = "ul14tools-leaderboard-entry/1"
+LOCK_NAME = ".board.lock"
 _FINGERPRINT = re.compile(r"^sha256:[0-9a-f]{64}$")
+# What an entry may name as its example: a file beside it, never a path out of entries/.
+_EXAMPLE_NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]*$")
 GROUPS = ("by_map_size", "by_place", "by_height")
+_READABLE_CHARS = 40  # of the method name kept in an entry's file name
 
 
 class LeaderboardError(ProblemsError):
@@ -46,9 +58,57 @@ class Entry:
     def protocol(self) -> str:
         return self.result["protocol"]
 
+    @property
+    def id(self) -> str:
+        """Unique within a board: the entry's file name without ``.json``."""
+        return self.path.stem
 
-def slug(text: str) -> str:
-    return re.sub(r"[^a-z0-9]+", "-", text.lower()).strip("-") or "method"
+
+def readable_slug(text: str) -> str:
+    """The ASCII letters and digits of ``text`` (accents dropped by NFKD), joined by '-'."""
+    ascii_text = unicodedata.normalize("NFKD", text).encode("ascii", "ignore").decode("ascii")
+    return re.sub(r"[^a-z0-9]+", "-", ascii_text.lower()).strip("-")
+
+
+def entry_stem(fingerprint: str, protocol: str, method: str) -> str:
+    """The file name (without suffix) of an entry: the same for the same exact method name,
+    different for different names ('a b c' and 'a|b|c' share a readable part, not a hash)."""
+    readable = readable_slug(method)[:_READABLE_CHARS].strip("-") or "method"
+    digest = hashlib.sha256(method.encode("utf-8")).hexdigest()[:8]
+    return f"{fingerprint[7:19]}-{protocol}-{readable}-{digest}"
+
+
+# --- validation --------------------------------------------------------------------------
+
+def _is_number(v) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+
+
+def _is_fraction(v) -> bool:
+    return _is_number(v) and 0 <= v <= 1
+
+
+def _is_count(v) -> bool:
+    return isinstance(v, int) and not isinstance(v, bool) and v >= 0
+
+
+def _is_positive_number_key(k: str) -> bool:
+    try:
+        value = float(k)
+    except ValueError:
+        return False
+    return math.isfinite(value) and value > 0
+
+
+def _check_ma(ma, where: str, problems: list[str]) -> None:
+    if not isinstance(ma, dict) or not ma:
+        problems.append(f"{where}: expected an object of threshold -> fraction")
+        return
+    for k, v in ma.items():
+        if not _is_positive_number_key(k):
+            problems.append(f"{where}: key {k!r} is not a threshold in metres (a positive number)")
+        if not _is_fraction(v):
+            problems.append(f"{where}.{k}: must be a fraction in [0, 1], got {v!r}")
 
 
 def _check_summary(summary, where: str, problems: list[str]) -> None:
@@ -58,17 +118,32 @@ def _check_summary(summary, where: str, problems: list[str]) -> None:
     for key in ("count", "rds", "ma"):
         if key not in summary:
             problems.append(f"{where}: missing {key!r}")
-    rds = summary.get("rds")
-    if "rds" in summary and not (isinstance(rds, (int, float)) and 0 <= rds <= 1):
-        problems.append(f"{where}.rds: must be a fraction in [0, 1], got {rds!r}")
-    ma = summary.get("ma")
+    if "count" in summary and not _is_count(summary["count"]):
+        problems.append(f"{where}.count: must be a whole number >= 0, got {summary['count']!r}")
+    if "covered" in summary:
+        covered, count = summary["covered"], summary.get("count")
+        if not _is_count(covered) or (_is_count(count) and covered > count):
+            problems.append(f"{where}.covered: must be a whole number in [0, count], got {covered!r}")
+    for key in ("rds", "coverage"):
+        if key in summary and not _is_fraction(summary[key]):
+            problems.append(f"{where}.{key}: must be a fraction in [0, 1], got {summary[key]!r}")
     if "ma" in summary:
-        if not isinstance(ma, dict) or not ma:
-            problems.append(f"{where}.ma: expected an object of threshold -> fraction")
-        else:
-            for k, v in ma.items():
-                if not (isinstance(v, (int, float)) and 0 <= v <= 1):
-                    problems.append(f"{where}.ma.{k}: must be a fraction in [0, 1], got {v!r}")
+        _check_ma(summary["ma"], f"{where}.ma", problems)
+    median = summary.get("median_error_m")
+    if median is not None and not (_is_number(median) and median >= 0):
+        problems.append(f"{where}.median_error_m: must be a number >= 0 or null, got {median!r}")
+    if "side_m" in summary and not (_is_number(summary["side_m"]) and summary["side_m"] > 0):
+        problems.append(f"{where}.side_m: must be a number > 0, got {summary['side_m']!r}")
+
+
+def _check_dataset(dataset, source: str, problems: list[str]) -> None:
+    if not isinstance(dataset, dict) or not isinstance(dataset.get("fingerprint"), str) \
+            or not _FINGERPRINT.match(dataset["fingerprint"]):
+        problems.append(f"{source}: dataset.fingerprint must be 'sha256:' and 64 hex digits")
+        return
+    for key in ("pairs", "queries", "inconsistent_views"):
+        if key in dataset and not _is_count(dataset[key]):
+            problems.append(f"{source}: dataset.{key}: must be a whole number >= 0, got {dataset[key]!r}")
 
 
 def validate_result(result, source: str) -> list[str]:
@@ -78,12 +153,17 @@ def validate_result(result, source: str) -> list[str]:
         return [f"{source}: expected a result object"]
     if result.get("format") != RESULT_FORMAT:
         problems.append(f"{source}: format must be {RESULT_FORMAT!r}, got {result.get('format')!r}")
-    if result.get("protocol") not in PROTOCOLS:
-        problems.append(f"{source}: protocol must be one of {', '.join(PROTOCOLS)}, "
-                        f"got {result.get('protocol')!r}")
-    dataset = result.get("dataset")
-    if not isinstance(dataset, dict) or not _FINGERPRINT.match(str(dataset.get("fingerprint"))):
-        problems.append(f"{source}: dataset.fingerprint must be 'sha256:' and 64 hex digits")
+    protocol = result.get("protocol")
+    if not isinstance(protocol, str) or protocol not in PROTOCOLS:
+        problems.append(f"{source}: protocol must be one of {', '.join(PROTOCOLS)}, got {protocol!r}")
+    details = result.get("protocol_details")
+    if details is not None and not (isinstance(details, dict) and details.get("name") == protocol):
+        problems.append(f"{source}: protocol_details must be an object naming protocol {protocol!r}")
+    _check_dataset(result.get("dataset"), source, problems)
+    thresholds = result.get("thresholds_m")
+    if thresholds is not None and not (isinstance(thresholds, list)
+                                       and all(_is_number(t) and t > 0 for t in thresholds)):
+        problems.append(f"{source}: thresholds_m must be a list of numbers > 0, got {thresholds!r}")
     _check_summary(result.get("overall"), f"{source}: overall", problems)
     for group in GROUPS:
         rows = result.get(group)
@@ -91,16 +171,60 @@ def validate_result(result, source: str) -> list[str]:
             problems.append(f"{source}: missing {group!r}")
             continue
         for name, summary in rows.items():
+            if group == "by_map_size" and not _is_positive_number_key(name):
+                problems.append(f"{source}: {group}: key {name!r} is not a map size (a positive number)")
             _check_summary(summary, f"{source}: {group}.{name}", problems)
     return problems
 
 
+def _optional_text(data: dict, key: str, where: str, problems: list[str]) -> None:
+    if data.get(key) is not None and not isinstance(data[key], str):
+        problems.append(f"{where}: {key} must be text or null, got {data[key]!r}")
+
+
+def validate_entry(data, path: Path) -> list[str]:
+    """Problems of an entry file's contents; empty when it is sound."""
+    where = str(path)
+    if not isinstance(data, dict):
+        return [f"{where}: expected an entry object"]
+    if data.get("format") != ENTRY_FORMAT:
+        return [f"{where}: not a {ENTRY_FORMAT} file (format {data.get('format')!r})"]
+    problems: list[str] = []
+    method = data.get("method")
+    if not isinstance(method, str) or not method.strip():
+        problems.append(f"{where}: method must be a non-empty text, got {method!r}")
+    for key in ("url", "paper", "notes"):
+        _optional_text(data, key, where, problems)
+    if not isinstance(data.get("added", ""), str):
+        problems.append(f"{where}: added must be a date as text, got {data['added']!r}")
+    example = data.get("example")
+    if example is not None and not (isinstance(example, str) and _EXAMPLE_NAME.match(example)):
+        problems.append(f"{where}: example must be the name of a file beside the entry, got {example!r}")
+    return problems + validate_result(data.get("result"), f"{where}: result")
+
+
+# --- reading -----------------------------------------------------------------------------
+
+def _unique_keys(pairs):
+    obj = {}
+    for key, value in pairs:
+        if key in obj:
+            raise ValueError(f"duplicate key {key!r}")
+        obj[key] = value
+    return obj
+
+
+def _no_constants(name: str):
+    raise ValueError(f"{name} is not a number JSON allows")
+
+
 def _load_json(path: Path, what: str):
     try:
-        return json.loads(Path(path).read_text(encoding="utf-8"))
+        return json.loads(Path(path).read_text(encoding="utf-8"), object_pairs_hook=_unique_keys,
+                          parse_constant=_no_constants)
     except FileNotFoundError:
         raise LeaderboardError([f"{path}: no such {what}"]) from None
-    except (OSError, ValueError) as exc:
+    except (OSError, ValueError) as exc:  # UnicodeDecodeError and JSONDecodeError included
         raise LeaderboardError([f"{path}: unreadable {what}: {exc}"]) from None
 
 
@@ -109,67 +233,152 @@ def load_board(board: Path) -> dict:
     if not path.is_file():
         return {"format": BOARD_FORMAT, "datasets": {}}
     data = _load_json(path, "board file")
-    if data.get("format") != BOARD_FORMAT or not isinstance(data.get("datasets"), dict):
+    if not isinstance(data, dict) or data.get("format") != BOARD_FORMAT \
+            or not isinstance(data.get("datasets"), dict):
         raise LeaderboardError([f"{path}: not a {BOARD_FORMAT} file"])
+    problems = [f"{path}: datasets.{k}: expected a 'sha256:...' fingerprint -> {{\"name\": text}}"
+                for k, v in data["datasets"].items()
+                if not _FINGERPRINT.match(k) or not isinstance(v, dict) or not isinstance(v.get("name"), str)]
+    if problems:
+        raise LeaderboardError(problems)
     return data
 
 
 def load_entries(board: Path) -> list[Entry]:
+    """Every entry of the board, each validated; a bad one is refused by its file name."""
     entries = []
     folder = Path(board) / "entries"
     for path in sorted(folder.glob("*.json")) if folder.is_dir() else []:
         data = _load_json(path, "entry")
-        problems = validate_result(data.get("result"), str(path))
-        if data.get("format") != ENTRY_FORMAT or problems:
-            raise LeaderboardError(problems or [f"{path}: not a {ENTRY_FORMAT} file"])
+        problems = validate_entry(data, path)
+        if problems:
+            raise LeaderboardError(problems)
         entries.append(Entry(path, data["method"], data.get("url"), data.get("paper"),
                              data.get("notes"), data.get("added", ""), data.get("example"),
                              data["result"]))
     return entries
 
 
+def example_png(path: Path, owner: str) -> bytes:
+    """``path`` decoded as an image and re-encoded as PNG: whatever else the file holds (a
+    script, an HTML or SVG document, trailing bytes) never reaches the published page.
+    ``owner`` names who gave the file (a flag or an entry) in the refusal."""
+    import cv2
+    import numpy as np
+
+    try:
+        data = Path(path).read_bytes()
+    except FileNotFoundError:
+        raise LeaderboardError([f"{path} ({owner}): no such example image"]) from None
+    except OSError as exc:
+        raise LeaderboardError([f"{path} ({owner}): unreadable example image: {exc}"]) from None
+    try:
+        image = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_UNCHANGED) if data else None
+        ok, png = (False, None) if image is None else cv2.imencode(".png", image)
+    except cv2.error:
+        ok = False
+    if not ok:
+        raise LeaderboardError([f"{path} ({owner}): not an image that decodes (PNG, JPEG, ...); "
+                                "an example must be an overlay or heatmap picture"])
+    return png.tobytes()
+
+
+# --- writing -----------------------------------------------------------------------------
+
+@contextlib.contextmanager
+def board_lock(board: Path, shared: bool = False, create: bool = True):
+    """Hold ``<board>/.board.lock``: exclusive for a read-modify-write of the board, shared for
+    reading it. flock() is per open file, so it serialises processes on this machine and, on
+    file systems that support it (local, NFSv4), on others sharing the folder.
+    With ``create=False`` a board without a lock file is read without locking (no ``add`` has
+    ever run there, and every file is replaced atomically anyway)."""
+    path = Path(board) / LOCK_NAME
+    if not create and not path.exists():
+        yield
+        return
+    fd = os.open(path, os.O_RDONLY | (os.O_CREAT if create else 0), 0o666)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_SH if shared else fcntl.LOCK_EX)
+        yield
+    finally:
+        os.close(fd)  # releases the lock
+
+
+def _dump(data) -> str:
+    return json.dumps(data, indent=2, allow_nan=False) + "\n"
+
+
+def _write_entry(board: Path, stem: str, body: dict, meta: dict | None, png: bytes | None) -> Path:
+    """Write example, board.json (when a data set is new) and entry; undo all on failure.
+
+    board.json goes before the entry: a crash in between leaves an empty section, which a
+    second ``add`` fills, never an entry that no section shows."""
+    entries = board / "entries"
+    target = entries / f"{stem}.json"
+    example = entries / f"{stem}.png" if png is not None else None
+    for path in (target, example):
+        if path is not None and path.exists():
+            raise LeaderboardError([f"{path}: already exists"])
+    board_json = board / "board.json"
+    old_board = board_json.read_text(encoding="utf-8") if board_json.is_file() else None
+    written: list[Path] = []
+    try:
+        if example is not None:
+            atomic.write_bytes(example, png)
+            written.append(example)
+        if meta is not None:
+            atomic.write_text(board_json, json.dumps(meta, indent=2, sort_keys=True) + "\n")
+        atomic.write_text(target, _dump(body))
+    except BaseException:
+        for path in written:
+            path.unlink(missing_ok=True)
+        if meta is not None:
+            if old_board is None:
+                board_json.unlink(missing_ok=True)
+            else:
+                atomic.write_text(board_json, old_board)
+        raise
+    return target
+
+
 def add_entry(board: Path, result_path: Path, method: str, url: str | None = None,
               paper: str | None = None, notes: str | None = None, new_dataset: str | None = None,
               example: Path | None = None, today: str | None = None) -> Path:
-    """Validate a result and write it as a new entry; refuse duplicates and foreign data sets."""
+    """Validate a result and write it as a new entry; refuse duplicates and foreign data sets.
+
+    Safe to run concurrently: the read-modify-write of the board happens under its lock."""
     board = Path(board)
+    check_outputs([Output(board, flag="--board", folder=True)],
+                  inputs=[result_path, example])
     result = _load_json(result_path, "result file")
     problems = validate_result(result, str(result_path))
     if not method.strip():
         problems.append("--method must name the method")
     if problems:
         raise LeaderboardError(problems)
-    meta = load_board(board)
-    fingerprint = result["dataset"]["fingerprint"]
-    if fingerprint not in meta["datasets"]:
-        if meta["datasets"] and new_dataset is None:
-            known = ", ".join(f"{v['name']} ({k[:19]}...)" for k, v in meta["datasets"].items())
-            raise LeaderboardError([
-                f"{result_path}: scored on data set {fingerprint}, which this board does not hold "
-                f"(it holds: {known}); pass --new-dataset NAME to open a section for it"])
-        meta["datasets"][fingerprint] = {"name": new_dataset or f"data set {fingerprint[7:15]}"}
-    for entry in load_entries(board):
-        if (entry.fingerprint, entry.protocol, entry.method) == (fingerprint, result["protocol"], method):
-            raise LeaderboardError([f"{entry.path}: {method!r} already has a {result['protocol']} "
-                                    "result on this data set; remove that entry to replace it"])
-    name = f"{fingerprint[7:19]}-{result['protocol']}-{slug(method)}"
-    example_name = None
-    if example is not None:
-        if not Path(example).is_file():
-            raise LeaderboardError([f"{example}: no such example image"])
-        example_name = f"{name}{Path(example).suffix.lower()}"
+    png = example_png(example, "--example") if example is not None else None
+    fingerprint, protocol = result["dataset"]["fingerprint"], result["protocol"]
+    stem = entry_stem(fingerprint, protocol, method)
     body = {"format": ENTRY_FORMAT, "method": method, "url": url, "paper": paper, "notes": notes,
-            "added": today or datetime.date.today().isoformat(), "example": example_name,
-            "result": result}
-    target = board / "entries" / f"{name}.json"
-    if target.exists():
-        raise LeaderboardError([f"{target}: already exists"])
-    if example_name is not None:
-        with atomic.atomic_path(board / "entries" / example_name) as tmp:
-            shutil.copyfile(example, tmp)
-    atomic.write_text(target, json.dumps(body, indent=2) + "\n")
-    atomic.write_text(board / "board.json", json.dumps(meta, indent=2, sort_keys=True) + "\n")
-    return target
+            "added": today or datetime.date.today().isoformat(),
+            "example": f"{stem}.png" if png is not None else None, "result": result}
+    board.mkdir(parents=True, exist_ok=True)
+    with board_lock(board):
+        meta = load_board(board)
+        new_meta = None
+        if fingerprint not in meta["datasets"]:
+            if meta["datasets"] and new_dataset is None:
+                known = ", ".join(f"{v['name']} ({k[:19]}...)" for k, v in meta["datasets"].items())
+                raise LeaderboardError([
+                    f"{result_path}: scored on data set {fingerprint}, which this board does not "
+                    f"hold (it holds: {known}); pass --new-dataset NAME to open a section for it"])
+            meta["datasets"][fingerprint] = {"name": new_dataset or f"data set {fingerprint[7:15]}"}
+            new_meta = meta
+        for entry in load_entries(board):
+            if (entry.fingerprint, entry.protocol, entry.method) == (fingerprint, protocol, method):
+                raise LeaderboardError([f"{entry.path}: {method!r} already has a {protocol} "
+                                        "result on this data set; remove that entry to replace it"])
+        return _write_entry(board, stem, body, new_meta, png)
 
 
 def reported_rows() -> dict:
