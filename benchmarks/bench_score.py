@@ -274,7 +274,7 @@ def _run(args, workdir: Path, data: Path) -> int:
     results = {}
     cases = []
     score_cmd = [sys.executable, "-m", "ul14tools.cli", "score", "--data", str(data),
-                 "--pred", str(pred), "--json"]
+                 "--pred", str(pred), "--overwrite", "--json"]
     out_a = workdir / "out-manifest.json"
     # One untimed run first (file-system metadata caches, bytecode), the same for every case.
     time_process(score_cmd + [str(out_a)], 1, "warm-up (not counted)")
@@ -282,7 +282,7 @@ def _run(args, workdir: Path, data: Path) -> int:
                   time_process(score_cmd + [str(out_a)], args.repeats, "score (manifest)")))
     results["manifest"] = json.loads(out_a.read_text())
 
-    manifest = data / "manifest.json"
+    manifest = data / ".ul14tools" / "manifest.json"  # ul14tools.splitmeta.manifest_path
     away = workdir / "manifest.json.away"
     out_b = workdir / "out-headers.json"
     os.replace(manifest, away)

@@ -11,7 +11,7 @@ import pytest
 from ul14tools.cli import main
 from ul14tools.fixtures import write_predictions_csv
 from ul14tools.layout import read_test_split
-from ul14tools.manifest import MANIFEST_NAME
+from ul14tools.splitmeta import manifest_path
 
 UL14 = Path(sys.executable).with_name("ul14")
 
@@ -77,9 +77,9 @@ def test_fixture_and_manifest_commands(capsys, tmp_path):
     split = read_test_split(dest)
     assert len(split.queries) == 6 and split.n_views == 18
     assert main(["fixture", str(dest)]) == 2  # never overwrites
-    (dest / MANIFEST_NAME).unlink()
+    manifest_path(dest).unlink()
     assert main(["manifest", str(dest)]) == 0
-    assert json.loads((dest / MANIFEST_NAME).read_text())["fingerprint"] == split.fingerprint()
+    assert json.loads(manifest_path(dest).read_text())["fingerprint"] == split.fingerprint()
 
 
 def test_bad_thresholds_are_refused(small_split_dir, oracle_csv):

@@ -26,7 +26,19 @@ def _cmd_score(args) -> int:
 
     api.score_files(args.data, args.pred, protocol=args.protocol, thresholds=args.thresholds,
                     allow_missing=args.allow_missing, json_path=args.json, csv_path=args.csv,
-                    plot_path=args.plot, out=sys.stdout)
+                    plot_path=args.plot, out=sys.stdout, overwrite=args.overwrite,
+                    pairs_path=args.pairs)
+    return 0
+
+
+def _cmd_compare(args) -> int:
+    from .scoring import api
+
+    api.compare_files(args.data, args.pred, names=args.names.split(",") if args.names else None,
+                      baseline=args.baseline, protocol=args.protocol, thresholds=args.thresholds,
+                      resamples=args.resamples, seed=args.seed, json_path=args.json,
+                      csv_path=args.csv, plot_path=args.plot, out=sys.stdout,
+                      overwrite=args.overwrite)
     return 0
 
 
@@ -85,14 +97,8 @@ def _cmd_build(args) -> int:
                          show_progress=not args.no_progress)
     for problem in result.problems:
         print(f"ul14 build: {problem}", file=sys.stderr)
-    print(f"{result.split_dir}: built {result.built}, kept {result.kept} from an earlier run, "
-          f"skipped {len(result.problems)} item(s) (report: {result.split_dir}/build-report*.json)")
-    if result.complete:
-        print(f"complete: {result.planned} queries, fingerprint {result.fingerprint}")
-    else:
-        print(f"incomplete: {result.planned} queries planned over all shards; run the other "
-              "shards (or run again to resume) to finish and write the manifest")
-    return 1 if result.problems and not args.keep_going else 0
+    print(result.summary())
+    return result.exit_code(keep_going=args.keep_going)
 
 
 def _cmd_validate(args) -> int:
@@ -118,23 +124,17 @@ def _cmd_predict(args) -> int:
         print("ul14 predict: give either --method or --checkpoint", file=sys.stderr)
         return EXIT_INPUT
     if args.checkpoint is not None:
-        from .models.allocator import keep_freed_memory
-        from .models.infer import predict_with_model
-        from .models.train import load_model
-        import torch
+        from .models.infer import predict_checkpoint
 
-        device = "cuda" if torch.cuda.is_available() else "cpu"
-        if device == "cpu":
-            keep_freed_memory()  # a whole process of inference: reuse freed activations
-        model, _ = load_model(args.checkpoint, device=device)
-        path = predict_with_model(model, args.data, args.out, device=device, heatmaps=args.heatmaps,
-                                  show_progress=not args.no_progress)
+        path = predict_checkpoint(args.checkpoint, args.data, args.out, heatmaps=args.heatmaps,
+                                  overwrite=args.overwrite, show_progress=not args.no_progress)
         print(f"wrote {path}")
         return 0
     from .baselines.predict import predict_split
 
     result = predict_split(args.data, args.method, args.out, workers=args.workers, seed=args.seed,
-                           fov_deg=args.fov, show_progress=not args.no_progress)
+                           fov_deg=args.fov, show_progress=not args.no_progress,
+                           overwrite=args.overwrite)
     print(f"wrote {result.pairs} predictions to {result.path} in {result.seconds:.1f} s"
           + (f"; {result.fallbacks} fell back to NCC ({100 * result.fallback_share:.1f} %)"
              if args.method == "sift" else ""))
@@ -144,7 +144,7 @@ def _cmd_predict(args) -> int:
 def _cmd_overlay(args) -> int:
     from .leaderboard.overlay import render_overlay
 
-    print(render_overlay(args.data, args.pred, args.out, views=args.views))
+    print(f"wrote {render_overlay(args.data, args.pred, args.out, views=args.views, overwrite=args.overwrite)}")
     return 0
 
 
@@ -160,7 +160,7 @@ def _cmd_leaderboard_add(args) -> int:
 def _cmd_leaderboard_render(args) -> int:
     from .leaderboard.render import render
 
-    readme, index = render(args.board, args.out)
+    readme, index = render(args.board, args.out, overwrite=args.overwrite)
     print(f"wrote {readme} and {index}")
     return 0
 
@@ -168,7 +168,7 @@ def _cmd_leaderboard_render(args) -> int:
 def _cmd_export_mcap(args) -> int:
     from .export import export_mcap
 
-    print(f"wrote {export_mcap(args.data, args.pred, args.out)}")
+    print(f"wrote {export_mcap(args.data, args.pred, args.out, allow_missing=args.allow_missing, overwrite=args.overwrite)}")
     return 0
 
 
@@ -202,7 +202,7 @@ def _cmd_train(args) -> int:
                       hanning=not args.balance_loss, sat_size=args.sat_size, uav_size=args.uav_size,
                       augment=args.augment, pretrained=str(args.pretrained) if args.pretrained else None, model_options=options,
                       seed=args.seed, workers=args.workers, max_steps=args.max_steps)
-    result = train(cfg, resume=args.resume, show_progress=not args.no_progress)
+    result = train(cfg, resume=args.resume, overwrite=args.overwrite, show_progress=not args.no_progress)
     print(f"trained {result['epochs']} epoch(s), {result['step']} steps; checkpoint {result['checkpoint']}")
     return 0
 
@@ -219,6 +219,18 @@ def _cmd_models_summary(args) -> int:
     rows = [summarize_model(name) for name in args.model]
     print(json.dumps(rows, indent=2) if args.json else to_markdown(rows), end="" if not args.json else "\n")
     return 0
+
+
+def _cmd_experiment_run(args) -> int:
+    from .experiment.plan import load_plan
+    from .experiment.runner import run_plan
+
+    plan = load_plan(args.plan)
+    results = run_plan(plan, args.out, jobs=args.jobs)
+    missing = results["summary"]["missing"]
+    print(f"wrote {Path(args.out) / 'results.json'} and {Path(args.out) / 'summary.md'}: "
+          f"{len(results['cells']) - len(missing)} of {len(results['cells'])} cells finished")
+    return 1 if missing else 0
 
 
 def _cmd_demo(args) -> int:
@@ -251,7 +263,35 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", type=Path, help="write the result JSON here")
     p.add_argument("--csv", type=Path, help="write the tables as CSV here")
     p.add_argument("--plot", type=Path, help="write MA-versus-threshold curves (PNG) here")
+    p.add_argument("--pairs", type=Path, help="write the per-pair table (query, satellite, map_size, "
+                                              "place, height, error_m, rds) as CSV here")
+    p.add_argument("--overwrite", action="store_true",
+                   help="replace existing output files (default: refuse)")
     p.set_defaults(func=_cmd_score)
+
+    p = sub.add_parser("compare", help="paired comparison of methods with confidence intervals",
+                       description="Compare prediction files on the same pairs: differences of RDS "
+                                   "and MA@K against a baseline, overall and per map size, place "
+                                   "and height, with a query-level bootstrap CI and sign-flip p-value.")
+    p.add_argument("--data", required=True, type=Path,
+                   help="the folder holding the query folders, e.g. UL14/test")
+    p.add_argument("pred", nargs="+", type=Path,
+                   help="two or more prediction files (any format score reads), each covering every pair")
+    p.add_argument("--names", help="comma-separated method names, one per file (default: file stems)")
+    p.add_argument("--baseline", help="the name every other method is compared with (default: the first)")
+    p.add_argument("--protocol", default="ul14", choices=("ul14", "geodesic"),
+                   help="scoring protocol (default ul14)")
+    p.add_argument("--thresholds", type=_thresholds, default=(3, 5, 10, 20, 30, 40, 50),
+                   help="MA thresholds in metres, comma separated (default 3,5,10,20,30,40,50)")
+    p.add_argument("--resamples", type=int, default=10_000,
+                   help="bootstrap resamples and sign-flip draws (default 10000)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the resampling (default 0)")
+    p.add_argument("--json", type=Path, help="write the comparison JSON here")
+    p.add_argument("--csv", type=Path, help="write one row per method, group and metric here")
+    p.add_argument("--plot", type=Path, help="write a forest plot of delta RDS per map size (PNG) here")
+    p.add_argument("--overwrite", action="store_true",
+                   help="replace existing output files (default: refuse)")
+    p.set_defaults(func=_cmd_compare)
 
     p = sub.add_parser("fixture", help="write a small fake test split with known ground truth",
                        description="Write a fake UL14 test split (noise images, exact labels).")
@@ -266,7 +306,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=_cmd_fixture)
 
     p = sub.add_parser("manifest", help="record image sizes and fingerprint of a test split",
-                       description="Write DATA/manifest.json so that scoring skips image headers.")
+                       description="Write DATA/.ul14tools/manifest.json so that scoring skips image headers.")
     p.add_argument("data", type=Path, help="the folder holding the query folders")
     p.set_defaults(func=_cmd_manifest)
 
@@ -334,6 +374,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0, help="seed of the random method")
     p.add_argument("--fov", type=float, default=60.0,
                    help="UAV camera field of view in degrees, for the footprint scale (default 60)")
+    p.add_argument("--overwrite", action="store_true",
+                   help="replace existing output files (default: refuse)")
     p.add_argument("--no-progress", action="store_true")
     p.set_defaults(func=_cmd_predict)
 
@@ -344,6 +386,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--pred", required=True, type=Path)
     p.add_argument("--out", required=True, type=Path)
     p.add_argument("--views", type=int, default=4)
+    p.add_argument("--overwrite", action="store_true",
+                   help="replace existing output files (default: refuse)")
     p.set_defaults(func=_cmd_overlay)
 
     p = sub.add_parser("leaderboard", help="add results to the leaderboard and render it",
@@ -365,6 +409,8 @@ def build_parser() -> argparse.ArgumentParser:
                         description="Render the board as Markdown and a static HTML page.")
     q.add_argument("--board", type=Path, default=Path("leaderboard"))
     q.add_argument("--out", type=Path, help="output folder (default: the board folder)")
+    q.add_argument("--overwrite", action="store_true",
+                   help="replace existing output files (default: refuse)")
     q.set_defaults(func=_cmd_leaderboard_render)
 
     p = sub.add_parser("export", help="export predictions for replay",
@@ -376,6 +422,10 @@ def build_parser() -> argparse.ArgumentParser:
     q.add_argument("--pred", required=True, type=Path)
     q.add_argument("--data", required=True, type=Path)
     q.add_argument("--out", required=True, type=Path)
+    q.add_argument("--allow-missing", action="store_true",
+                   help="export a submission that lacks some pairs (default: refuse, as score does)")
+    q.add_argument("--overwrite", action="store_true",
+                   help="replace existing output files (default: refuse)")
     q.set_defaults(func=_cmd_export_mcap)
 
     p = sub.add_parser("train", help="train FPI or WAMF-FPI (extra 'models')",
@@ -406,6 +456,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--equal-fusion", action="store_true", help="ablation: fixed equal fusion weights")
     p.add_argument("--no-upsample", action="store_true", help="ablation: loss on the 101 x 101 map")
     p.add_argument("--resume", action="store_true", help="continue from OUT/last.pt")
+    p.add_argument("--overwrite", action="store_true",
+                   help="start afresh in a run folder that holds checkpoints, replacing them")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--workers", type=int, default=0, help="data-loading processes")
     p.add_argument("--max-steps", type=int, help="stop after this many optimiser steps")
@@ -422,6 +474,17 @@ def build_parser() -> argparse.ArgumentParser:
                    help="model(s) to summarise (default both)")
     q.add_argument("--json", action="store_true", help="JSON instead of a Markdown table")
     q.set_defaults(func=_cmd_models_summary)
+
+    p = sub.add_parser("experiment", help="run an experiment plan (extra 'models')",
+                       description="Run the comparisons of a plan (variants x seeds, one budget).")
+    xsub = p.add_subparsers(dest="experiment_command", required=True, metavar="ACTION")
+    q = xsub.add_parser("run", help="run or resume a plan (see docs/experiments.md)",
+                        description="Train, predict and score every cell (variant x seed) of a "
+                                    "plan; finished cells are kept, an interrupted one resumes.")
+    q.add_argument("plan", type=Path, help="the plan, a TOML file (e.g. experiments/smoke.toml)")
+    q.add_argument("--out", required=True, type=Path, help="the run folder (one per plan)")
+    q.add_argument("--jobs", type=int, default=1, help="cells run side by side (default 1)")
+    q.set_defaults(func=_cmd_experiment_run)
 
     p = sub.add_parser("demo", help="run the end-to-end demo",
                        description="Synthetic world -> test split -> trivial predictors -> "

@@ -1,7 +1,7 @@
 """The end-to-end demo on the embedded synthetic world.
 
-synth -> build test -> every training-free method -> score -> leaderboard -> MCAP replay. The
-learned models join when the models extra and their issue land.
+synth -> build test -> every training-free method (and, with the models extra, FPI and WAMF-FPI
+trained briefly) -> score -> leaderboard -> MCAP replay.
 """
 from __future__ import annotations
 
@@ -11,10 +11,12 @@ import shutil
 import sys
 from pathlib import Path
 
+from . import atomic
 from .baselines.predict import METHODS, predict_split
 from .build import BuildOptions, build_split
 from .export import export_mcap
 from .layout import read_test_split
+from .outputs import Output, check_outputs
 from .leaderboard.board import add_entry
 from .leaderboard.overlay import render_overlay
 from .leaderboard.render import render
@@ -32,6 +34,7 @@ DESCRIPTIONS = {"center": "image centre", "random": "uniform random position (se
 
 
 def _prepare(out: Path) -> None:
+    check_outputs([Output(out, folder=True)])  # never inside a split or a source tree
     if out.exists():
         if not (out / MARKER).exists():
             raise FileExistsError(f"{out}: exists and was not written by 'ul14 demo'; "
@@ -130,8 +133,8 @@ def run_demo(out: Path, seed: int = 0, stream=None, synth: SynthSpec = DEMO_SYNT
         what = DESCRIPTIONS.get(method, f"trained {model_epochs} epochs on the CPU (short demo run)")
         table.append(f"| {method} | {100 * o['rds']:.2f} | " + " | ".join(ma) + f" | {what} |")
     summary = "\n".join(table) + "\n"
-    (out / "summary.md").write_text(summary, encoding="utf-8")
-    (out / "summary.json").write_text(json.dumps(results, indent=2) + "\n", encoding="utf-8")
+    atomic.write_text(out / "summary.md", summary)
+    atomic.write_text(out / "summary.json", json.dumps(results, indent=2) + "\n")
     print(f"data set: {data} ({len(split.queries)} queries, {split.n_views} views, "
           f"{results[best]['dataset']['fingerprint']})", file=stream)
     print(summary, file=stream)

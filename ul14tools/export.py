@@ -12,6 +12,7 @@ import numpy as np
 
 from .atomic import atomic_path
 from .layout import read_test_split
+from .outputs import check_outputs
 from .scoring.api import score
 from .scoring.truth import GroundTruth
 from .sources.flightlog import JsonMcapWriter
@@ -20,10 +21,14 @@ START_NS = 1_700_000_000_000_000_000
 STEP_NS = 1_000_000_000
 
 
-def export_mcap(data, pred, out, protocol: str = "ul14") -> Path:
+def export_mcap(data, pred, out, protocol: str = "ul14", allow_missing: bool = False,
+                overwrite: bool = False) -> Path:
+    """Write the replay; a submission that lacks pairs is refused unless ``allow_missing``
+    (as in ``ul14 score``), so that a replay never silently shows part of a run."""
+    check_outputs([out], inputs=[data, pred], overwrite=overwrite)
     split = read_test_split(data)
     truth = GroundTruth.from_split(split)
-    results, _ = score(truth, pred, protocol=protocol, allow_missing=True)
+    results, _ = score(truth, pred, protocol=protocol, allow_missing=allow_missing)
     with atomic_path(out) as tmp, open(tmp, "wb") as stream:
         writer = JsonMcapWriter(stream)
         for i, q in enumerate(split.queries):

@@ -14,6 +14,7 @@ from tqdm import tqdm
 
 from .. import atomic, geo
 from ..layout import Query, TestSplit, read_test_split
+from ..outputs import Output, check_outputs
 from .matching import NccMatcher, SiftMatcher
 from .trivial import center_of, random_in
 
@@ -70,12 +71,27 @@ def _predict_many(queries, method, seed, fov_deg):
     return [(q.name, _predict_query(q, method, seed, fov_deg)) for q in queries]
 
 
+def _is_meta(path: Path) -> bool:
+    """A side file this function wrote (it goes with its CSV, which is checked on its own)."""
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return False
+    return isinstance(data, dict) and {"method", "pairs", "fallbacks"} <= data.keys()
+
+
 def predict_split(split: TestSplit | str | Path, method: str, out: str | Path, workers: int = 1,
-                  seed: int = 0, fov_deg: float = 60.0, show_progress: bool = True) -> PredictResult:
+                  seed: int = 0, fov_deg: float = 60.0, show_progress: bool = True,
+                  overwrite: bool = False) -> PredictResult:
     """Predict every view of a split with ``method`` and write ``out`` (CSV, atomically) and
     ``out`` + ``.meta.json`` (method, options, fallback count, time)."""
     if method not in METHODS:
         raise ValueError(f"unknown method {method!r}; choose from {', '.join(METHODS)}")
+    out = Path(out)
+    meta_path = out.with_name(out.name + ".meta.json")
+    root = split.root if isinstance(split, TestSplit) else split
+    check_outputs([out, Output(meta_path, "--out (.meta.json)", ours=_is_meta)], inputs=[root],
+                  overwrite=overwrite)
     if not isinstance(split, TestSplit):
         split = read_test_split(split)
     start = time.perf_counter()
@@ -102,11 +118,10 @@ def predict_split(split: TestSplit | str | Path, method: str, out: str | Path, w
         for name, row, col, fell_back in results[q.name]:
             lines.append(f"{q.name},{name},{row!r},{col!r}")
             fallbacks += fell_back
-    out = Path(out)
     atomic.write_text(out, "\n".join(lines) + "\n")
     result = PredictResult(out, method, len(lines) - 1, fallbacks, time.perf_counter() - start)
     meta = {"method": method, "seed": seed, "fov_deg": fov_deg, "pairs": result.pairs,
             "fallbacks": fallbacks, "fallback_share": result.fallback_share,
             "seconds": result.seconds, "workers": workers, "data": str(split.root)}
-    atomic.write_text(out.with_name(out.name + ".meta.json"), json.dumps(meta, indent=2) + "\n")
+    atomic.write_text(meta_path, json.dumps(meta, indent=2) + "\n")
     return result

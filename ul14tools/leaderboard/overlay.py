@@ -8,15 +8,30 @@ import numpy as np
 
 from .. import atomic
 from ..layout import read_test_split
+from ..outputs import check_outputs
 from ..scoring.api import score
 from ..scoring.truth import GroundTruth
 
 TILE = 256
+# The image format follows the output's suffix, so that the bytes match the name.
+FORMATS = {".png": ".png", ".jpg": ".jpg", ".jpeg": ".jpg"}
 
 
-def render_overlay(data, pred, out, views: int = 4, protocol: str = "ul14") -> Path:
-    """A PNG strip of ``views`` views spread over the split, each marked and captioned with its
-    metre error."""
+def image_format(out: Path) -> str:
+    suffix = Path(out).suffix.lower()
+    if suffix not in FORMATS:
+        raise ValueError(f"{out}: name a .png or .jpg file (the format follows the suffix)")
+    return FORMATS[suffix]
+
+
+def render_overlay(data, pred, out, views: int = 4, protocol: str = "ul14",
+                   overwrite: bool = False) -> Path:
+    """An image strip of ``views`` views spread over the split, each marked and captioned with
+    its metre error (PNG or JPEG, by the suffix of ``out``)."""
+    fmt = image_format(out)
+    if views < 1:
+        raise ValueError(f"--views must be at least 1, not {views}")
+    check_outputs([out], inputs=[data, pred], overwrite=overwrite)
     split = read_test_split(data)
     truth = GroundTruth.from_split(split)
     results, _ = score(truth, pred, protocol=protocol, allow_missing=True)
@@ -24,7 +39,10 @@ def render_overlay(data, pred, out, views: int = 4, protocol: str = "ul14") -> P
     tiles = []
     for j in picks:
         q, s = truth.keys[j]
-        img = cv2.imread(str(split.root / q / "Satellite" / s))
+        path = split.root / q / "Satellite" / s
+        img = cv2.imread(str(path))
+        if img is None:
+            raise OSError(f"{path}: cannot decode the satellite view")
         k = TILE / img.shape[1]
         img = cv2.resize(img, (TILE, int(round(img.shape[0] * k))), interpolation=cv2.INTER_AREA)
         gt = (int(truth.label_col[j] * k), int(truth.label_row[j] * k))
@@ -41,6 +59,8 @@ def render_overlay(data, pred, out, views: int = 4, protocol: str = "ul14") -> P
         tiles.append(img)
     height = max(t.shape[0] for t in tiles)
     strip = np.hstack([np.pad(t, ((0, height - t.shape[0]), (0, 4), (0, 0))) for t in tiles])
-    ok, buf = cv2.imencode(".png", strip)
+    ok, buf = cv2.imencode(fmt, strip)
+    if not ok:
+        raise OSError(f"{out}: could not encode the overlay as {fmt}")
     atomic.write_bytes(out, buf.tobytes())
     return Path(out)

@@ -5,10 +5,12 @@ import sys
 from pathlib import Path
 
 from .. import atomic
-from ..errors import ProblemsError
 from ..layout import read_test_split
+from ..outputs import Output, check_outputs
+from . import compare, compare_report
 from . import report as reporting
 from .evaluate import PairResults, evaluate
+from .pairs import pair_table, to_pairs_csv
 from .protocol import DEFAULT_THRESHOLDS_M, get_protocol
 from .submission import align, read_predictions
 from .summary import Report, summarize
@@ -19,42 +21,26 @@ def score(truth: GroundTruth, pred_path, protocol="ul14", thresholds=DEFAULT_THR
           allow_missing=False) -> tuple[PairResults, Report]:
     """Validate a predictions file against ``truth`` and score it."""
     proto = get_protocol(protocol)
-    aligned = align(read_predictions(pred_path), truth, proto, allow_missing=allow_missing)
+    # a file can never hold more valid rows than the truth has pairs: stop reading there
+    aligned = align(read_predictions(pred_path, max_rows=len(truth)), truth, proto,
+                    allow_missing=allow_missing)
     results = evaluate(truth, aligned, proto)
     return results, summarize(results, thresholds)
 
 
-def _check_outputs(data: Path, pred_path: Path, outputs: list[Path | None]) -> None:
-    """Outputs never overwrite the predictions and are never written into the data set."""
-    chosen = [Path(p) for p in outputs if p is not None]
-    problems = []
-    resolved = [p.resolve() for p in chosen]
-    if Path(pred_path).resolve() in resolved:
-        problems.append(f"{pred_path}: an output path names the predictions file; "
-                        "refusing to overwrite it")
-    data = Path(data).resolve()
-    for given, path in zip(chosen, resolved):
-        if path.is_relative_to(data):
-            problems.append(f"{given}: lies inside the data set {data}; refusing to write there")
-    for given, path in zip(chosen, resolved):
-        if path.is_dir():
-            problems.append(f"{given}: is a folder; name a file")
-    if len(set(resolved)) != len(resolved):
-        problems.append("two outputs name the same file: " + ", ".join(map(str, chosen)))
-    if problems:
-        raise ProblemsError(problems, what="invalid output paths")
-
-
 def score_files(data, pred, protocol="ul14", thresholds=DEFAULT_THRESHOLDS_M,
                 allow_missing=False, json_path=None, csv_path=None, plot_path=None,
-                out="stdout") -> Report:
+                out="stdout", overwrite: bool = False, pairs_path=None) -> Report:
     """Read a split and a predictions file, print Markdown (to ``out``: standard output by
     default, None for silence), write the requested outputs.
 
     Every output is rendered before any is written, and each is written atomically, so a
     failure leaves no output file behind.
     """
-    _check_outputs(data, pred, [json_path, csv_path, plot_path])
+    check_outputs([Output(Path(p), flag) for p, flag in
+                   ((json_path, "--json"), (csv_path, "--csv"), (plot_path, "--plot"),
+                    (pairs_path, "--pairs")) if p is not None],
+                  inputs=[data, pred], overwrite=overwrite)
     truth = GroundTruth.from_split(read_test_split(data))
     results, report = score(truth, pred, protocol, thresholds, allow_missing)
     markdown = reporting.to_markdown(report)
@@ -65,6 +51,8 @@ def score_files(data, pred, protocol="ul14", thresholds=DEFAULT_THRESHOLDS_M,
         rendered[csv_path] = reporting.to_csv(report).encode("utf-8")
     if plot_path is not None:
         rendered[plot_path] = reporting.plot_png(results, report)
+    if pairs_path is not None:
+        rendered[pairs_path] = to_pairs_csv(pair_table(results)).encode("utf-8")
     for path, data in rendered.items():  # everything rendered: now write, each atomically
         atomic.write_bytes(path, data)
     if out == "stdout":  # looked up at call time: sys.stdout may have been replaced since import
@@ -72,3 +60,51 @@ def score_files(data, pred, protocol="ul14", thresholds=DEFAULT_THRESHOLDS_M,
     if out is not None:
         out.write(markdown + "\n")
     return report
+
+
+def _names(preds: list, names: list[str] | None) -> list[str]:
+    if names is None:
+        names = [Path(p).stem for p in preds]
+        if len(set(names)) != len(names):  # two files of one stem: name them by position
+            names = [f"{n}#{i + 1}" for i, n in enumerate(names)]
+    if len(names) != len(preds):
+        raise ValueError(f"--names gives {len(names)} name(s) for {len(preds)} prediction file(s)")
+    if len(set(names)) != len(names) or not all(n.strip() for n in names):
+        raise ValueError(f"--names must be distinct and non-empty: {', '.join(names)}")
+    return list(names)
+
+
+def compare_files(data, preds, names=None, baseline=None, protocol="ul14",
+                  thresholds=DEFAULT_THRESHOLDS_M, resamples=compare.DEFAULT_RESAMPLES, seed=0,
+                  json_path=None, csv_path=None, plot_path=None, out="stdout",
+                  overwrite: bool = False) -> compare.CompareResult:
+    """``ul14 compare``: every prediction file against the baseline (default: the first), on
+    the same pairs of one data set; prints Markdown to ``out`` (None: silent)."""
+    preds = [Path(p) for p in preds]
+    names = _names(preds, names)
+    baseline = names[0] if baseline is None else baseline
+    if baseline not in names:
+        raise ValueError(f"--baseline {baseline!r} is not one of the names: {', '.join(names)}")
+    if len(preds) < 2:
+        raise ValueError("compare needs at least two prediction files")
+    check_outputs([Output(Path(p), flag) for p, flag in
+                   ((json_path, "--json"), (csv_path, "--csv"), (plot_path, "--plot")) if p is not None],
+                  inputs=[data, *preds], overwrite=overwrite)
+    truth = GroundTruth.from_split(read_test_split(data))
+    # Every file is scored without --allow-missing: each covers every pair, so all cover the same.
+    named = {name: score(truth, p, protocol, thresholds)[0] for name, p in zip(names, preds)}
+    result = compare.compare_results(named, baseline, thresholds, resamples, seed)
+    rendered = {}
+    if json_path is not None:
+        rendered[json_path] = compare_report.to_json(result).encode("utf-8")
+    if csv_path is not None:
+        rendered[csv_path] = compare_report.to_csv(result).encode("utf-8")
+    if plot_path is not None:
+        rendered[plot_path] = compare_report.forest_png(result)
+    for path, body in rendered.items():
+        atomic.write_bytes(path, body)
+    if out == "stdout":
+        out = sys.stdout
+    if out is not None:
+        out.write(compare_report.to_markdown(result) + "\n")
+    return result

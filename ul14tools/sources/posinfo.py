@@ -36,6 +36,9 @@ def parse_posinfo(path: Path, problems: list[str] | None = None) -> dict[str, Co
             if m is None:
                 local.append(f"{where}: cannot read {token!r}; expected TN<lat>, TE<lon>, BN<lat> or BE<lon>")
                 break
+            if m[1] in values:
+                local.append(f"{where}: {m[1]} given twice")
+                break
             values[m[1]] = float(m[2])
         else:
             missing = [k for k in ("TN", "TE", "BN", "BE") if k not in values]
@@ -44,6 +47,10 @@ def parse_posinfo(path: Path, problems: list[str] | None = None) -> dict[str, Co
                              + (f", missing {', '.join(missing)}" if missing else ""))
             elif not all(math.isfinite(v) for v in values.values()):
                 local.append(f"{where}: corner values must be finite")
+            elif not all(-90 <= values[k] <= 90 for k in ("TN", "BN")) \
+                    or not all(-180 <= values[k] <= 180 for k in ("TE", "BE")):
+                local.append(f"{where}: latitudes (TN, BN) must lie in [-90, 90] and "
+                             "longitudes (TE, BE) in [-180, 180]")
             elif not (values["TN"] > values["BN"] and values["BE"] > values["TE"]):
                 local.append(f"{where}: TN must be north of BN and BE east of TE")
             elif parts[0] in out:

@@ -1,0 +1,213 @@
+"""``ul14 experiment run``: plans checked (equal budgets), the smoke plan end to end, finished
+cells kept, an interrupted run resumed, one run per folder."""
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+pytest.importorskip("torch")
+pytest.importorskip("timm")
+
+from ul14tools.cli import main  # noqa: E402
+from ul14tools.experiment.plan import PlanError, load_plan  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+SMOKE = ROOT / "experiments" / "smoke.toml"
+
+
+def write_plan(tmp_path: Path, text: str, name: str = "plan.toml") -> Path:
+    path = tmp_path / name
+    path.write_text(text)
+    return path
+
+
+BASE = """
+seeds = [0]
+[data]
+synth = { seed = 5, places = 2, queries = 1, world_px = 900 }
+train_places = ["Alder"]
+test_places = ["Birch"]
+[budget]
+epochs = 1
+"""
+
+
+# --- plans ---------------------------------------------------------------------------------------
+
+def test_every_shipped_plan_loads():
+    plans = sorted((ROOT / "experiments").glob("*.toml"))
+    assert {p.stem for p in plans} >= {"smoke", "table2", "table2-cpu", "table3", "table3-cpu",
+                                       "table4", "table4-cpu", "table5", "table5-cpu", "table6",
+                                       "table6-cpu"}
+    for path in plans:
+        plan = load_plan(path, check_paths=False)  # the GPU plans name UL14, not shipped here
+        assert plan.variants and plan.baseline in {v.name for v in plan.variants}
+        cpu = path.stem.endswith("-cpu") or path.stem == "smoke"
+        assert ("synth" in plan.data) == cpu, path
+
+
+def test_a_variant_may_not_change_the_budget(tmp_path):
+    path = write_plan(tmp_path, BASE + '[[variants]]\nname = "a"\nmodel = "fpi"\n'
+                                       '[[variants]]\nname = "b"\nmodel = "wamf-fpi"\nepochs = 30\n')
+    with pytest.raises(PlanError, match=r"variants\[1\]: sets 'epochs', which belongs to \[budget\]") as info:
+        load_plan(path)
+    assert str(path) in str(info.value)
+
+
+def test_a_variant_option_may_not_change_the_budget(tmp_path):
+    path = write_plan(tmp_path, BASE + '[[variants]]\nname = "a"\nmodel = "fpi"\n'
+                                       'options = { sat_size = 400 }\n')
+    with pytest.raises(PlanError, match="sets 'sat_size', which belongs to"):
+        load_plan(path)
+
+
+@pytest.mark.parametrize("variants, message", [
+    ('[[variants]]\nname = "a"\nmodel = "fpi"\noptions = { pyramid = false }\n', "FPI has none"),
+    ('[[variants]]\nname = "a"\nmodel = "wamf-fpi"\noptions = { colour = 1 }\n', "unknown key 'colour'"),
+    ('[[variants]]\nname = "a"\nmodel = "vit"\n', "model must be one of"),
+    ('[[variants]]\nname = "a"\nmodel = "fpi"\n[[variants]]\nname = "a"\nmodel = "fpi"\n', "used twice"),
+    ('baseline = "zzz"\n[[variants]]\nname = "a"\nmodel = "fpi"\n', "baseline 'zzz' is not a variant"),
+    ('[[variants]]\nname = "a"\nmodel = "wamf-fpi"\noptions = { branches = ["A4"] }\n', "subset of A1, A2, A3"),
+])
+def test_bad_plans_are_refused_naming_the_problem(tmp_path, variants, message):
+    head, _, rest = variants.partition("[[variants]]")
+    path = write_plan(tmp_path, head + BASE + "[[variants]]" + rest)
+    with pytest.raises(PlanError, match=message.replace("[", r"\[")):
+        load_plan(path)
+
+
+def test_train_and_test_places_must_differ(tmp_path):
+    path = write_plan(tmp_path, BASE.replace('test_places = ["Birch"]', 'test_places = ["Alder"]')
+                      + '[[variants]]\nname = "a"\nmodel = "fpi"\n')
+    with pytest.raises(PlanError, match="share place"):
+        load_plan(path)
+
+
+def test_a_broken_plan_file_exits_2(tmp_path, capsys):
+    path = write_plan(tmp_path, "name = [unclosed\n")
+    assert main(["experiment", "run", str(path), "--out", str(tmp_path / "run")]) == 2
+    assert "not valid TOML" in capsys.readouterr().err
+    assert not (tmp_path / "run").exists()
+
+
+def test_the_same_budget_reaches_every_cell():
+    plan = load_plan(SMOKE)
+    from ul14tools.experiment.runner import Runner, cells_of
+
+    from ul14tools.experiment.plan import BUDGET_FLAGS
+
+    runner = Runner(plan, Path("/nonexistent"))
+    budgets = []
+    for cell in cells_of(plan):
+        (_, train), *_ = runner._steps(cell, Path("T"), Path("S"), Path("C"), resume=False)
+        budgets.append({f: train[train.index(f) + 1] for f in BUDGET_FLAGS.values() if f in train})
+    assert len(budgets) == 4 and all(b == budgets[0] for b in budgets)
+    assert budgets[0] == {"--epochs": "1", "--batch-size": "2", "--sat-size": "64", "--uav-size": "32",
+                          "--max-steps": "2", "--milestones": "1"}
+
+
+# --- running -------------------------------------------------------------------------------------
+
+def digests(root: Path) -> dict[str, tuple[str, int]]:
+    return {str(p.relative_to(root)): (hashlib.sha256(p.read_bytes()).hexdigest(), p.stat().st_mtime_ns)
+            for p in sorted(root.rglob("*")) if p.is_file()}
+
+
+@pytest.fixture(scope="module")
+def smoke_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("smoke") / "run"
+    assert main(["experiment", "run", str(SMOKE), "--out", str(out)]) == 0
+    return out
+
+
+def test_smoke_plan_writes_results_and_summary(smoke_run):
+    results = json.loads((smoke_run / "results.json").read_text())
+    assert results["plan"]["name"] == "smoke"
+    cells = results["cells"]
+    assert [(c["variant"], c["seed"]) for c in cells] == [("fpi", 0), ("fpi", 1), ("wamf-fpi", 0), ("wamf-fpi", 1)]
+    for c in cells:
+        assert c["done"] and 0 <= c["overall"]["rds"] <= 1 and set(c["overall"]["ma"]) >= {"3", "50"}
+        assert Path(c["checkpoint"]).is_file() and c["seconds"] > 0
+        assert [cmd[:2] for cmd in c["commands"]] == [["ul14", "train"], ["ul14", "predict"], ["ul14", "score"]]
+        score = json.loads((smoke_run / "cells" / c["name"] / "score.json").read_text())
+        assert score["overall"]["rds"] == c["overall"]["rds"]
+    stats = results["summary"]["variants"]["wamf-fpi"]
+    mean = sum(c["overall"]["rds"] for c in cells[2:]) / 2
+    assert stats["rds"]["mean"] == pytest.approx(mean) and stats["rds"]["n"] == 2
+    (comparison,) = results["summary"]["comparisons"]
+    assert comparison["variant"] == "wamf-fpi" and comparison["seeds"] == [0, 1]
+    pooled = sum(c["overall"]["rds"] for c in cells[2:]) / 2 - sum(c["overall"]["rds"] for c in cells[:2]) / 2
+    assert comparison["overall"]["delta"]["rds"] == pytest.approx(pooled, abs=1e-12)
+    lo, hi = comparison["overall"]["ci95"]["rds"]
+    assert lo <= hi
+    summary = (smoke_run / "summary.md").read_text()
+    assert "| wamf-fpi | wamf-fpi | 2 |" in summary and "Against `fpi`" in summary
+
+
+def test_the_recorded_commands_reproduce_a_cell(smoke_run, tmp_path):
+    cell = json.loads((smoke_run / "cells" / "fpi-seed0" / "cell.json").read_text())
+    score = next(s["command"] for s in cell["steps"] if s["step"] == "score")
+    args = score[1:]
+    args[args.index("--json") + 1] = str(tmp_path / "again.json")
+    assert main(args) == 0
+    again = json.loads((tmp_path / "again.json").read_text())
+    first = json.loads((smoke_run / "cells" / "fpi-seed0" / "score.json").read_text())
+    assert again["overall"] == first["overall"]
+
+
+def test_rerunning_a_finished_plan_touches_no_cell(smoke_run, capsys):
+    before = digests(smoke_run / "cells")
+    assert main(["experiment", "run", str(SMOKE), "--out", str(smoke_run)]) == 0
+    assert "4 of 4 cells already finished" in capsys.readouterr().err
+    assert digests(smoke_run / "cells") == before
+
+
+def test_another_plan_is_refused_in_a_used_folder(smoke_run, tmp_path, capsys):
+    other = write_plan(tmp_path, SMOKE.read_text().replace("seeds = [0, 1]", "seeds = [0]"))
+    assert main(["experiment", "run", str(other), "--out", str(smoke_run)]) == 2
+    assert "holds the cells of another plan" in capsys.readouterr().err
+
+
+def test_a_second_run_in_the_same_folder_is_refused(smoke_run, capsys):
+    import fcntl
+
+    with open(smoke_run / ".ul14-experiment.lock", "a+") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)  # as a running ul14 experiment holds it
+        assert main(["experiment", "run", str(SMOKE), "--out", str(smoke_run)]) == 2
+    assert "another 'ul14 experiment run' is running" in capsys.readouterr().err
+
+
+def test_a_killed_run_resumes_and_keeps_finished_cells(tmp_path):
+    plan = write_plan(tmp_path, SMOKE.read_text().split("[[variants]]")[0]
+                      .replace("max_steps = 2", "max_steps = 6")
+                      + '[[variants]]\nname = "fpi"\nmodel = "fpi"\n'
+                        'options = { backbone = "deit_tiny_patch16_224" }\n')
+    out = tmp_path / "run"
+    cmd = [sys.executable, "-m", "ul14tools.cli", "experiment", "run", str(plan), "--out", str(out)]
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    first, second = out / "cells" / "fpi-seed0", out / "cells" / "fpi-seed1"
+    deadline = time.time() + 600
+    while time.time() < deadline and proc.poll() is None:
+        if (second / "log.txt").is_file() and (first / "cell.json").is_file() \
+                and json.loads((first / "cell.json").read_text()).get("done"):
+            break
+        time.sleep(0.2)
+    assert proc.poll() is None, "the run ended before it could be interrupted"
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    time.sleep(1.0)
+    left = subprocess.run(["pgrep", "-f", f"--out {second / 'run'}"], capture_output=True, text=True)
+    assert left.stdout.strip() == "", "the cell's train process outlived its runner"
+    kept = digests(first)
+    assert main(["experiment", "run", str(plan), "--out", str(out)]) == 0
+    assert digests(first) == kept
+    results = json.loads((out / "results.json").read_text())
+    assert all(c["done"] for c in results["cells"])

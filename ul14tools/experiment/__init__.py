@@ -1,0 +1,1 @@
+"""Experiment plans: the paper's comparisons as one resumable run (``ul14 experiment run``)."""

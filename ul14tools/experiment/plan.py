@@ -1,0 +1,256 @@
+"""Experiment plans: one TOML file naming the data, one shared budget, the variants and seeds.
+
+Every variant gets the same budget and the same data: budget keys are refused inside a variant.
+The plan is translated into the exact ``ul14`` command lines each cell runs, so a cell's record
+says precisely what was done. The format is documented in docs/experiments.md.
+"""
+from __future__ import annotations
+
+import hashlib
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from ..errors import ProblemsError
+
+MODELS = ("fpi", "wamf-fpi")
+#: Budget keys -> the ``ul14 train`` flag; shared by every variant.
+BUDGET_FLAGS = {"epochs": "--epochs", "batch_size": "--batch-size", "lr": "--lr",
+                "milestones": "--milestones", "sat_size": "--sat-size", "uav_size": "--uav-size",
+                "max_steps": "--max-steps", "augment": "--augment"}
+#: Variant options -> how each becomes ``ul14 train`` flags.
+OPTION_KEYS = ("backbone", "pretrained", "pyramid", "branches", "fusion", "upsample", "hanning",
+               "center_r", "negative_weight")
+SYNTH_KEYS = {"seed": int, "places": int, "queries": int, "world_px": int}
+DATA_KEYS = ("train", "test", "synth", "train_places", "test_places", "build_seed", "train_format")
+PLAN_KEYS = ("name", "description", "baseline", "seeds", "resamples", "reported_source", "data",
+             "budget", "variants")
+
+
+class PlanError(ProblemsError):
+    what = "invalid experiment plan"
+
+
+@dataclass(frozen=True)
+class Variant:
+    name: str
+    model: str
+    options: dict
+    reported: dict = field(default_factory=dict)  # {"rds": x100 figure, "ma": {"5": %...}}
+
+    def train_flags(self, plan_dir: Path) -> list[str]:
+        o, flags = self.options, []
+        if "backbone" in o:
+            flags += ["--backbone", str(o["backbone"])]
+        if "pretrained" in o:
+            flags += ["--pretrained", str((plan_dir / o["pretrained"]).resolve())]
+        if o.get("pyramid", True) is False:
+            flags.append("--no-pyramid")
+        if "branches" in o:
+            flags += ["--branches", ",".join(o["branches"])]
+        if o.get("fusion", "learned") == "equal":
+            flags.append("--equal-fusion")
+        if o.get("upsample", True) is False:
+            flags.append("--no-upsample")
+        if o.get("hanning", True) is False:
+            flags.append("--balance-loss")
+        if "center_r" in o:
+            flags += ["--center-r", str(o["center_r"])]
+        if "negative_weight" in o:
+            flags += ["--negative-weight", repr(float(o["negative_weight"]))]
+        return flags
+
+
+@dataclass(frozen=True)
+class Plan:
+    path: Path
+    digest: str  # sha256 of the plan file's bytes: a run folder belongs to one plan
+    name: str
+    description: str
+    baseline: str
+    seeds: tuple[int, ...]
+    resamples: int
+    reported_source: str
+    data: dict
+    budget: dict
+    variants: tuple[Variant, ...]
+
+    def budget_flags(self) -> list[str]:
+        flags = []
+        for key, flag in BUDGET_FLAGS.items():
+            if key not in self.budget:
+                continue
+            value = self.budget[key]
+            if isinstance(value, list):
+                value = ",".join(str(v) for v in value)
+            flags += [flag, str(value)]
+        return flags
+
+    def as_dict(self) -> dict:
+        return {"name": self.name, "description": self.description, "file": str(self.path),
+                "sha256": self.digest, "baseline": self.baseline, "seeds": list(self.seeds),
+                "resamples": self.resamples, "reported_source": self.reported_source,
+                "data": self.data, "budget": self.budget,
+                "variants": [{"name": v.name, "model": v.model, "options": v.options,
+                              "reported": v.reported} for v in self.variants]}
+
+
+def _check_keys(table: dict, allowed, where: str, problems: list[str]) -> None:
+    for key in table:
+        if key not in allowed:
+            problems.append(f"{where}: unknown key {key!r} (allowed: {', '.join(allowed)})")
+
+
+def _check_type(value, kinds, where: str, problems: list[str]) -> bool:
+    if isinstance(value, bool) and bool not in kinds or not isinstance(value, kinds):
+        names = " or ".join(k.__name__ for k in kinds)
+        problems.append(f"{where}: expected {names}, got {value!r}")
+        return False
+    return True
+
+
+def _variant(raw, k: int, path: Path, problems: list[str]) -> Variant | None:
+    where = f"{path}: variants[{k}]"
+    start = len(problems)
+    if not isinstance(raw, dict):
+        problems.append(f"{where}: expected a table ([[variants]])")
+        return None
+    for key in raw:
+        if key in BUDGET_FLAGS:
+            problems.append(f"{where}: sets {key!r}, which belongs to [budget]: every variant "
+                            "gets the same budget")
+    _check_keys({k_: v for k_, v in raw.items() if k_ not in BUDGET_FLAGS},
+                ("name", "model", "options", "reported"), where, problems)
+    name, model = raw.get("name"), raw.get("model")
+    if not isinstance(name, str) or not name.strip() or "/" in name:
+        problems.append(f"{where}: name must be a non-empty string without '/', got {name!r}")
+    if model not in MODELS:
+        problems.append(f"{where}: model must be one of {', '.join(MODELS)}, got {model!r}")
+    options = raw.get("options", {})
+    if not isinstance(options, dict):
+        problems.append(f"{where}.options: expected a table")
+        options = {}
+    for key in options:
+        if key in BUDGET_FLAGS:
+            problems.append(f"{where}.options: sets {key!r}, which belongs to [budget]: every "
+                            "variant gets the same budget")
+    _check_keys({k_: v for k_, v in options.items() if k_ not in BUDGET_FLAGS}, OPTION_KEYS,
+                f"{where}.options", problems)
+    for key, kinds in (("backbone", (str,)), ("pretrained", (str,)), ("pyramid", (bool,)),
+                       ("upsample", (bool,)), ("hanning", (bool,)), ("center_r", (int,)),
+                       ("negative_weight", (int, float)), ("branches", (list,))):
+        if key in options:
+            _check_type(options[key], kinds, f"{where}.options.{key}", problems)
+    if "fusion" in options and options["fusion"] not in ("learned", "equal"):
+        problems.append(f"{where}.options.fusion: 'learned' or 'equal', got {options['fusion']!r}")
+    if isinstance(options.get("branches"), list) and (
+            not options["branches"] or not set(options["branches"]) <= {"A1", "A2", "A3"}):
+        problems.append(f"{where}.options.branches: a non-empty subset of A1, A2, A3")
+    if model == "fpi" and set(options) & {"pyramid", "branches", "fusion", "upsample"}:
+        problems.append(f"{where}.options: pyramid, branches, fusion and upsample are WAMF-FPI "
+                        "ablations; FPI has none of them")
+    reported = raw.get("reported", {})
+    if not isinstance(reported, dict):
+        problems.append(f"{where}.reported: expected a table")
+        reported = {}
+    if len(problems) > start:
+        return None
+    return Variant(name.strip(), model, dict(options), dict(reported))
+
+
+def _data(raw, path: Path, problems: list[str], check_paths: bool) -> dict:
+    where = f"{path}: [data]"
+    if not isinstance(raw, dict):
+        problems.append(f"{where}: missing or not a table")
+        return {}
+    _check_keys(raw, DATA_KEYS, where, problems)
+    given = "train" in raw or "test" in raw
+    if given == ("synth" in raw):
+        problems.append(f"{where}: give either train and test (built splits) or synth (a "
+                        "synthetic world the runner builds)")
+        return {}
+    data = dict(raw)
+    if given:
+        for key in ("train", "test"):
+            if not isinstance(raw.get(key), str):
+                problems.append(f"{where}: {key} must be the path of a split")
+                continue
+            split = (path.parent / raw[key]).resolve()
+            if check_paths and not split.is_dir():
+                problems.append(f"{where}: {key} = {raw[key]!r}: no such folder ({split})")
+            data[key] = str(split)
+        return data
+    synth = raw["synth"]
+    if not isinstance(synth, dict):
+        problems.append(f"{where}.synth: expected a table")
+        return {}
+    _check_keys(synth, tuple(SYNTH_KEYS), f"{where}.synth", problems)
+    for key, kind in SYNTH_KEYS.items():
+        if key in synth:
+            _check_type(synth[key], (kind,), f"{where}.synth.{key}", problems)
+    if "seed" not in synth:
+        problems.append(f"{where}.synth: seed is required")
+    for key in ("train_places", "test_places"):
+        places = raw.get(key)
+        if not isinstance(places, list) or not places or not all(isinstance(p, str) for p in places):
+            problems.append(f"{where}: {key} must be a non-empty list of place names")
+    if isinstance(raw.get("train_places"), list) and isinstance(raw.get("test_places"), list):
+        shared = sorted(set(raw["train_places"]) & set(raw["test_places"]))
+        if shared:
+            problems.append(f"{where}: train and test share place(s) {', '.join(shared)}")
+    return data
+
+
+def load_plan(path: str | Path, check_paths: bool = True) -> Plan:
+    """Read and check a plan; raise :class:`PlanError` listing every problem. Paths in the plan
+    are relative to its own folder; ``check_paths=False`` checks the plan without its data."""
+    path = Path(path)
+    try:
+        body = path.read_bytes()
+        raw = tomllib.loads(body.decode("utf-8"))
+    except OSError as exc:
+        raise PlanError([f"{path}: unreadable: {exc}"]) from None
+    except (UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
+        raise PlanError([f"{path}: not valid TOML: {exc}"]) from None
+    problems: list[str] = []
+    _check_keys(raw, PLAN_KEYS, str(path), problems)
+    budget = raw.get("budget", {})
+    if not isinstance(budget, dict):
+        problems.append(f"{path}: [budget]: expected a table")
+        budget = {}
+    _check_keys(budget, tuple(BUDGET_FLAGS), f"{path}: [budget]", problems)
+    for key in ("epochs", "batch_size", "sat_size", "uav_size", "max_steps"):
+        if key in budget and _check_type(budget[key], (int,), f"{path}: [budget].{key}", problems) \
+                and budget[key] < 1:
+            problems.append(f"{path}: [budget].{key}: must be at least 1")
+    data = _data(raw.get("data"), path, problems, check_paths)
+    variants = []
+    raw_variants = raw.get("variants")
+    if not isinstance(raw_variants, list) or len(raw_variants) < 1:
+        problems.append(f"{path}: no [[variants]]")
+        raw_variants = []
+    for k, rv in enumerate(raw_variants):
+        v = _variant(rv, k, path, problems)
+        if v is not None:
+            variants.append(v)
+    names = [v.name for v in variants]
+    for name in sorted({n for n in names if names.count(n) > 1}):
+        problems.append(f"{path}: variant name {name!r} is used twice")
+    seeds = raw.get("seeds", [0])
+    if not isinstance(seeds, list) or not seeds or not all(isinstance(s, int) and not isinstance(s, bool)
+                                                           for s in seeds) or len(set(seeds)) != len(seeds):
+        problems.append(f"{path}: seeds must be a non-empty list of distinct integers, got {seeds!r}")
+        seeds = [0]
+    baseline = raw.get("baseline", names[0] if names else "")
+    if names and baseline not in names:
+        problems.append(f"{path}: baseline {baseline!r} is not a variant ({', '.join(names)})")
+    resamples = raw.get("resamples", 10_000)
+    if _check_type(resamples, (int,), f"{path}: resamples", problems) and resamples < 1:
+        problems.append(f"{path}: resamples must be at least 1")
+    if problems:
+        raise PlanError(problems)
+    return Plan(path=path.resolve(), digest="sha256:" + hashlib.sha256(body).hexdigest(),
+                name=str(raw.get("name", path.stem)), description=str(raw.get("description", "")),
+                baseline=baseline, seeds=tuple(seeds), resamples=resamples,
+                reported_source=str(raw.get("reported_source", "")), data=data, budget=dict(budget),
+                variants=tuple(variants))

@@ -1,0 +1,141 @@
+"""Reporting of a paired comparison: JSON, Markdown, CSV and a forest plot."""
+from __future__ import annotations
+
+import csv
+import io
+import json
+
+from .. import __version__
+from .compare import GROUP_KINDS, CompareResult, GroupComparison
+from .summary import threshold_key
+
+COMPARE_FORMAT = "ul14tools-compare/1"
+GROUP_LABELS = {"by_map_size": "map size", "by_place": "place", "by_height": "UAV height (m)"}
+
+
+def to_dict(result: CompareResult) -> dict:
+    """The comparison JSON (schema in docs/formats.md); deltas are fractions, as in ``score``."""
+    return {
+        "format": COMPARE_FORMAT,
+        "tool": {"name": "ul14tools", "version": __version__},
+        "protocol": result.protocol["name"],
+        "dataset": {"fingerprint": result.fingerprint,
+                    "pairs": result.baseline_report.pairs, "queries": result.baseline_report.queries},
+        "baseline": result.baseline,
+        "resamples": result.resamples,
+        "seed": result.seed,
+        "thresholds_m": list(result.thresholds),
+        "comparisons": [
+            {"method": c.method, "overall": c.overall.as_dict(),
+             **{kind: {g: v.as_dict() for g, v in getattr(c, kind).items()} for kind in GROUP_KINDS}}
+            for c in result.comparisons],
+    }
+
+
+def to_json(result: CompareResult) -> str:
+    return json.dumps(to_dict(result), indent=2, allow_nan=False) + "\n"
+
+
+def _signed(x: float) -> str:
+    return f"{100 * x:+.2f}"
+
+
+def _interval(ci) -> str:
+    return f"[{_signed(ci[0])}, {_signed(ci[1])}]"
+
+
+def _p(p: float) -> str:
+    return f"{p:.4f}" if p >= 1e-4 else f"{p:.1e}"
+
+
+def _overall_table(result: CompareResult, c) -> list[str]:
+    keys = [threshold_key(k) for k in result.thresholds]
+    base, mine, g = result.baseline_report.overall, c.report.overall, c.overall
+    lines = [f"| metric | {c.method} | {result.baseline} | delta | 95 % CI | p |",
+             "|---|---|---|---|---|---|",
+             f"| RDS | {100 * mine.rds:.2f} | {100 * base.rds:.2f} | {_signed(g.delta_rds)} | "
+             f"{_interval(g.ci95_rds)} | {_p(g.p_rds)} |"]
+    for k in keys:
+        lines.append(f"| MA@{k} | {100 * mine.ma[k]:.2f} | {100 * base.ma[k]:.2f} | "
+                     f"{_signed(g.delta_ma[k])} | {_interval(g.ci95_ma[k])} | {_p(g.p_ma[k])} |")
+    return lines
+
+
+def _group_rows(label: str, groups: dict[str, GroupComparison]) -> list[str]:
+    lines = [f"| {label} | queries | delta RDS | 95 % CI | p | better % |", "|---|---|---|---|---|---|"]
+    for name, g in groups.items():
+        lines.append(f"| {name} | {g.queries} | {_signed(g.delta_rds)} | {_interval(g.ci95_rds)} | "
+                     f"{_p(g.p_rds)} | {100 * g.better_share:.1f} |")
+    return lines
+
+
+def to_markdown(result: CompareResult) -> str:
+    p = result.protocol
+    lines = [f"## Paired comparison against `{result.baseline}`, protocol `{p['name']}`", "",
+             f"- data set: `{result.fingerprint}`, {result.baseline_report.queries} queries, "
+             f"{result.baseline_report.pairs} pairs",
+             "- RDS x 100 and MA@K in %; delta = method minus baseline, in points",
+             f"- 95 % CI: percentile bootstrap over queries ({result.resamples} resamples, seed "
+             f"{result.seed}); p: two-sided paired sign-flip test over queries; better %: queries "
+             "whose RDS is higher than the baseline's", ""]
+    for c in result.comparisons:
+        lines += [f"### {c.method} vs {result.baseline}", ""]
+        lines += _overall_table(result, c)
+        lines += ["", f"Better on {100 * c.overall.better_share:.1f} % of queries (RDS).", ""]
+        for kind in GROUP_KINDS:
+            lines += _group_rows(GROUP_LABELS[kind], getattr(c, kind)) + [""]
+    return "\n".join(lines)
+
+
+def to_csv(result: CompareResult) -> str:
+    """One row per method, group and metric; fractions as in ``score``'s CSV."""
+    out = io.StringIO()
+    writer = csv.writer(out, lineterminator="\n")
+    writer.writerow(["protocol", "fingerprint", "baseline", "method", "group_by", "group", "metric",
+                     "delta", "ci95_low", "ci95_high", "p_value", "better_share", "queries", "pairs"])
+    keys = [threshold_key(k) for k in result.thresholds]
+    for c in result.comparisons:
+        rows = [("overall", "all", c.overall)]
+        rows += [(kind[3:], name, g) for kind in GROUP_KINDS for name, g in getattr(c, kind).items()]
+        for group_by, name, g in rows:
+            metrics = [("rds", g.delta_rds, g.ci95_rds, g.p_rds)]
+            metrics += [(f"ma@{k}", g.delta_ma[k], g.ci95_ma[k], g.p_ma[k]) for k in keys]
+            for metric, delta, ci, pv in metrics:
+                writer.writerow([result.protocol["name"], result.fingerprint, result.baseline,
+                                 c.method, group_by, name, metric, repr(delta), repr(ci[0]),
+                                 repr(ci[1]), repr(pv), repr(g.better_share), g.queries, g.pairs])
+    return out.getvalue()
+
+
+def forest_png(result: CompareResult) -> bytes:
+    """Delta RDS with its 95 % interval per map size (and overall), one row per method."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    sizes = list(result.comparisons[0].by_map_size)
+    labels = ["overall"] + sizes
+    n = len(result.comparisons)
+    fig, ax = plt.subplots(figsize=(7.5, 0.45 * len(labels) * max(n, 1) + 1.6), dpi=100)
+    cmap = plt.get_cmap("tab10")
+    for m, c in enumerate(result.comparisons):
+        groups = [c.overall] + [c.by_map_size[s] for s in sizes]
+        ys = [len(labels) - 1 - i + (m - (n - 1) / 2) * 0.8 / max(n, 1) for i in range(len(labels))]
+        xs = [100 * g.delta_rds for g in groups]
+        lo = [100 * (g.delta_rds - g.ci95_rds[0]) for g in groups]
+        hi = [100 * (g.ci95_rds[1] - g.delta_rds) for g in groups]
+        ax.errorbar(xs, ys, xerr=[lo, hi], fmt="o", color=cmap(m % 10), capsize=3, ms=4,
+                    label=c.method)
+    ax.axvline(0, color="black", lw=1)
+    ax.set_yticks(range(len(labels)), labels[::-1])
+    ax.set_xlabel(f"delta RDS x 100 against {result.baseline} (95 % CI, queries resampled)")
+    ax.set_ylabel("map size")
+    ax.grid(axis="x", alpha=0.3)
+    ax.legend(fontsize=8, loc="best")
+    ax.set_title(f"Paired comparison, protocol {result.protocol['name']}")
+    fig.tight_layout()
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png")
+    plt.close(fig)
+    return buf.getvalue()
