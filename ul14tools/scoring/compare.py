@@ -101,8 +101,8 @@ def _weights(idx: np.ndarray, n: int) -> np.ndarray:
 
 
 def _hits(results: PairResults, thresholds) -> np.ndarray:
-    cmp = np.less_equal if results.protocol.inclusive else np.less
-    return np.stack([cmp(results.error_m, k) for k in thresholds], axis=1).astype(np.float64)
+    return np.stack([results.protocol.hits(results.error_m, k) for k in thresholds],
+                    axis=1).astype(np.float64)
 
 
 def _metric_columns(results: PairResults, thresholds) -> np.ndarray:

@@ -6,6 +6,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numpy as np
+
 from .. import geo
 
 DEFAULT_THRESHOLDS_M = (3.0, 5.0, 10.0, 20.0, 30.0, 40.0, 50.0)
@@ -32,6 +34,10 @@ class Protocol:
         if self.distance == "geodesic":
             return geo.geodesic_m(lat1, lon1, lat2, lon2)
         raise ValueError(f"unknown distance {self.distance!r}")
+
+    def hits(self, error_m, k):
+        """Which errors count as localised within K metres: the one place this rule is coded."""
+        return np.less_equal(error_m, k) if self.inclusive else np.less(error_m, k)
 
     def as_dict(self) -> dict:
         return {

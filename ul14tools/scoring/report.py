@@ -111,16 +111,16 @@ def plot_png(results: PairResults, report: Report) -> bytes:
     top = max(max(report.thresholds), 1.0)
     ks = np.linspace(0.0, top, 401)
     err = results.error_m
-    cmp = np.less_equal if results.protocol.inclusive else np.less
+    hits = results.protocol.hits
     sizes = results.truth.map_size
     fig, ax = plt.subplots(figsize=(9.5, 5), dpi=100)
     cmap = plt.get_cmap("viridis")
     names = list(report.by_map_size)
     for i, name in enumerate(names):
         e = np.sort(err[sizes == float(name)])
-        ax.plot(ks, [cmp(e, k).mean() * 100 for k in ks], color=cmap(i / max(len(names) - 1, 1)),
+        ax.plot(ks, [hits(e, k).mean() * 100 for k in ks], color=cmap(i / max(len(names) - 1, 1)),
                 lw=1.2, label=f"map size {name}")
-    ax.plot(ks, [cmp(err, k).mean() * 100 for k in ks], color="black", lw=2.5, label="overall")
+    ax.plot(ks, [hits(err, k).mean() * 100 for k in ks], color="black", lw=2.5, label="overall")
     ax.set_xlabel("threshold K (m)")
     ax.set_ylabel("MA@K (%)")
     ax.set_xlim(0, top)

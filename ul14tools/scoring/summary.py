@@ -54,9 +54,7 @@ class Report:
 
 def _summary(results: PairResults, mask: np.ndarray, thresholds, side_m) -> Summary:
     err = results.error_m[mask]
-    inclusive = results.protocol.inclusive
-    ma = {threshold_key(k): float(np.mean(err <= k) if inclusive else np.mean(err < k))
-          for k in thresholds}
+    ma = {threshold_key(k): float(np.mean(results.protocol.hits(err, k))) for k in thresholds}
     return Summary(
         count=int(mask.sum()), covered=int(results.covered[mask].sum()),
         rds=float(results.rds[mask].mean()), ma=ma,
