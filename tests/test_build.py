@@ -1,3 +1,4 @@
+import glob
 import json
 import math
 import shutil
@@ -8,7 +9,9 @@ import numpy as np
 import pytest
 
 from conftest import write_rows
+from ul14tools import splitmeta
 from ul14tools.build import BuildOptions, build_split
+from ul14tools.build.options import staging_root
 from ul14tools.build import sweep as sweep_module
 from ul14tools.build.plan import plan_all
 from ul14tools.build.sources import discover
@@ -29,6 +32,7 @@ def _opts(kind="test", **kw):
 
 
 def _tree_bytes(root: Path) -> dict[str, bytes]:
+    """Every file of a split (query folders, build record, manifest) but the run reports."""
     return {str(p.relative_to(root)): p.read_bytes() for p in sorted(root.rglob("*"))
             if p.is_file() and not p.name.startswith("build-report")}
 
@@ -48,7 +52,7 @@ def test_test_split_is_complete_and_valid(built_test):
     assert [q.name for q in split.queries] == sorted(f"{p}_{h}_{i}" for p, h, i, *_ in info["uav"])
     assert all(len(q.views) == 3 for q in split.queries)
     assert split.fingerprint() == result.fingerprint
-    assert json.loads((dest / "test" / "manifest.json").read_text())["fingerprint"] == result.fingerprint
+    assert json.loads(splitmeta.manifest_path(dest / "test").read_text())["fingerprint"] == result.fingerprint
     assert main(["validate", str(dest / "test")]) == 0
 
 
@@ -158,7 +162,7 @@ def test_byte_identical_across_workers_and_shards(tiny_sources, built_test, tmp_
     assert _tree_bytes(two / "test") == expected
     sharded = tmp_path / "sharded"
     first = build_split(src, sharded, _opts(), shard=(1, 3), show_progress=False)
-    assert not first.complete and not (sharded / "test" / "manifest.json").exists()
+    assert not first.complete and splitmeta.existing(splitmeta.manifest_path(sharded / "test")) is None
     build_split(src, sharded, _opts(), shard=(3, 3), show_progress=False)
     last = build_split(src, sharded, _opts(), shard=(2, 3), show_progress=False)
     assert last.complete
@@ -189,7 +193,7 @@ def test_resume_after_a_crash(tiny_sources, built_test, tmp_path, monkeypatch):
     monkeypatch.setattr(QueryWriter, "add_view", original)
     result = build_split(src, tmp_path, _opts(), show_progress=False)
     assert result.kept == len(done) and result.built == 8 - len(done) and result.complete
-    assert not (split_dir / ".partial").exists()
+    assert not staging_root(split_dir).exists() and not (split_dir / ".partial").exists()
     assert _tree_bytes(split_dir) == _tree_bytes(reference / "test")
 
 
@@ -245,7 +249,7 @@ def test_bad_inputs_are_reported_and_skipped(tiny_sources, tmp_path, capsys):
     assert "uav/Alpha/80/8.JPG: position (10.0000000, 10.0000000) lies outside every orthophoto; skipped" in err
     assert "uav/Alpha/90/9.JPG: unreadable image" in err
     assert "satellite/2022/PosInfo.txt: line 3: cannot read 'TEnot-a-number'" in err
-    report = json.loads((dest / "test" / "build-report.json").read_text())
+    report = json.loads(splitmeta.report_path(dest / "test").read_text())
     assert report["skipped"] == 4 and report["built"] == 8
     assert main(["validate", str(dest / "test")]) == 0  # what was built is sound
     dest2 = tmp_path / "out2"
@@ -259,7 +263,8 @@ def test_places_must_be_named(tiny_sources, tmp_path, capsys):
     assert "name the places" in capsys.readouterr().err
     assert main(["build", "train", str(src), str(tmp_path), "--seed", "1", "--places", "Bravo",
                  "--train-window", "64", "--no-progress"]) == 0
-    assert {p.name.split("_")[0] for p in (tmp_path / "train").iterdir() if p.is_dir()} == {"Bravo"}
+    # glob.glob, as the UL14 authors' loaders list a split: it skips the dot-named metadata folder
+    assert {Path(p).name.split("_")[0] for p in glob.glob(str(tmp_path / "train" / "*"))} == {"Bravo"}
 
 
 def test_validate_finds_problems(built_test, tmp_path, make_split, capsys):
@@ -325,3 +330,76 @@ def test_resume_after_sigkill(tmp_path):
         assert len(list((q / "Satellite").iterdir())) == 12 and (q / "labels.json").is_file()
     subprocess.run(args[:6] + [str(killed)] + args[7:], check=True, capture_output=True)
     assert _tree_bytes(split_dir) == _tree_bytes(clean / "test")
+
+
+# --- sources the builder must cope with, and refusals -------------------------------------------
+
+def test_grey_alpha_orthophoto_builds(tiny_sources, tmp_path):
+    from ul14tools.sources.orthophoto import write_tiled_tiff
+
+    src, info = tiny_sources
+    grey = tmp_path / "src"
+    shutil.copytree(src, grey)
+    for year in (2019, 2022):
+        rgb = info["orthos"][("Alpha", year)]
+        g = rgb.mean(axis=2).astype(np.uint8)
+        write_tiled_tiff(grey / "satellite" / str(year) / "Alpha.tif", np.dstack([g, np.full_like(g, 255)]))
+    result = build_split(grey, tmp_path / "out", _opts(places=("Alpha",)), show_progress=False)
+    assert result.complete and not result.problems
+
+
+def test_unreadable_orthophoto_skips_its_queries_and_leaves_the_split_incomplete(tiny_sources, tmp_path,
+                                                                                  monkeypatch):
+    src, _ = tiny_sources
+    original = Orthophoto.read_strip
+
+    def broken(self, *a):
+        if self.place == "Bravo":
+            raise OSError("tile 3 is corrupt")
+        return original(self, *a)
+
+    monkeypatch.setattr(Orthophoto, "read_strip", broken)
+    result = build_split(src, tmp_path, _opts(year=2019), show_progress=False)
+    assert result.built == 4 and len(result.problems) == 1
+    assert "Bravo.tif: tile 3 is corrupt" in result.problems[0]
+    assert not result.complete
+    assert sorted(result.missing) == ["Bravo_80_0", "Bravo_80_1", "Bravo_90_0", "Bravo_90_1"]
+    assert len(read_test_split(tmp_path / "test").queries) == 4
+    assert not any(staging_root(tmp_path / "test").glob("*/*"))
+    report = json.loads(splitmeta.report_path(tmp_path / "test").read_text())
+    assert report["skipped"] == 1
+    assert splitmeta.existing(splitmeta.manifest_path(tmp_path / "test")) is None
+
+
+def test_a_query_skipped_while_building_leaves_the_split_incomplete(tiny_sources, tmp_path):
+    src, _ = tiny_sources
+    broken = tmp_path / "src"
+    shutil.copytree(src, broken)
+    uav = broken / "uav" / "Alpha" / "80" / "0.JPG"
+    data = uav.read_bytes()
+    uav.write_bytes(data[: len(data) // 3])  # EXIF readable, pixels not
+    result = build_split(broken, tmp_path / "out", _opts(), show_progress=False)
+    assert any("Alpha/80/0.JPG" in p for p in result.problems)
+    assert not result.complete and "Alpha_80_0" in result.missing
+    assert splitmeta.existing(splitmeta.manifest_path(tmp_path / "out" / "test")) is None
+
+
+def test_train_and_test_may_not_share_places(tiny_sources, tmp_path):
+    from ul14tools.errors import ProblemsError
+
+    src, _ = tiny_sources
+    build_split(src, tmp_path, _opts("train", places=("Alpha",)), show_progress=False)
+    with pytest.raises(ProblemsError, match="already holds place\\(s\\) Alpha"):
+        build_split(src, tmp_path, _opts(places=("Alpha", "Bravo")), show_progress=False)
+    build_split(src, tmp_path, _opts(places=("Bravo",)), show_progress=False)
+
+
+def test_damaged_build_record_names_its_file(tiny_sources, tmp_path):
+    from ul14tools.errors import ProblemsError
+
+    src, _ = tiny_sources
+    record = splitmeta.build_record_path(tmp_path / "test")
+    record.parent.mkdir(parents=True)
+    record.write_text("{broken")
+    with pytest.raises(ProblemsError, match="build.json: unreadable build record"):
+        build_split(src, tmp_path, _opts(), show_progress=False)

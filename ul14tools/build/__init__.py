@@ -1,8 +1,10 @@
 """Building UL14-style splits from orthophotos and UAV images.
 
 ``sources`` finds what a source tree holds, ``plan`` decides every crop of every query from a
-per-query seed, ``sweep`` cuts the crops while streaming each orthophoto once, and ``runner``
-ties them together with resume, shards, workers, progress and the error report.
+per-query seed, ``sweep`` cuts the crops while streaming each orthophoto once, ``writer``
+publishes whole query folders, ``splitstate`` checks what a split folder already holds,
+``locks`` keeps two runs of one shard apart, and ``runner`` ties them together with resume,
+shards, workers, progress, the settle step (manifest only when complete) and the report.
 """
 from .options import BuildOptions
 from .runner import build_split

@@ -1,10 +1,33 @@
-"""Every option of a build, as plain data (recorded in ``build.json`` beside the split)."""
+"""Every option of a build, as plain data (recorded in ``<split>/.ul14tools/build.json``), and
+where a build keeps its own working files inside the split's metadata folder."""
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass
+from pathlib import Path
+
+from .. import splitmeta
 
 UL14_MAP_SIZES = tuple(range(700, 1900, 100))
-PARTIAL = ".partial"  # the folder of a split where queries are assembled before they appear
+STAGING = "partial"  # <split>/.ul14tools/partial/<i>of<N>/<query>: queries being assembled
+LOCKS = "locks"  # <split>/.ul14tools/locks/: who is building which shard
+LEGACY_STAGING = ".partial"  # where builds before the metadata folder assembled their queries
+
+
+def shard_tag(shard: tuple[int, int]) -> str:
+    return f"{shard[0]}of{shard[1]}"
+
+
+def staging_root(split_dir: Path) -> Path:
+    return splitmeta.meta_dir(split_dir) / STAGING
+
+
+def staging_dir(split_dir: Path, shard: tuple[int, int]) -> Path:
+    """One staging folder per shard: only the holder of that shard's lock writes into it."""
+    return staging_root(split_dir) / shard_tag(shard)
+
+
+def lock_dir(split_dir: Path) -> Path:
+    return splitmeta.meta_dir(split_dir) / LOCKS
 
 
 @dataclass(frozen=True)

@@ -1,37 +1,115 @@
-"""Orchestration of a build: plan, resume, shard, spread over workers, report."""
+"""Orchestration of a build: check, lock, plan, resume, shard, spread over workers, settle, report.
+
+Before any work: the output guard, the record of an earlier build (same options or refuse) and
+every entry of the split folder (see :mod:`.splitstate`). Then the shard's lock (a second run of
+the same shard is refused, naming the holder; other shards run side by side, on one machine or
+many), the build itself, and the settle step: under a lock of the whole split, every planned
+query is verified on disk; only when all are there is the split "complete" and the manifest
+written. Whichever shard settles last therefore writes it, and a settle that finds the split
+incomplete removes a manifest that would claim otherwise.
+"""
 from __future__ import annotations
 
+import ctypes
 import json
 import multiprocessing as mp
+import os
 import queue
 import shutil
+import signal
+import sys
+import threading
+import time
 from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass, field
 from pathlib import Path
 
 from tqdm import tqdm
 
-from .. import atomic
-from ..errors import LayoutError, ProblemsError
-from ..layout import read_test_split
+from .. import atomic, splitmeta
+from ..errors import LayoutError
+from ..layout import fingerprint, read_test_split
 from ..manifest import write_manifest
-from .options import PARTIAL, BuildOptions
+from ..outputs import Output, check_outputs
+from . import splitstate
+from .locks import FileLock, held
+from .options import BuildOptions, lock_dir, shard_tag, staging_dir, staging_root
 from .plan import QueryPlan, plan_all
 from .sources import discover
+from .writer import planned_query
 
-
-BUILD_RECORD = "build.json"
+EXIT_OK = 0
+EXIT_FAILED = 1  # some planned queries of this run's shard are not on disk, or items were skipped
+EXIT_REFUSED = 2  # refused before any work (raised as ProblemsError / OSError; see ul14tools.cli)
+SHOWN = 20  # missing queries listed in the summary; the report lists all
 
 
 @dataclass
 class BuildResult:
     split_dir: Path
+    shard: tuple[int, int]
     planned: int  # queries of the whole split (all shards)
-    built: int  # queries written by this run
-    kept: int  # queries of this shard already present from an earlier run
+    shard_queries: int  # queries of this run's shard
+    built: int = 0  # of this shard: written by this run, on disk and verified at the end
+    kept: int = 0  # of this shard: on disk and verified from an earlier run
+    on_disk: int = 0  # of the whole split: on disk and verified when this run ended
+    missing: dict[str, str] = field(default_factory=dict)  # this shard's query -> why not on disk
+    pending: dict[int, int] = field(default_factory=dict)  # other shard -> its queries not on disk
+    others_damaged: dict[str, str] = field(default_factory=dict)  # other shards' queries on disk but wrong
     problems: list[str] = field(default_factory=list)
-    complete: bool = False  # every planned query exists; the manifest was written
+    notes: list[str] = field(default_factory=list)
+    complete: bool = False  # every planned query on disk and verified; the manifest was written
     fingerprint: str | None = None
+    views: int = 0  # views in the manifest (when complete)
+    manifest: Path | None = None
+    report: Path | None = None
+
+    def exit_code(self, keep_going: bool = False) -> int:
+        """0 when this run's shard is on disk and nothing was skipped; else 1 (0 with
+        ``keep_going``). Refusals before any work are exceptions (exit 2 in the CLI)."""
+        failed = bool(self.problems or self.missing or self.others_damaged)
+        return EXIT_FAILED if failed and not keep_going else EXIT_OK
+
+    def summary(self) -> str:
+        i, n = self.shard
+        head = f"{self.split_dir}" + (f" (shard {i}/{n})" if n > 1 else "")
+        head += f": built {self.built}, kept {self.kept} from an earlier run"
+        if self.problems:
+            head += f", {len(self.problems)} problem(s) listed above"
+        head += f" (report: {self.report})" if self.report else " (no report written)"
+        lines = [head] + [f"note: {note}" for note in self.notes]
+        if self.complete:
+            lines.append(f"complete: {self.on_disk} queries, {self.views} views, fingerprint "
+                         f"{self.fingerprint} (manifest: {self.manifest})")
+            return "\n".join(lines)
+        lines.append(f"incomplete: {self.on_disk} of {self.planned} planned queries on disk and "
+                     "verified; no manifest written")
+        wrong = {**self.missing, **self.others_damaged}
+        lines += _by_cause(wrong)
+        if self.pending:
+            counts = ", ".join(f"{k} of shard {s}/{n}" for s, k in sorted(self.pending.items()))
+            lines.append(f"  not on disk yet: {counts}; run those shards (a failed shard resumes "
+                         "when run again); the last one to finish writes the manifest")
+        if wrong:
+            lines.append("fix the causes above and run the same command again: what is on disk "
+                         "is kept")
+        elif not self.pending:
+            lines.append("  every query is on disk, but the split did not settle: see the "
+                         "problems listed above")
+        return "\n".join(lines)
+
+
+def _by_cause(why: dict[str, str]) -> list[str]:
+    """One line per cause, naming its queries (the first few; the report lists all)."""
+    causes: dict[str, list[str]] = {}
+    for name, cause in why.items():
+        causes.setdefault(cause, []).append(name)
+    lines = []
+    for cause, names in causes.items():
+        listed = ", ".join(names[:SHOWN]) + (f" and {len(names) - SHOWN} more" if len(names) > SHOWN else "")
+        lines.append(f"  {listed}: {cause}")
+    return lines
 
 
 def parse_shard(text: str) -> tuple[int, int]:
@@ -44,58 +122,22 @@ def parse_shard(text: str) -> tuple[int, int]:
     return i, n
 
 
-def _read_record(path: Path) -> dict:
-    try:
-        data = json.loads(path.read_text(encoding="utf-8"))
-    except (OSError, ValueError) as exc:
-        raise ProblemsError([f"{path}: unreadable build record: {exc}"], what="refusing to build") from None
-    if not isinstance(data, dict):
-        raise ProblemsError([f"{path}: not a build record"], what="refusing to build")
-    return data
+def _shard_of(index: int, n: int) -> int:
+    return index % n + 1
 
 
-def _check_record(split_dir: Path, opts: BuildOptions) -> None:
-    """A resumed build must continue with the same options; never mix two data sets, and
-    never let train and test share a place."""
-    other = split_dir.parent / ("test" if opts.kind == "train" else "train") / BUILD_RECORD
-    if other.is_file():
-        theirs = set(_read_record(other).get("places", []))
-        mine = set(opts.places)
-        shared = sorted(mine & theirs) if "*" not in mine | theirs else sorted(mine | theirs)
-        if shared:
-            raise ProblemsError([f"{other}: the {other.parent.name} split of this data set already holds "
-                                 f"place(s) {', '.join(shared)}; train and test places must differ"],
-                                what="refusing to build")
-    path = split_dir / BUILD_RECORD
-    wanted = opts.record()
-    if path.is_file():
-        have = _read_record(path)
-        if have != wanted:
-            diff = sorted(k for k in set(have) | set(wanted) if have.get(k) != wanted.get(k))
-            raise ProblemsError([f"{path}: this split was built with other options "
-                                 f"({', '.join(diff)}); use another DEST or the same options"],
-                                what="refusing to mix two builds")
-    else:
-        split_dir.mkdir(parents=True, exist_ok=True)
-        atomic.write_text(path, json.dumps(wanted, indent=2, sort_keys=True) + "\n")
+# --- building -----------------------------------------------------------------------------
 
-
-def _build_chunk(plans: list[QueryPlan], split_dir: Path, opts: BuildOptions,
-                 progress=None) -> tuple[list[str], list[str]]:
-    """Build some queries in this process; returns (problems met, names of queries given up)."""
+def _build_chunk(plans: list[QueryPlan], split_dir: Path, staging: Path, opts: BuildOptions,
+                 progress=None) -> tuple[list[str], dict[str, str]]:
+    """Build some queries in this process; returns (problems met, query -> why not built)."""
     # Imported here: with several workers the parent only plans and never needs OpenCV.
     from .sweep import sweep
-    from .writer import QueryWriter
+    from .writer import OutputError, QueryWriter
 
-    writer = QueryWriter(split_dir, opts.jpeg_quality)
-    problems, started, failed = [], [], set()
-    for plan in plans:
-        try:
-            writer.start(plan, opts.uav_size)
-            started.append(plan)
-        except ValueError as exc:
-            problems.append(str(exc))
-            failed.add(plan.name)
+    writer = QueryWriter(split_dir, staging, opts.jpeg_quality)
+    problems: list[str] = []
+    failed: dict[str, str] = {}
 
     def on_view(plan, view, pixels):
         if writer.add_view(plan, view, pixels) and progress is not None:
@@ -103,23 +145,59 @@ def _build_chunk(plans: list[QueryPlan], split_dir: Path, opts: BuildOptions,
 
     def on_error(message, affected):
         unfinished = [p.name for p in affected if writer.abandon(p.name)]
-        failed.update(unfinished)
+        failed.update({name: f"not built: {message}" for name in unfinished})
         problems.append(f"{message}; skipped queries: {', '.join(unfinished) or 'none'}")
 
-    sweep(started, opts.downsample, on_view, on_error)
-    return problems, sorted(failed)
+    try:
+        started = []
+        for plan in plans:
+            try:
+                writer.start(plan, opts.uav_size)
+                started.append(plan)
+            except ValueError as exc:
+                problems.append(f"{exc}; query {plan.name} not built")
+                failed[plan.name] = f"not built: {exc}"
+        sweep(started, opts.downsample, on_view, on_error)
+    except OutputError as exc:  # disk full, no permission: every further write would fail too
+        writer.abandon_all()
+        unbuilt = [p.name for p in plans if p.name not in writer.published and p.name not in failed]
+        failed.update({name: f"not built: the build stopped: {exc}" for name in unbuilt})
+        problems.append(f"{exc}; the build stopped, queries not built: {', '.join(unbuilt)}")
+    return problems, failed
 
 
 _EVENTS = None  # the progress queue of a worker process
+_PR_SET_PDEATHSIG = 1  # linux/prctl.h
+_PARENT_POLL_S = 0.5
 
 
-def _init_worker(events) -> None:
+def _exit_with_parent(parent_pid: int) -> None:
+    """A worker never outlives the build that started it (kill -9 included): Linux sends it
+    SIGKILL when the parent dies; elsewhere a thread notices the parent has gone."""
+    if sys.platform.startswith("linux"):
+        try:
+            ctypes.CDLL(None, use_errno=True).prctl(_PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0)
+        except (OSError, AttributeError):
+            pass
+    if os.getppid() != parent_pid:  # the parent died before the request took effect
+        os._exit(1)
+    threading.Thread(target=_watch_parent, args=(parent_pid,), daemon=True).start()
+
+
+def _watch_parent(parent_pid: int) -> None:
+    while os.getppid() == parent_pid:
+        time.sleep(_PARENT_POLL_S)
+    os._exit(1)
+
+
+def _init_worker(events, parent_pid: int) -> None:
     global _EVENTS
     _EVENTS = events
+    _exit_with_parent(parent_pid)
 
 
-def _worker(plans, split_dir, opts) -> tuple[list[str], list[str]]:
-    result = _build_chunk(plans, split_dir, opts, progress=lambda n: _EVENTS.put(n))
+def _worker(plans, split_dir, staging, opts) -> tuple[list[str], dict[str, str]]:
+    result = _build_chunk(plans, split_dir, staging, opts, progress=lambda n: _EVENTS.put(n))
     _EVENTS.put(0)  # this chunk is done
     return result
 
@@ -132,70 +210,205 @@ def _chunks(plans: list[QueryPlan], n: int) -> list[list[QueryPlan]]:
     return [ordered[i:i + size] for i in range(0, len(ordered), size)]
 
 
+def _build_in_workers(todo, split_dir, staging, opts, workers, bar) -> tuple[list[str], dict[str, str]]:
+    problems: list[str] = []
+    failed: dict[str, str] = {}
+    ctx = mp.get_context("spawn")
+    events = ctx.Queue()
+    with ProcessPoolExecutor(workers, mp_context=ctx, initializer=_init_worker,
+                             initargs=(events, os.getpid())) as pool:
+        futures = {pool.submit(_worker, chunk, split_dir, staging, opts): chunk
+                   for chunk in _chunks(todo, workers)}
+        running = len(futures)
+        while running:
+            try:
+                finished = events.get(timeout=0.5)  # queries done, or 0 when a chunk ends
+            except queue.Empty:  # a worker that died leaves a failed future, read below
+                if any(f.done() and f.exception() for f in futures):
+                    break
+                continue
+            if finished:
+                bar.update(finished)
+            else:
+                running -= 1
+        for future, chunk in futures.items():
+            try:
+                more, gave_up = future.result()
+            except BrokenProcessPool as exc:  # killed from outside (out of memory, a signal)
+                more = [f"a worker process ended abruptly ({exc}); queries of its group not "
+                        f"built: {', '.join(p.name for p in chunk)}"]
+                gave_up = {p.name: "not built: its worker process ended abruptly" for p in chunk}
+            problems += more
+            failed.update(gave_up)
+    return problems, failed
+
+
+def _build(todo, split_dir, staging, opts, workers, show_progress) -> tuple[list[str], dict[str, str]]:
+    bar = tqdm(total=len(todo), unit="query", desc=f"build {opts.kind}", disable=not show_progress)
+    try:
+        if workers <= 1 or len(todo) < 2:
+            return _build_chunk(todo, split_dir, staging, opts, progress=bar.update)
+        return _build_in_workers(todo, split_dir, staging, opts, workers, bar)
+    finally:
+        bar.close()
+
+
+# --- locks, settle, report ----------------------------------------------------------------
+
+def _shard_lock(split_dir: Path, shard: tuple[int, int]) -> Path:
+    return lock_dir(split_dir) / f"shard-{shard_tag(shard)}.lock"
+
+
+def _split_lock(split_dir: Path):
+    """The whole split, held briefly: record and migration at the start, the settle step."""
+    return held(lock_dir(split_dir) / "split.lock", f"{split_dir}", wait=True)
+
+
+def _prepare(split_dir: Path, opts: BuildOptions, shard) -> tuple[Path, list[str]]:
+    """Under the split lock: record (checked again: a build with other options may have
+    started meanwhile), legacy metadata moved, a fresh staging folder for this shard."""
+    with _split_lock(split_dir):
+        splitstate.check_places(split_dir, opts)
+        splitstate.check_record(split_dir, opts)
+        notes = splitstate.migrate_legacy(split_dir)
+        splitstate.write_record(split_dir, opts)
+        staging = staging_dir(split_dir, shard)
+        shutil.rmtree(staging, ignore_errors=True)  # an interrupted run of this shard; ours
+        staging.mkdir(parents=True)
+    return staging, notes
+
+
+def _drop_manifest(split_dir: Path) -> None:
+    """A split that is not complete has no manifest (one left from before would claim it is)."""
+    splitmeta.manifest_path(split_dir).unlink(missing_ok=True)
+
+
+def _remove_stale_staging(split_dir: Path) -> None:
+    """Staging folders of shards that no run holds (crashed runs of other shardings)."""
+    root = staging_root(split_dir)
+    for folder in sorted(root.iterdir()) if root.is_dir() else ():
+        lock = FileLock(lock_dir(split_dir) / f"shard-{folder.name}.lock", folder.name)
+        try:
+            lock.acquire()
+        except (OSError, ValueError):
+            continue  # held: a run of that shard is building
+        try:
+            shutil.rmtree(folder, ignore_errors=True)
+        finally:
+            lock.release()
+    try:
+        root.rmdir()
+    except OSError:
+        pass
+
+
+def _settle(result: BuildResult, plans: list[QueryPlan], failed: dict[str, str],
+            todo: set[str]) -> None:
+    """Verify every planned query; write the manifest if and only if all are there."""
+    split_dir = result.split_dir
+    i, n = result.shard
+    with _split_lock(split_dir):
+        for k, plan in enumerate(plans):
+            why = splitstate.verify_query(split_dir / plan.name, plan)
+            if why is None:
+                result.on_disk += 1
+                result.built += plan.name in todo
+            elif _shard_of(k, n) == i:
+                result.missing[plan.name] = failed.get(plan.name, why)
+            elif why == "not on disk":
+                result.pending[_shard_of(k, n)] = result.pending.get(_shard_of(k, n), 0) + 1
+            else:
+                result.others_damaged[plan.name] = why
+        strays = _strays(split_dir, {p.name for p in plans})
+        result.problems += strays
+        if result.on_disk == len(plans) and not strays:
+            _write_manifest(result, plans)
+        if result.complete:
+            _remove_stale_staging(split_dir)
+        else:
+            _drop_manifest(split_dir)
+
+
+def _strays(split_dir: Path, names: set[str]) -> list[str]:
+    """Entries that appeared in the split folder during the build and are not ours."""
+    return [f"{splitstate.shown(split_dir / e)}: appeared in the split folder during the build and "
+            "is not a query of it; move it out and run again" for e in sorted(os.listdir(split_dir))
+            if not e.startswith(".") and e not in names]
+
+
+def _write_manifest(result: BuildResult, plans: list[QueryPlan]) -> None:
+    split_dir = result.split_dir
+    try:
+        split = read_test_split(split_dir)
+    except (LayoutError, OSError) as exc:
+        result.problems.append(f"{split_dir}: the built split does not read back: {exc}")
+        return
+    expected = fingerprint([planned_query(p, split_dir / p.name) for p in plans])
+    if split.fingerprint() != expected:
+        result.problems.append(f"{split_dir}: the ground truth on disk differs from the plan "
+                               f"({split.fingerprint()} instead of {expected})")
+        return
+    try:
+        result.manifest = write_manifest(split)
+    except OSError as exc:
+        result.problems.append(f"{splitmeta.manifest_path(split_dir)}: cannot write the manifest: "
+                               f"{exc.strerror or exc}")
+        return
+    result.complete = True
+    result.fingerprint = expected
+    result.on_disk = len(split.queries)
+    result.views = split.n_views
+
+
+def _write_report(result: BuildResult) -> None:
+    path = splitmeta.report_path(result.split_dir, result.shard)
+    body = {"shard": list(result.shard), "planned": result.planned,
+            "shard_queries": result.shard_queries, "built": result.built, "kept": result.kept,
+            "on_disk": result.on_disk, "complete": result.complete,
+            "fingerprint": result.fingerprint, "skipped": len(result.problems),
+            "problems": result.problems, "missing": result.missing,
+            "damaged_of_other_shards": result.others_damaged,
+            "pending_by_shard": {str(k): v for k, v in sorted(result.pending.items())}}
+    try:
+        atomic.write_text(path, json.dumps(body, indent=2) + "\n")
+    except OSError as exc:
+        result.problems.append(f"{path}: cannot write the build report: {exc.strerror or exc}")
+        return
+    result.report = path
+
+
+# --- the build ----------------------------------------------------------------------------
+
 def build_split(src, dest, opts: BuildOptions, workers: int = 1, shard: tuple[int, int] = (1, 1),
                 show_progress: bool = True) -> BuildResult:
     split_dir = Path(dest) / opts.kind
+    check_outputs([Output(split_dir, flag="DEST", folder=True, may_be_tree=True)],
+                  inputs=[src, opts.positions_csv])
     problems: list[str] = []
     orthos, items = discover(Path(src), opts.uav_source, opts.positions_csv, problems)
     plans = plan_all(items, orthos, opts, problems)
     if not plans:
         raise LayoutError(problems + [f"{src}: nothing to build for places {', '.join(opts.places)}"])
-    _check_record(split_dir, opts)
+    by_name = {p.name: p for p in plans}
+    # Read-only checks first, so that a refusal leaves nothing written.
+    splitstate.check_places(split_dir, opts)
+    splitstate.check_record(split_dir, opts)
+    kept = splitstate.check_entries(split_dir, by_name, splitstate.legacy_metadata(split_dir))
     i, n = shard
-    mine = [p for k, p in enumerate(plans) if k % n == i - 1]
-    todo = [p for p in mine if not (split_dir / p.name).exists()]
-    result = BuildResult(split_dir, len(plans), 0, len(mine) - len(todo), problems)
-    bar = tqdm(total=len(todo), unit="query", desc=f"build {opts.kind}", disable=not show_progress)
-
-    def advance(k):
-        result.built += k
-        bar.update(k)
-
-    failed: list[str] = []
-    if workers <= 1 or len(todo) < 2:
-        more, failed = _build_chunk(todo, split_dir, opts, progress=advance)
+    mine = [p for k, p in enumerate(plans) if _shard_of(k, n) == i]
+    with held(_shard_lock(split_dir, shard), f"shard {i}/{n} of {split_dir}"):
+        staging, notes = _prepare(split_dir, opts, shard)
+        # Queries another run published since the check above are taken as they are now.
+        todo = [p for p in mine if p.name not in kept
+                and splitstate.verify_query(split_dir / p.name, p) is not None]
+        result = BuildResult(split_dir, shard, len(plans), len(mine), kept=len(mine) - len(todo),
+                             problems=problems, notes=notes)
+        if todo:
+            with _split_lock(split_dir):
+                _drop_manifest(split_dir)
+        more, failed = _build(todo, split_dir, staging, opts, workers, show_progress)
         problems += more
-    else:
-        ctx = mp.get_context("spawn")
-        events = ctx.Queue()
-        with ProcessPoolExecutor(workers, mp_context=ctx, initializer=_init_worker,
-                                 initargs=(events,)) as pool:
-            chunks = _chunks(todo, workers)
-            futures = [pool.submit(_worker, chunk, split_dir, opts) for chunk in chunks]
-            running = len(futures)
-            while running:
-                try:
-                    finished = events.get(timeout=0.5)  # queries done, or 0 when a chunk ends
-                except queue.Empty:  # a worker that died leaves a failed future, raised below
-                    if any(f.done() and f.exception() for f in futures):
-                        break
-                    continue
-                if finished:
-                    advance(finished)
-                else:
-                    running -= 1
-            for f in futures:
-                more, gave_up = f.result()
-                problems += more
-                failed += gave_up
-    bar.close()
-    partial = split_dir / PARTIAL
-    if partial.is_dir() and not any(partial.iterdir()):
-        shutil.rmtree(partial)
-    # Settled: built, or given up with a reported problem. A split whose every query is settled
-    # gets its manifest, so one bad UAV image does not leave it without a fingerprint forever.
-    gave_up = set(failed)
-    result.complete = all((split_dir / p.name).is_dir() or p.name in gave_up for p in plans)
-    _write_report(split_dir, shard, result)
-    if result.complete:
-        split = read_test_split(split_dir)
-        write_manifest(split)
-        result.fingerprint = split.fingerprint()
+        shutil.rmtree(staging, ignore_errors=True)
+        _settle(result, plans, failed, {p.name for p in todo})
+        _write_report(result)
     return result
-
-
-def _write_report(split_dir: Path, shard, result: BuildResult) -> None:
-    name = "build-report.json" if shard == (1, 1) else f"build-report-{shard[0]}of{shard[1]}.json"
-    body = {"planned": result.planned, "built": result.built, "kept": result.kept,
-            "skipped": len(result.problems), "problems": result.problems}
-    atomic.write_text(split_dir / name, json.dumps(body, indent=2) + "\n")

@@ -72,7 +72,8 @@ def sweep(plans: Iterable[QueryPlan], factor: int,
           on_error: Callable[[str, list[QueryPlan]], None] | None = None) -> None:
     """Call ``on_view`` for every view of every plan, one orthophoto at a time. An orthophoto
     that cannot be read is reported through ``on_error`` (message, queries it leaves unfinished)
-    and the sweep goes on with the next one; without ``on_error`` the error propagates."""
+    and the sweep goes on with the next one; without ``on_error`` the error propagates. Errors
+    raised by ``on_view`` (writing the split) always propagate: they are not the orthophoto's."""
     by_ortho: dict = {}
     for plan in plans:
         for view in plan.views:
@@ -81,10 +82,13 @@ def sweep(plans: Iterable[QueryPlan], factor: int,
         jobs = sorted(by_ortho[path], key=lambda job: (job[1].box.top, job[0].name, job[1].name))
         ortho = jobs[0][1].ortho
         band = Band(ortho, factor, min(v.box.left for _, v in jobs), max(v.box.right for _, v in jobs))
-        try:
-            for plan, view in jobs:
-                on_view(plan, view, cut_view(band, view))
-        except (OSError, ValueError, cv2.error) as exc:
-            if on_error is None:
-                raise
-            on_error(f"{ortho.path}: {exc}", sorted({p.name: p for p, _ in jobs}.values(), key=lambda p: p.name))
+        for plan, view in jobs:
+            try:
+                pixels = cut_view(band, view)
+            except (OSError, ValueError, cv2.error) as exc:
+                if on_error is None:
+                    raise
+                message = str(exc) if str(exc).startswith(str(ortho.path)) else f"{ortho.path}: {exc}"
+                on_error(message, sorted({p.name: p for p, _ in jobs}.values(), key=lambda p: p.name))
+                break
+            on_view(plan, view, pixels)
