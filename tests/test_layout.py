@@ -315,3 +315,12 @@ def test_non_utf8_satellite_name_in_a_train_split_is_named(tmp_path):
     (tmp_path / "PlaceA_80_0" / "Satellite" / "0.tif").write_bytes(b"x")
     with pytest.raises(LayoutError, match=r"entry b'0\\xff.tif': name is not valid UTF-8"):
         layout.read_train_split(tmp_path)
+
+
+def test_names_equal_as_numbers_still_sort_deterministically():
+    from ul14tools.layout import natural_key
+
+    assert natural_key("1.jpg") != natural_key("01.jpg")
+    names = ["10.jpg", "01.jpg", "2.jpg", "1.jpg", "a1.jpg", "1.5.jpg"]
+    assert sorted(names, key=natural_key) == sorted(reversed(names), key=natural_key)
+    assert sorted(["A_80_10", "A_80_2", "A_100_1"], key=natural_key) == ["A_80_2", "A_80_10", "A_100_1"]

@@ -214,6 +214,15 @@ def test_score_checks_every_output_before_writing_any(capsys, small_split_dir, o
     assert not json_out.exists()
 
 
+def test_score_refuses_an_output_that_is_a_folder_before_writing_any(capsys, small_split_dir, oracle_csv,
+                                                                    tmp_path):
+    (tmp_path / "plot.png").mkdir()
+    assert main(["score", "--data", str(small_split_dir), "--pred", str(oracle_csv),
+                 "--json", str(tmp_path / "r.json"), "--plot", str(tmp_path / "plot.png")]) == 2
+    assert "is a folder" in capsys.readouterr().err
+    assert not (tmp_path / "r.json").exists()
+
+
 def test_score_refuses_to_replace_an_existing_result(capsys, small_split_dir, oracle_csv, tmp_path):
     out = tmp_path / "r.json"
     out.write_text("{}")

@@ -116,3 +116,13 @@ def test_flight_log_interpolates_between_fixes(tmp_path):
         summary = make_reader(f).get_summary()
     assert {s.name for s in summary.schemas.values()} == {"foxglove.CompressedImage", "foxglove.LocationFix"}
     assert {c.message_encoding for c in summary.channels.values()} == {"json"}
+
+
+def test_positions_csv_line_numbers_count_blank_lines(tmp_path):
+    from ul14tools.sources.positions import read_positions_csv
+
+    path = tmp_path / "pos.csv"
+    path.write_text("image,lat,lon\n\na.jpg,30,120\n\nb.jpg,x,120\n")
+    problems = []
+    read_positions_csv(path, problems)
+    assert problems and problems[0].startswith(f"{path}: line 5:")

@@ -509,3 +509,14 @@ def test_authors_loader_label_rounding_is_documented():
     doc = " ".join((Path(__file__).parents[1] / "docs" / "metrics.md").read_text().split())
     assert "18 of the 400 possible values" in doc
     assert ", ".join(map(str, moved)) in doc
+
+
+def test_huge_integers_are_reported_not_raised(small_split_dir, small_truth, tmp_path, capsys):
+    from ul14tools.cli import main
+
+    lines = [json.dumps({"query": q, "satellite": s, "row": 1.0, "col": 1.0}) for q, s in small_truth.keys]
+    lines[2] = lines[2].replace('"row": 1.0', '"row": ' + "9" * 400)
+    pred = tmp_path / "p.jsonl"
+    pred.write_text("\n".join(lines) + "\n")
+    assert main(["score", "--data", str(small_split_dir), "--pred", str(pred)]) == 2
+    assert "line 3: column 'row'" in capsys.readouterr().err

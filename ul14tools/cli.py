@@ -348,7 +348,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--positions", type=Path, help="CSV image,lat,lon[,altitude] for --uav-source csv")
     p.add_argument("--year", type=int, help="test: use this imagery year for every query "
                                             "(default: one drawn per query)")
-    p.add_argument("--keep-going", action="store_true", help="exit 0 even if items were skipped")
+    p.add_argument("--keep-going", action="store_true", help="exit 0 even if queries are missing or items were skipped (the split is still "
+                        "reported incomplete and gets no manifest)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_build)
 

@@ -17,13 +17,18 @@ from .summary import Report, summarize
 from .truth import GroundTruth
 
 
+EXTRA_ROWS_NAMED = 1000
+
+
 def score(truth: GroundTruth, pred_path, protocol="ul14", thresholds=DEFAULT_THRESHOLDS_M,
           allow_missing=False) -> tuple[PairResults, Report]:
     """Validate a predictions file against ``truth`` and score it."""
     proto = get_protocol(protocol)
-    # a file can never hold more valid rows than the truth has pairs: stop reading there
-    aligned = align(read_predictions(pred_path, max_rows=len(truth)), truth, proto,
-                    allow_missing=allow_missing)
+    # A file can never hold more valid rows than the truth has pairs. Reading stops a little
+    # beyond that (memory stays bounded for a huge file), so that a few extra rows are still
+    # each named as unknown or duplicated.
+    aligned = align(read_predictions(pred_path, max_rows=len(truth) + EXTRA_ROWS_NAMED), truth,
+                    proto, allow_missing=allow_missing)
     results = evaluate(truth, aligned, proto)
     return results, summarize(results, thresholds)
 

@@ -1,0 +1,398 @@
+"""Checkpoints and run folders: nothing a user has is lost, every bad file gets one clear line.
+
+Reading checkpoints (damaged, foreign, malicious, mismatched configs), the run folder of
+``ul14 train`` (--resume / --overwrite), the inputs checked before any work, and the output
+guard of prediction.
+"""
+import hashlib
+import os
+import pickle
+import shutil
+from pathlib import Path
+
+import pytest
+
+if os.environ.get("CI"):
+    import torch
+else:
+    torch = pytest.importorskip("torch")
+
+from ul14tools.build import BuildOptions, build_split  # noqa: E402
+from ul14tools.cli import main  # noqa: E402
+from ul14tools.models.checkpoints import CheckpointError  # noqa: E402
+from ul14tools.models.infer import for_inference, predict_with_model  # noqa: E402
+from ul14tools.models.train import load_model  # noqa: E402
+from ul14tools.outputs import OutputRefused  # noqa: E402
+from ul14tools.synth.tree import SynthSpec, write_synth_sources  # noqa: E402
+
+TINY = ["--epochs", "1", "--max-steps", "1", "--batch-size", "2", "--sat-size", "64", "--uav-size", "32",
+        "--no-progress"]
+
+
+@pytest.fixture(scope="module")
+def splits(tmp_path_factory):
+    root = tmp_path_factory.mktemp("ckpt")
+    write_synth_sources(root / "src", seed=2, spec=SynthSpec(places=2, queries=1, world_px=800, uav_size=96))
+    build_split(root / "src", root / "ds", BuildOptions(kind="train", places=("Alder",), seed=0, train_window=160),
+                show_progress=False)
+    build_split(root / "src", root / "ds", BuildOptions(kind="test", places=("Birch",), seed=0, map_sizes=(150, 250),
+                                                       out_size=64), show_progress=False)
+    return root / "ds" / "train", root / "ds" / "test"
+
+
+@pytest.fixture(scope="module")
+def wamf_run(splits, tmp_path_factory):
+    """A one-step WAMF-FPI run folder made by ``ul14 train``; tests copy it before changing it."""
+    run = tmp_path_factory.mktemp("runs") / "wamf"
+    assert main(["train", "--model", "wamf-fpi", "--data", str(splits[0]), "--out", str(run), *TINY]) == 0
+    return run
+
+
+@pytest.fixture
+def run_copy(wamf_run, tmp_path):
+    dest = tmp_path / "run"
+    shutil.copytree(wamf_run, dest)
+    return dest
+
+
+def _train(splits, out, *extra, model="wamf-fpi"):
+    return main(["train", "--model", model, "--data", str(splits[0]), "--out", str(out), *TINY, *extra])
+
+
+def _predict(checkpoint, data, out, *extra):
+    return main(["predict", "--checkpoint", str(checkpoint), "--data", str(data), "--out", str(out),
+                 "--no-progress", *extra])
+
+
+def _snapshot(folder: Path) -> dict:
+    """Every file under ``folder`` with its content hash: to show that nothing changed."""
+    return {str(p.relative_to(folder)): hashlib.sha256(p.read_bytes()).hexdigest()
+            for p in sorted(folder.rglob("*")) if p.is_file()}
+
+
+def _one_line(capsys) -> str:
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1, err
+    assert "Traceback" not in err
+    return err
+
+
+def _edited(run: Path, dest: Path, edit) -> Path:
+    """A copy of the run's checkpoint with ``edit(state)`` applied."""
+    state = torch.load(run / "last.pt", weights_only=True)
+    edit(state)
+    torch.save(state, dest)
+    return dest
+
+
+class Payload:
+    """A pickle that would create ``marker`` when unpickled by a loader that runs code."""
+
+    def __init__(self, marker: Path):
+        self.marker = marker
+
+    def __reduce__(self):
+        return Path.touch, (self.marker,)
+
+
+# --- predicting from a checkpoint -------------------------------------------------------------
+
+def test_predict_refuses_to_write_its_predictions_over_the_checkpoint(wamf_run, splits, tmp_path, capsys):
+    ckpt = tmp_path / "X.pt"
+    shutil.copy(wamf_run / "last.pt", ckpt)
+    before = _snapshot(tmp_path)
+    assert _predict(ckpt, splits[1], ckpt) == 2
+    err = _one_line(capsys)
+    assert str(ckpt) in err and "input" in err
+    assert _snapshot(tmp_path) == before
+
+
+def test_predict_refuses_an_existing_file_without_overwrite(wamf_run, splits, tmp_path, capsys):
+    pred = tmp_path / "pred.csv"
+    pred.write_text("mine\n")
+    assert _predict(wamf_run / "last.pt", splits[1], pred) == 2
+    assert "--overwrite" in _one_line(capsys)
+    assert pred.read_text() == "mine\n"
+    assert _predict(wamf_run / "last.pt", splits[1], pred, "--overwrite") == 0
+    assert pred.read_text().startswith("query,satellite,row,col\n")
+
+
+def test_predict_refuses_heatmaps_inside_the_split(wamf_run, splits, tmp_path, capsys):
+    test_dir = splits[1]
+    before = _snapshot(test_dir)
+    assert _predict(wamf_run / "last.pt", test_dir, tmp_path / "p.csv", "--heatmaps", str(test_dir / "heat")) == 2
+    assert "--heatmaps" in _one_line(capsys)
+    assert _snapshot(test_dir) == before and not (tmp_path / "p.csv").exists()
+
+
+def _tiny_model():
+    from ul14tools.models import create_model
+
+    torch.manual_seed(0)
+    return for_inference(create_model("fpi", sat_size=64, uav_size=32))
+
+
+def test_predict_with_model_guards_its_output(splits, tmp_path):
+    pred = tmp_path / "pred.csv"
+    pred.write_text("mine\n")
+    model = _tiny_model()
+    with pytest.raises(OutputRefused, match="pred.csv"):
+        predict_with_model(model, splits[1], pred, show_progress=False)
+    assert pred.read_text() == "mine\n"
+    query = next(p for p in sorted(splits[1].iterdir()) if (p / "labels.json").is_file())
+    with pytest.raises(OutputRefused, match="inside the input folder"):
+        predict_with_model(model, splits[1], query / "labels.json", show_progress=False, overwrite=True)
+    predict_with_model(model, splits[1], pred, show_progress=False, overwrite=True)
+    assert pred.read_text().startswith("query,satellite,row,col\n")
+
+
+# --- damaged, foreign and malicious files -------------------------------------------------------
+
+def _garbage(run, path):
+    path.write_bytes(bytes(range(256)) * 40)
+
+
+def _empty(run, path):
+    path.write_bytes(b"")
+
+
+def _truncated(run, path):
+    data = (run / "last.pt").read_bytes()
+    path.write_bytes(data[:len(data) // 2])
+
+
+def _a_csv(run, path):
+    path.write_text("query,satellite,row,col\nBirch_150_0,0.jpg,1,2\n")
+
+
+def _a_list(run, path):
+    torch.save([1, 2, 3], path)
+
+
+def _a_bare_state_dict(run, path):
+    torch.save(torch.load(run / "last.pt", weights_only=True)["model"], path)
+
+
+def _a_folder(run, path):
+    path.mkdir()
+
+
+@pytest.mark.parametrize("make, says", [
+    (_garbage, "not a PyTorch file"), (_empty, "empty file"), (_truncated, "truncated"),
+    (_a_csv, "not a PyTorch file"), (_a_list, "not a ul14tools checkpoint"),
+    (_a_bare_state_dict, "no format tag"), (_a_folder, "is a folder"),
+])
+def test_a_file_that_is_no_checkpoint_is_refused_in_one_line(make, says, wamf_run, splits, tmp_path, capsys):
+    bad = tmp_path / "bad.pt"
+    make(wamf_run, bad)
+    assert _predict(bad, splits[1], tmp_path / "pred.csv") == 2
+    err = _one_line(capsys)
+    assert str(bad) in err and says in err
+    assert "weights_only" not in err
+    assert not (tmp_path / "pred.csv").exists()
+
+
+def _drop_key(key):
+    return lambda state: state["config"].pop(key)
+
+
+def _set_key(key, value):
+    return lambda state: state["config"].__setitem__(key, value)
+
+
+@pytest.mark.parametrize("edit, says", [
+    (_drop_key("sat_size"), "its config lacks sat_size"),
+    (_drop_key("model"), "its config lacks model"),
+    (_set_key("colour", "red"), "unknown keys colour"),
+    (_set_key("sat_size", "64"), "wrong type: sat_size = '64'"),
+    (_set_key("model", "fpi"), "do not fit the fpi model its config describes"),
+    (_set_key("model", "resnet"), "describes no model we can build"),
+    (_set_key("model_options", {"colour": 1}), "describes no model we can build"),
+    (lambda state: state.pop("config"), "its config is a NoneType"),
+    (lambda state: state.__setitem__("format", "other/2"), "its format is 'other/2'"),
+    (lambda state: state["model"].pop("fusion_logits"), "1 missing (first: fusion_logits)"),
+])
+def test_a_checkpoint_whose_config_or_weights_do_not_fit_is_refused(edit, says, wamf_run, tmp_path):
+    bad = _edited(wamf_run, tmp_path / "bad.pt", edit)
+    with pytest.raises(CheckpointError) as exc:
+        load_model(bad)
+    message = str(exc.value)
+    assert len(message.splitlines()) == 1 and message.startswith(f"{bad}: ") and says in message
+
+
+def test_a_wamf_checkpoint_whose_config_says_fpi_is_refused_by_predict(wamf_run, splits, tmp_path, capsys):
+    bad = _edited(wamf_run, tmp_path / "fpi.pt", _set_key("model", "fpi"))
+    assert _predict(bad, splits[1], tmp_path / "pred.csv") == 2
+    err = _one_line(capsys)
+    assert str(bad) in err and "look like a wamf-fpi model's" in err
+
+
+def _write_zip_pickle(payload, path):
+    torch.save({"format": "ul14tools-checkpoint/1", "config": payload}, path)
+
+
+def _write_legacy_pickle(payload, path):  # the format of torch.save before PyTorch 1.6
+    with open(path, "wb") as f:
+        pickle.dump({"model": payload}, f, protocol=2)
+
+
+@pytest.mark.parametrize("write", [_write_zip_pickle, _write_legacy_pickle])
+def test_a_malicious_pickle_is_refused_and_runs_nothing(write, splits, tmp_path, capsys):
+    # the payload works: a loader that runs code creates the marker
+    control = tmp_path / "control"
+    pickle.loads(pickle.dumps(Payload(control)))
+    assert control.exists()
+    marker = tmp_path / "pwned"
+    evil = tmp_path / "evil.pt"
+    write(Payload(marker), evil)
+    assert _predict(evil, splits[1], tmp_path / "pred.csv") == 2
+    err = _one_line(capsys)
+    assert str(evil) in err and "refused" in err
+    assert "weights_only" not in err
+    assert not marker.exists()
+    # as pretrained backbone weights: the same loader
+    assert _train(splits, tmp_path / "run", "--pretrained", str(evil)) == 2
+    err = _one_line(capsys)
+    assert str(evil) in err and "weights_only" not in err
+    assert not marker.exists() and not (tmp_path / "run").exists()
+
+
+def test_damaged_pretrained_weights_are_refused_in_one_line(splits, tmp_path, capsys):
+    bad = tmp_path / "pcpvt.pth"
+    bad.write_bytes(b"\x80\x02garbage")
+    assert _train(splits, tmp_path / "run", "--pretrained", str(bad)) == 2
+    err = _one_line(capsys)
+    assert str(bad) in err and "damaged" in err
+    assert not (tmp_path / "run").exists()
+
+
+# --- the run folder of ul14 train -------------------------------------------------------------
+
+def _fake_run(folder, name):
+    folder.mkdir()
+    (folder / name).write_bytes(b"a user's earlier run\n")
+
+
+@pytest.mark.parametrize("name", ["last.pt", "best-epoch3.pt", "history.json"])
+def test_train_refuses_a_folder_with_an_earlier_run(name, splits, tmp_path, capsys):
+    run = tmp_path / "run"
+    _fake_run(run, name)
+    before = _snapshot(run)
+    assert _train(splits, run) == 2
+    err = _one_line(capsys)
+    assert str(run) in err and name in err and "--resume" in err and "--overwrite" in err
+    assert _snapshot(run) == before
+
+
+def test_train_refuses_to_replace_a_real_checkpoint_without_resume(run_copy, splits, capsys):
+    before = _snapshot(run_copy)
+    assert _train(splits, run_copy) == 2
+    assert "--resume" in _one_line(capsys)
+    assert _snapshot(run_copy) == before
+
+
+def test_train_overwrite_starts_a_new_run(splits, tmp_path, capsys):
+    run = tmp_path / "run"
+    _fake_run(run, "history.json")
+    assert _train(splits, run, "--overwrite") == 0
+    history = (run / "history.json").read_text()
+    assert '"epoch": 1' in history and "earlier run" not in history
+    load_model(run / "last.pt")
+
+
+def test_train_resume_without_a_checkpoint_is_refused(splits, tmp_path, capsys):
+    run = tmp_path / "run"
+    assert _train(splits, run, "--resume") == 2
+    err = _one_line(capsys)
+    assert str(run) in err and "no last.pt" in err
+    assert not run.exists()
+
+
+def test_train_refuses_resume_and_overwrite_together(run_copy, splits, capsys):
+    before = _snapshot(run_copy)
+    assert _train(splits, run_copy, "--resume", "--overwrite") == 2
+    assert "not both" in _one_line(capsys)
+    assert _snapshot(run_copy) == before
+
+
+@pytest.mark.parametrize("extra, model, says", [
+    ((), "fpi", "model 'fpi' (the run: 'wamf-fpi')"),
+    (("--lr", "1e-3"), "wamf-fpi", "lr 0.001 (the run: 0.0004)"),
+    (("--no-pyramid",), "wamf-fpi", "model_options"),
+])
+def test_train_resume_with_other_options_than_the_runs_is_refused(extra, model, says, run_copy, splits, capsys):
+    before = _snapshot(run_copy)
+    assert _train(splits, run_copy, "--resume", "--epochs", "2", *extra, model=model) == 2
+    err = _one_line(capsys)
+    assert str(run_copy / "last.pt") in err and says in err
+    assert _snapshot(run_copy) == before
+
+
+def test_train_resume_from_a_damaged_checkpoint_is_refused(run_copy, splits, capsys):
+    data = (run_copy / "last.pt").read_bytes()
+    (run_copy / "last.pt").write_bytes(data[:1000])
+    before = _snapshot(run_copy)
+    assert _train(splits, run_copy, "--resume", "--epochs", "2") == 2
+    assert str(run_copy / "last.pt") in _one_line(capsys)
+    assert _snapshot(run_copy) == before
+
+
+def test_train_resume_continues_the_run(run_copy, splits):
+    # --max-steps counts over the whole run: one more step, in a second epoch
+    assert _train(splits, run_copy, "--resume", "--epochs", "2", "--max-steps", "2") == 0
+    state = torch.load(run_copy / "last.pt", weights_only=True)
+    assert state["epoch"] == 2 and state["step"] == 2 and [h["epoch"] for h in state["history"]] == [1, 2]
+
+
+@pytest.mark.parametrize("where", ["data", "split", "query"])
+def test_train_refuses_an_out_folder_in_data(where, splits, capsys):
+    train_dir, test_dir = splits
+    query = next(p for p in sorted(test_dir.iterdir()) if (p / "labels.json").is_file())
+    out = {"data": train_dir, "split": test_dir / "run", "query": query / "run"}[where]
+    before = _snapshot(test_dir), _snapshot(train_dir)
+    assert _train(splits, out) == 2
+    assert "refusing to write" in _one_line(capsys)
+    assert (_snapshot(test_dir), _snapshot(train_dir)) == before
+
+
+def test_train_refuses_pretrained_weights_at_the_checkpoint_it_would_write(run_copy, splits, capsys):
+    before = _snapshot(run_copy)
+    assert _train(splits, run_copy, "--overwrite", "--pretrained", str(run_copy / "last.pt")) == 2
+    err = _one_line(capsys)
+    assert "last.pt" in err and "input" in err
+    assert _snapshot(run_copy) == before
+
+
+# --- every input checked before any work ---------------------------------------------------------
+
+@pytest.fixture
+def no_work(monkeypatch):
+    """Fail the test if training gets as far as building a model."""
+    import ul14tools.models.train as train_module
+
+    def refuse(*args, **kwargs):
+        raise AssertionError("a model was built before the inputs were checked")
+
+    monkeypatch.setattr(train_module, "build_model", refuse)
+    monkeypatch.setattr(train_module, "build_checked", refuse)
+
+
+@pytest.mark.parametrize("flag", ["--val", "--data", "--pretrained"])
+def test_train_checks_a_missing_input_before_any_work(flag, splits, tmp_path, capsys, no_work):
+    missing = tmp_path / "MISSING"
+    run = tmp_path / "run"
+    if flag == "--data":
+        code = main(["train", "--model", "wamf-fpi", "--data", str(missing), "--out", str(run), *TINY])
+    else:
+        code = _train(splits, run, flag, str(missing))
+    assert code == 2
+    assert str(missing) in _one_line(capsys)
+    assert not run.exists()
+
+
+def test_train_checks_an_unreadable_val_split_before_any_work(splits, tmp_path, capsys, no_work):
+    val = tmp_path / "val"
+    (val / "Birch_150_0").mkdir(parents=True)  # a query folder without its files
+    assert _train(splits, tmp_path / "run", "--val", str(val)) == 2
+    assert "Birch_150_0" in capsys.readouterr().err
+    assert not (tmp_path / "run").exists()
