@@ -12,16 +12,19 @@ import timm
 import torch
 from torch import nn
 
+from .checkpoints import safe_load
+
 
 def load_local_weights(model: nn.Module, path: str | Path) -> None:
     """Load a local state dict into ``model``; refuse one that matches none of its weights."""
     path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"{path}: no such pretrained weights file")
-    state = torch.load(path, map_location="cpu", weights_only=True)
+    state = safe_load(path, what="pretrained weights")
     for key in ("state_dict", "model"):
         if isinstance(state, dict) and isinstance(state.get(key), dict):
             state = state[key]
+    if not isinstance(state, dict):
+        raise ValueError(f"{path}: not a state dict of tensors (it holds a {type(state).__name__})")
+    state = {k: v for k, v in state.items() if isinstance(v, torch.Tensor)}
     own = model.state_dict()
     if "pos_embed" in state and "pos_embed" in own and state["pos_embed"].shape != own["pos_embed"].shape:
         from timm.layers import resample_abs_pos_embed

@@ -19,6 +19,7 @@ from tqdm import tqdm
 
 from .. import atomic
 from ..layout import read_test_split
+from ..outputs import Output, check_outputs
 from .data import load_rgb, to_tensor, uav_tensor
 from .xcorr import cell_position
 
@@ -41,9 +42,37 @@ def coarse_logits(model, uav, sats):
     return model(uav, sats).float()
 
 
+def check_prediction_outputs(out, heatmaps, inputs, overwrite: bool) -> None:
+    """The output guard for a predictions file and an optional heatmap folder."""
+    outputs = [Output(Path(out))]
+    if heatmaps is not None:
+        outputs.append(Output(Path(heatmaps), "--heatmaps", folder=True))
+    check_outputs(outputs, inputs=inputs, overwrite=overwrite)
+
+
+def predict_checkpoint(checkpoint, data, out, heatmaps: str | Path | None = None, overwrite: bool = False,
+                       show_progress: bool = True) -> Path:
+    """``ul14 predict --checkpoint``: the checkpoint's model over a test split on the GPU if there
+    is one, else on the CPU; writes the predictions CSV (and heatmap PNGs) and returns its path.
+    The outputs are checked before anything is loaded."""
+    from .allocator import keep_freed_memory
+    from .checkpoints import load_model
+
+    check_prediction_outputs(out, heatmaps, [checkpoint, data], overwrite)
+    device = "cuda" if torch.cuda.is_available() else "cpu"
+    if device == "cpu":
+        keep_freed_memory()  # a whole process of inference: reuse freed activations
+    model, _ = load_model(checkpoint, device=device)
+    return predict_with_model(model, data, out, device=device, heatmaps=heatmaps, show_progress=show_progress,
+                              overwrite=overwrite)
+
+
 @torch.no_grad()
 def predict_with_model(model, data, out, device="cpu", batch_size: int = 12, heatmaps: str | Path | None = None,
-                       show_progress: bool = True) -> Path:
+                       show_progress: bool = True, overwrite: bool = False) -> Path:
+    """Predict every view of a test split into the CSV ``out``; an existing ``out`` is replaced
+    only with ``overwrite``."""
+    check_prediction_outputs(out, heatmaps, [data], overwrite)
     split = read_test_split(data)
     model.eval()
     lines = ["query,satellite,row,col"]

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import json
 import os
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, replace
 from pathlib import Path
 
 import torch
@@ -18,47 +18,17 @@ import torch.distributed as dist
 from tqdm import tqdm
 
 from .. import atomic
-from . import create_model
+from ..layout import read_test_split
+from ..outputs import Output, OutputRefused, check_outputs
+from ..scoring.truth import GroundTruth
+from .checkpoints import (CHECKPOINT, FORMAT, build_checked, check_resumable, load_model, read_checkpoint,  # noqa: F401
+                          restore_training_state)
+from .config import TrainConfig, build_model  # noqa: F401  (re-exported: the public names)
 from .data import TrainDataset
 from .losses import batch_targets, weighted_bce
 from .xcorr import nearest_cell
 
-CHECKPOINT = "last.pt"
-
-
-@dataclass
-class TrainConfig:
-    model: str
-    data: str
-    out: str
-    val: str | None = None
-    epochs: int = 24
-    batch_size: int = 16  # in total, over all processes
-    lr: float = 4e-4
-    head_lr_factor: float = 1.5
-    milestones: tuple[int, ...] = (10, 14, 16)
-    gamma: float = 0.2
-    weight_decay: float = 0.05
-    center_r: int | None = None  # default: the model's, scaled to its output size
-    negative_weight: float = 15.0
-    hanning: bool = True
-    sat_size: int = 400
-    uav_size: int = 128
-    augment: tuple[str, ...] = ()  # data.AUGMENTATIONS; none in the paper
-    pretrained: str | None = None
-    model_options: dict = field(default_factory=dict)
-    seed: int = 0
-    workers: int = 0
-    amp: bool = True  # used only on a GPU
-    max_steps: int | None = None  # stop early (smoke tests, benchmarks)
-
-    def model_kwargs(self) -> dict:
-        return dict(sat_size=self.sat_size, uav_size=self.uav_size, pretrained=self.pretrained,
-                    **self.model_options)
-
-
-def build_model(cfg: TrainConfig):
-    return create_model(cfg.model, **cfg.model_kwargs())
+HISTORY = "history.json"
 
 
 REFERENCE_SIZE = 400  # Center-R is given for a 400 x 400 heatmap, as in the paper
@@ -116,62 +86,88 @@ def _setup_distributed():
 
 def save_checkpoint(path: Path, model, opt, sched, scaler, epoch: int, step: int, cfg: TrainConfig,
                     history: list) -> None:
-    state = {"format": "ul14tools-checkpoint/1", "config": asdict(cfg), "epoch": epoch, "step": step,
+    state = {"format": FORMAT, "config": asdict(cfg), "epoch": epoch, "step": step,
              "model": model.state_dict(), "optimizer": opt.state_dict(), "scheduler": sched.state_dict(),
              "scaler": scaler.state_dict() if scaler is not None else None, "history": history}
     with atomic.atomic_path(path) as tmp:
         torch.save(state, tmp)
 
 
-def load_model(checkpoint: str | Path, device="cpu"):
-    """The model of a checkpoint, in eval mode, and its config."""
-    path = Path(checkpoint)
-    if not path.is_file():
-        raise FileNotFoundError(f"{path}: no such checkpoint")
-    state = torch.load(path, map_location=device, weights_only=True)
-    if not isinstance(state, dict) or state.get("format") != "ul14tools-checkpoint/1":
-        raise ValueError(f"{path}: not a ul14tools checkpoint")
-    cfg = TrainConfig(**{**state["config"], "pretrained": None,
-                         "milestones": tuple(state["config"]["milestones"]),
-                         "augment": tuple(state["config"].get("augment", ()))})
-    model = build_model(cfg).to(device)
-    try:
-        model.load_state_dict(state["model"])
-    except RuntimeError as exc:  # e.g. a checkpoint of an older ul14tools with other layers
-        first = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
-        raise ValueError(f"{path}: its weights do not fit the model its config describes ({first})") from exc
-    from .infer import for_inference
-
-    return for_inference(model, device), cfg
+def run_files(out: Path) -> list[str]:
+    """The files of an earlier run in a run folder: its checkpoints (any *.pt) and history."""
+    if not out.is_dir():
+        return []
+    return sorted(p.name for p in out.iterdir() if p.suffix == ".pt" or p.name == HISTORY)
 
 
-def train(cfg: TrainConfig, resume: bool = False, show_progress: bool = True) -> dict:
+def check_run_folder(cfg: TrainConfig, resume: bool, overwrite: bool) -> None:
+    """Refuse, before anything is written, a run folder that must not be written: an input, a
+    split or a source tree or a place inside one, or one holding an earlier run's checkpoints
+    unless ``resume`` (continue it) or ``overwrite`` (start afresh over it) says what to do."""
+    out = Path(cfg.out)
+    if resume and overwrite:
+        raise ValueError(f"{out}: give --resume (continue the run there) or --overwrite (start a new run "
+                         "over it), not both")
+    inputs = [cfg.data, cfg.val, cfg.pretrained]
+    check_outputs([Output(out, folder=True)], inputs=inputs)
+    # the run's own files may be replaced (the flags below decide), but never be an input
+    # (``--pretrained OUT/last.pt``)
+    always = lambda path: True  # noqa: E731
+    check_outputs([Output(out / name, ours=always) for name in (CHECKPOINT, HISTORY)], inputs=inputs)
+    found = run_files(out)
+    if resume and CHECKPOINT not in found:
+        raise FileNotFoundError(f"{out}: no {CHECKPOINT} to resume (--resume); leave out --resume to start "
+                                "a new run")
+    if found and not (resume or overwrite):
+        raise OutputRefused([f"refusing to write {out} (--out): it holds an earlier run ({', '.join(found)}); "
+                             "pass --resume to continue it or --overwrite to start a new run over it"])
+
+
+def check_inputs(cfg: TrainConfig) -> TrainDataset:
+    """Read every input before any work: the train split (its dataset is returned), the val
+    split and its ground truth, and the pretrained weights' presence (read when the model is
+    built, before the first step)."""
+    for folder, flag in ((cfg.data, "--data"), (cfg.val, "--val")):
+        if folder is not None and not Path(folder).is_dir():
+            raise FileNotFoundError(f"{folder}: no such split folder ({flag})")
+    if cfg.pretrained is not None and not Path(cfg.pretrained).is_file():
+        raise FileNotFoundError(f"{cfg.pretrained}: no such pretrained weights file (--pretrained)")
+    dataset = TrainDataset(cfg.data, cfg.sat_size, cfg.uav_size, seed=cfg.seed, augment=tuple(cfg.augment))
+    if cfg.val:
+        GroundTruth.from_split(read_test_split(cfg.val))
+    return dataset
+
+
+def train(cfg: TrainConfig, resume: bool = False, overwrite: bool = False, show_progress: bool = True) -> dict:
+    """Train (or with ``resume`` continue) the run in ``cfg.out``. A run folder that holds an
+    earlier run needs ``resume`` or ``overwrite``; every input and output is checked first."""
+    out = Path(cfg.out)
+    ckpt = out / CHECKPOINT
+    check_run_folder(cfg, resume, overwrite)
+    dataset = check_inputs(cfg)
+    state = None
+    if resume:
+        state, run_cfg = read_checkpoint(ckpt, resume=True)
+        check_resumable(ckpt, run_cfg, cfg)
     world, rank, device, started = _setup_distributed()
     if cfg.batch_size % world:
         raise ValueError(f"batch size {cfg.batch_size} does not split over {world} processes")
     torch.manual_seed(cfg.seed)
-    out = Path(cfg.out)
-    model = build_model(cfg).to(device)
+    # resuming: the checkpoint's weights replace any pretrained ones, which are not read
+    model = (build_checked(ckpt, replace(cfg, pretrained=None), state["model"]) if resume
+             else build_model(cfg)).to(device)
     opt = torch.optim.AdamW(param_groups(model, cfg), lr=cfg.lr, weight_decay=cfg.weight_decay)
     sched = torch.optim.lr_scheduler.MultiStepLR(opt, milestones=list(cfg.milestones), gamma=cfg.gamma)
     use_amp = cfg.amp and device.type == "cuda"
     scaler = torch.amp.GradScaler("cuda") if use_amp else None
     start_epoch, step, history = 0, 0, []
-    ckpt = out / CHECKPOINT
     if resume:
-        if not ckpt.is_file():
-            raise FileNotFoundError(f"{ckpt}: nothing to resume")
-        state = torch.load(ckpt, map_location=device, weights_only=True)
-        model.load_state_dict(state["model"])
-        opt.load_state_dict(state["optimizer"])
-        sched.load_state_dict(state["scheduler"])
-        if scaler is not None and state.get("scaler"):
-            scaler.load_state_dict(state["scaler"])
+        restore_training_state(ckpt, state, opt, sched, scaler)
         start_epoch, step, history = state["epoch"], state["step"], state["history"]
+        del state  # the weights now live in the model and the optimiser
     net = model
     if world > 1:
         net = torch.nn.parallel.DistributedDataParallel(model, device_ids=[device.index] if device.type == "cuda" else None)
-    dataset = TrainDataset(cfg.data, cfg.sat_size, cfg.uav_size, seed=cfg.seed, augment=tuple(cfg.augment))
     sampler = torch.utils.data.DistributedSampler(dataset, seed=cfg.seed) if world > 1 else None
     generator = torch.Generator().manual_seed(cfg.seed)
     for epoch in range(start_epoch, cfg.epochs):
@@ -210,14 +206,15 @@ def train(cfg: TrainConfig, resume: bool = False, show_progress: bool = True) ->
             from ..scoring.api import score_files
 
             pred = out / f"val-epoch{epoch + 1}.csv"
-            predict_with_model(model, cfg.val, pred, device=device, show_progress=False)
+            # the run folder is the run's own (checked above): an earlier try's file is replaced
+            predict_with_model(model, cfg.val, pred, device=device, show_progress=False, overwrite=True)
             record["val_rds"] = score_files(cfg.val, pred, out=None).overall.rds
             if show_progress:
                 print(f"epoch {epoch + 1}: loss {record['loss']:.4f}, val RDS {100 * record['val_rds']:.2f}")
         history.append(record)
         if rank == 0:
             save_checkpoint(ckpt, model, opt, sched, scaler, epoch + 1, step, cfg, history)
-            atomic.write_text(out / "history.json", json.dumps(history, indent=2) + "\n")
+            atomic.write_text(out / HISTORY, json.dumps(history, indent=2) + "\n")
         if cfg.max_steps is not None and step >= cfg.max_steps:
             break
     if dist.is_initialized():

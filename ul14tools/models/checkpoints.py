@@ -1,0 +1,168 @@
+"""Reading checkpoints and weight files safely, with one clear line for every way they go wrong.
+
+Files are loaded with ``torch.load(weights_only=True)`` only: tensors and plain data, never
+arbitrary Python objects, whose unpickling can run code. A file that needs more is refused
+as it is; the loader is never relaxed for it.
+"""
+from __future__ import annotations
+
+import pickle
+import re
+import warnings
+from pathlib import Path
+
+import torch
+
+from ..errors import ProblemsError
+from .config import TrainConfig, build_model, config_from_stored, config_problems, resume_differences
+
+FORMAT = "ul14tools-checkpoint/1"
+CHECKPOINT = "last.pt"
+RESUME_KEYS = {"optimizer": dict, "scheduler": dict, "epoch": int, "step": int, "history": list}
+
+
+class CheckpointError(ProblemsError):
+    """A checkpoint or weights file cannot be used; one line naming the file and the cause."""
+
+    what = "invalid checkpoint"
+
+    def _format(self) -> str:
+        return "\n".join(self.problems)
+
+
+def _unreadable_reason(exc: Exception) -> str:
+    """Why torch.load failed, in our words: torch's own text for a refused object advises
+    turning the safe loader off, which we never pass on."""
+    text = str(exc)
+    blocked = re.search(r"GLOBAL ([\w.]+)", text)
+    if isinstance(exc, pickle.UnpicklingError) and blocked:
+        return (f"refused: it holds Python objects ({blocked.group(1)}), not only tensors and plain "
+                "data; loading those could run code, so it is not read")
+    if isinstance(exc, EOFError):
+        return "it ends too early (truncated?)"
+    if "central directory" in text:
+        return "it is truncated or damaged (its zip index is missing)"
+    return "not a PyTorch file, or damaged"
+
+
+def safe_load(path: str | Path, what: str = "checkpoint"):
+    """``torch.load`` of a file of tensors and plain data onto the CPU; CheckpointError naming the
+    file for anything that is not such a file."""
+    path = Path(path)
+    if path.is_dir():
+        raise CheckpointError([f"{path}: is a folder, not a {what} file"])
+    if not path.is_file():
+        raise FileNotFoundError(f"{path}: no such {what} file")
+    if path.stat().st_size == 0:
+        raise CheckpointError([f"{path}: empty file, not a {what}"])
+    try:
+        with warnings.catch_warnings():  # torch's notes on pickle protocols: noise to a user
+            warnings.simplefilter("ignore")
+            return torch.load(path, map_location="cpu", weights_only=True)
+    except OSError:
+        raise
+    except Exception as exc:  # torch.load documents no error types: any failure means unreadable
+        raise CheckpointError([f"{path}: {_unreadable_reason(exc)}"]) from None
+
+
+def _structure_problem(state, resume: bool) -> str | None:
+    if not isinstance(state, dict):
+        return f"not a ul14tools checkpoint (it holds a {type(state).__name__})"
+    if state.get("format") != FORMAT:
+        if "format" not in state:
+            return "not a ul14tools checkpoint: it has no format tag (a bare state dict?)"
+        return f"not a ul14tools checkpoint: its format is {state['format']!r}, not {FORMAT!r}"
+    weights = state.get("model")
+    if not isinstance(weights, dict) or not all(isinstance(k, str) and isinstance(v, torch.Tensor)
+                                                for k, v in weights.items()):
+        return "its 'model' entry is not a dict of tensors"
+    problems = config_problems(state.get("config"))
+    if problems:
+        return "; ".join(problems)
+    if resume:
+        bad = [k for k, kind in RESUME_KEYS.items() if not isinstance(state.get(k), kind)]
+        if bad:
+            return f"cannot resume from it: {', '.join(bad)} missing or malformed"
+    return None
+
+
+def read_checkpoint(path: str | Path, resume: bool = False) -> tuple[dict, TrainConfig]:
+    """A checkpoint's contents (on the CPU) and its config, checked; ``resume`` also requires
+    the optimiser, scheduler and progress entries."""
+    state = safe_load(path)
+    problem = _structure_problem(state, resume)
+    if problem is not None:
+        raise CheckpointError([f"{path}: {problem}"])
+    return state, config_from_stored(state["config"])
+
+
+def _variant_of(keys) -> str | None:
+    """Which of our models a set of weight names looks like, by layers only it has."""
+    if any(k.startswith(("sat_neck.", "fusion_logits")) for k in keys):
+        return "wamf-fpi"
+    if any(k.endswith(".cls_token") for k in keys):  # ViT branches
+        return "fpi"
+    return None
+
+
+def weights_problem(model, weights: dict, cfg: TrainConfig) -> str | None:
+    """Why ``weights`` do not fit ``model`` (missing, unexpected, other shapes); None if they do."""
+    own = model.state_dict()
+    missing = [k for k in own if k not in weights]
+    unexpected = [k for k in weights if k not in own]
+    reshaped = [k for k in own if k in weights and weights[k].shape != own[k].shape]
+    if not (missing or unexpected or reshaped):
+        return None
+    parts = [f"{len(names)} {label} (first: {names[0]})" for names, label in
+             ((missing, "missing"), (unexpected, "unexpected"), (reshaped, "of another shape")) if names]
+    guess = _variant_of(weights)
+    hint = f"; they look like a {guess} model's" if guess not in (None, cfg.model) else ""
+    return f"its weights do not fit the {cfg.model} model its config describes: {', '.join(parts)}{hint}"
+
+
+def build_checked(path: str | Path, cfg: TrainConfig, weights: dict):
+    """The model ``cfg`` describes with ``weights`` loaded; CheckpointError if that fails."""
+    try:
+        model = build_model(cfg)
+    except (TypeError, ValueError, KeyError) as exc:  # e.g. an unknown model option
+        raise CheckpointError([f"{path}: its config describes no model we can build ({exc})"]) from None
+    problem = weights_problem(model, weights, cfg)
+    if problem is None:
+        try:
+            model.load_state_dict(weights)
+        except RuntimeError as exc:
+            problem = f"its weights cannot be loaded ({str(exc).splitlines()[0] if str(exc) else type(exc).__name__})"
+    if problem is not None:
+        raise CheckpointError([f"{path}: {problem}"])
+    return model
+
+
+def load_model(checkpoint: str | Path, device="cpu"):
+    """The model of a checkpoint, in eval mode, and its config."""
+    from .infer import for_inference
+
+    state, cfg = read_checkpoint(checkpoint)
+    cfg.pretrained = None  # the checkpoint's weights replace any pretrained ones
+    model = build_checked(checkpoint, cfg, state["model"]).to(device)
+    return for_inference(model, device), cfg
+
+
+def check_resumable(path: str | Path, state_cfg: TrainConfig, cfg: TrainConfig) -> None:
+    """Refuse to resume a run with options that would change what it trains."""
+    changed = resume_differences(state_cfg, cfg)
+    if changed:
+        raise CheckpointError([f"{path}: --resume with other options than the run's: {'; '.join(changed)}; "
+                               "give the run's options, or --overwrite to start a new run"])
+
+
+def restore_training_state(path, state: dict, opt, sched, scaler) -> None:
+    """Optimiser, scheduler and AMP scaler from a checked checkpoint; CheckpointError naming the
+    file if they do not fit (a hand-edited or damaged file)."""
+    try:
+        opt.load_state_dict(state["optimizer"])
+        sched.load_state_dict(state["scheduler"])
+        if scaler is not None and state.get("scaler"):
+            scaler.load_state_dict(state["scaler"])
+    except (ValueError, KeyError, TypeError, RuntimeError, IndexError) as exc:
+        raise CheckpointError([f"{path}: its optimiser or scheduler state does not fit the model "
+                               f"({type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''})"]) from None

@@ -1,0 +1,112 @@
+"""A training run's options (``ul14 train``), as stored in every checkpoint, and the checks a
+stored config must pass before a model is built from it."""
+from __future__ import annotations
+
+import types
+import typing
+from dataclasses import MISSING, asdict, dataclass, field, fields
+
+from . import create_model
+
+
+@dataclass
+class TrainConfig:
+    model: str
+    data: str
+    out: str
+    val: str | None = None
+    epochs: int = 24
+    batch_size: int = 16  # in total, over all processes
+    lr: float = 4e-4
+    head_lr_factor: float = 1.5
+    milestones: tuple[int, ...] = (10, 14, 16)
+    gamma: float = 0.2
+    weight_decay: float = 0.05
+    center_r: int | None = None  # default: the model's, scaled to its output size
+    negative_weight: float = 15.0
+    hanning: bool = True
+    sat_size: int = 400
+    uav_size: int = 128
+    augment: tuple[str, ...] = ()  # data.AUGMENTATIONS; none in the paper
+    pretrained: str | None = None
+    model_options: dict = field(default_factory=dict)
+    seed: int = 0
+    workers: int = 0
+    amp: bool = True  # used only on a GPU
+    max_steps: int | None = None  # stop early (smoke tests, benchmarks)
+
+    def model_kwargs(self) -> dict:
+        return dict(sat_size=self.sat_size, uav_size=self.uav_size, pretrained=self.pretrained,
+                    **self.model_options)
+
+
+def build_model(cfg: TrainConfig):
+    return create_model(cfg.model, **cfg.model_kwargs())
+
+
+#: Options a resumed run must share with the run it continues: they shape the model, the data
+#: drawn or the schedule, and the optimiser and scheduler states would silently override some
+#: of them (lr, milestones, gamma). The rest (paths, epochs, workers, amp, max_steps,
+#: pretrained, which a checkpoint's weights replace) may change between the two.
+RESUME_MUST_MATCH = ("model", "model_options", "sat_size", "uav_size", "batch_size", "lr",
+                     "head_lr_factor", "milestones", "gamma", "weight_decay", "center_r",
+                     "negative_weight", "hanning", "augment", "seed")
+
+#: Keys that checkpoints of older ul14tools lack, with the value those runs used.
+_ADDED_LATER = {"augment": ()}
+_HINTS = typing.get_type_hints(TrainConfig)
+
+
+def _fits(value, hint) -> bool:
+    """Whether a stored (JSON-like) value is of the annotated type; lists stand for tuples."""
+    origin, args = typing.get_origin(hint), typing.get_args(hint)
+    if origin in (typing.Union, types.UnionType):
+        return any(_fits(value, a) for a in args)
+    if hint is type(None):
+        return value is None
+    if hint is bool:
+        return isinstance(value, bool)
+    if hint is int:
+        return isinstance(value, int) and not isinstance(value, bool)
+    if hint is float:
+        return isinstance(value, (int, float)) and not isinstance(value, bool)
+    if origin is tuple:  # tuple[X, ...]
+        return isinstance(value, (list, tuple)) and all(_fits(v, args[0]) for v in value)
+    if hint is dict or origin is dict:
+        return isinstance(value, dict) and all(isinstance(k, str) for k in value)
+    return isinstance(value, hint)
+
+
+def config_problems(stored) -> list[str]:
+    """What is wrong with a stored config (missing, unknown or mistyped keys); [] if nothing."""
+    if not isinstance(stored, dict):
+        return [f"its config is a {type(stored).__name__}, not a mapping"]
+    known = {f.name for f in fields(TrainConfig)}
+    needed = [f.name for f in fields(TrainConfig) if f.name not in _ADDED_LATER]
+    problems = []
+    missing = [k for k in needed if k not in stored]
+    if missing:
+        problems.append(f"its config lacks {', '.join(missing)}")
+    unknown = [str(k) for k in stored if k not in known]
+    if unknown:
+        problems.append(f"its config has unknown keys {', '.join(unknown)} (written by a newer ul14tools?)")
+    mistyped = [f"{k} = {stored[k]!r}" for k in known & set(stored) if not _fits(stored[k], _HINTS[k])]
+    if mistyped:
+        problems.append(f"its config has values of the wrong type: {', '.join(sorted(mistyped))}")
+    return problems
+
+
+def config_from_stored(stored: dict) -> TrainConfig:
+    """The TrainConfig of a stored config that passed :func:`config_problems`."""
+    values = {**_ADDED_LATER, **stored}
+    for f in fields(TrainConfig):
+        if f.default is not MISSING and isinstance(f.default, tuple):
+            values[f.name] = tuple(values[f.name])
+    return TrainConfig(**values)
+
+
+def resume_differences(run: TrainConfig, now: TrainConfig) -> list[str]:
+    """``option value (the run: value)`` for every option that a resume must keep but ``now``
+    changes."""
+    old, new = asdict(run), asdict(now)
+    return [f"{k} {new[k]!r} (the run: {old[k]!r})" for k in RESUME_MUST_MATCH if old[k] != new[k]]
