@@ -99,7 +99,7 @@ def test_bootstrap_p_value_and_better_share_match_slow_loops(small_split_dir, no
         got = found[key]
         lo, hi = np.percentile(boots, [2.5, 97.5], axis=0)
         assert got.ci95_rds == pytest.approx((lo[0], hi[0]), rel=1e-12, abs=1e-15), key
-        for i, k in enumerate(("3", "5", "10", "20", "30", "40", "50")):
+        for i, k in enumerate(THRESHOLDS):
             assert got.ci95_ma[k] == pytest.approx((lo[1 + i], hi[1 + i]), rel=1e-12, abs=1e-15), (key, k)
         extreme = (np.abs(stats) >= np.abs(observed) - 1e-12).sum(axis=0)
         assert got.p_rds == pytest.approx((1 + extreme[0]) / (1 + resamples)), key

@@ -7,7 +7,6 @@ from ul14tools import geo
 from ul14tools.scoring import PROTOCOLS, evaluate, summarize
 from ul14tools.scoring.evaluate import relative_distance_score
 from ul14tools.scoring.submission import Aligned
-from ul14tools.scoring.summary import threshold_key
 from ul14tools.scoring.truth import GroundTruth
 
 
@@ -73,6 +72,6 @@ def test_ma_never_falls_as_k_grows(errors, ks, protocol):
     results = type(results)(**{**results.__dict__, "error_m": np.array(errors)})
     ks = sorted(ks)
     ma = summarize(results, ks).overall.ma
-    values = [ma[threshold_key(k)] for k in ks]
+    values = [ma[float(k)] for k in ks]
     assert all(a <= b for a, b in zip(values, values[1:]))
     assert all(0.0 <= v <= 1.0 for v in values)

@@ -43,7 +43,7 @@ def test_ma_hand_computed(make_split):
     results = evaluate(truth, _north_of_uav(truth, errors), PROTOCOLS["ul14"])
     np.testing.assert_allclose(results.error_m, errors, rtol=1e-9)
     report = summarize(results, (3, 5, 10, 20, 30, 50, 100))
-    expected = {"3": 2 / 6, "5": 3 / 6, "10": 4 / 6, "20": 4 / 6, "30": 5 / 6, "50": 5 / 6, "100": 1.0}
+    expected = {3: 2 / 6, 5: 3 / 6, 10: 4 / 6, 20: 4 / 6, 30: 5 / 6, 50: 5 / 6, 100: 1.0}
     assert report.overall.ma == pytest.approx(expected, abs=1e-12)
 
 
@@ -51,9 +51,9 @@ def test_ma_counts_an_error_equal_to_k_only_when_inclusive(small_truth):
     n = len(small_truth)
     results = PairResults(small_truth, PROTOCOLS["ul14"], *(np.zeros(n),) * 4,
                           covered=np.ones(n, bool), error_m=np.full(n, 3.0), rds=np.ones(n))
-    assert summarize(results, (3,)).overall.ma["3"] == 1.0
+    assert summarize(results, (3,)).overall.ma[3] == 1.0
     strict = replace(results, protocol=replace(PROTOCOLS["ul14"], inclusive=False))
-    assert summarize(strict, (3,)).overall.ma["3"] == 0.0
+    assert summarize(strict, (3,)).overall.ma[3] == 0.0
 
 
 def test_group_tables_partition_the_pairs(small_truth):
@@ -93,7 +93,7 @@ def test_vectorised_equals_per_pair_reference(small_split_dir, small_truth, prot
     report = summarize(results, (3, 5, 10, 20, 30, 40, 50))
     assert report.overall.rds == pytest.approx(ref[:, 1].mean(), rel=1e-12)
     for k in (3, 5, 10, 20, 30, 40, 50):
-        assert report.overall.ma[str(k)] == np.mean(ref[:, 0] <= k)
+        assert report.overall.ma[k] == np.mean(ref[:, 0] <= k)
 
 
 def test_protocols_differ_by_half_a_pixel_and_the_distance(small_truth):
@@ -119,7 +119,7 @@ def test_missing_pairs_score_zero_and_infinite(small_truth):
     report = summarize(results, (3,))
     assert report.overall.coverage == pytest.approx(covered.mean())
     assert report.overall.rds == pytest.approx(covered.mean())
-    assert report.overall.ma["3"] == pytest.approx(covered.mean())
+    assert report.overall.ma[3] == pytest.approx(covered.mean())
 
 
 def test_inconsistent_ground_truth_is_detected(make_split, small_truth):

@@ -1,7 +1,6 @@
 """Score files end to end: what ``ul14 score`` does, callable from Python."""
 from __future__ import annotations
 
-import sys
 from pathlib import Path
 
 from .. import atomic
@@ -35,9 +34,10 @@ def score(truth: GroundTruth, pred_path, protocol="ul14", thresholds=DEFAULT_THR
 
 def score_files(data, pred, protocol="ul14", thresholds=DEFAULT_THRESHOLDS_M,
                 allow_missing=False, json_path=None, csv_path=None, plot_path=None,
-                out="stdout", overwrite: bool = False, pairs_path=None) -> Report:
-    """Read a split and a predictions file, print Markdown (to ``out``: standard output by
-    default, None for silence), write the requested outputs.
+                out=None, overwrite: bool = False, pairs_path=None) -> Report:
+    """Read a split and a predictions file, write the requested outputs and return the report
+    (with its per-pair table, ``report.per_pair``). Silent unless ``out`` is a stream, which
+    gets the Markdown tables (the CLI passes standard output).
 
     Every output is rendered before any is written, and each is written atomically, so a
     failure leaves no output file behind.
@@ -60,8 +60,6 @@ def score_files(data, pred, protocol="ul14", thresholds=DEFAULT_THRESHOLDS_M,
         rendered[pairs_path] = to_pairs_csv(pair_table(results)).encode("utf-8")
     for path, data in rendered.items():  # everything rendered: now write, each atomically
         atomic.write_bytes(path, data)
-    if out == "stdout":  # looked up at call time: sys.stdout may have been replaced since import
-        out = sys.stdout
     if out is not None:
         out.write(markdown + "\n")
     return report
@@ -81,7 +79,7 @@ def _names(preds: list, names: list[str] | None) -> list[str]:
 
 def compare_files(data, preds, names=None, baseline=None, protocol="ul14",
                   thresholds=DEFAULT_THRESHOLDS_M, resamples=compare.DEFAULT_RESAMPLES, seed=0,
-                  json_path=None, csv_path=None, plot_path=None, out="stdout",
+                  json_path=None, csv_path=None, plot_path=None, out=None,
                   overwrite: bool = False) -> compare.CompareResult:
     """``ul14 compare``: every prediction file against the baseline (default: the first), on
     the same pairs of one data set; prints Markdown to ``out`` (None: silent)."""
@@ -108,8 +106,6 @@ def compare_files(data, preds, names=None, baseline=None, protocol="ul14",
         rendered[plot_path] = compare_report.forest_png(result)
     for path, body in rendered.items():
         atomic.write_bytes(path, body)
-    if out == "stdout":
-        out = sys.stdout
     if out is not None:
         out.write(compare_report.to_markdown(result) + "\n")
     return result

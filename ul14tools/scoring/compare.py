@@ -25,6 +25,7 @@ from typing import Sequence
 import numpy as np
 
 from .evaluate import PairResults
+from .protocol import Protocol
 from .summary import Report, Summary, summarize, threshold_key
 
 DEFAULT_RESAMPLES = 10_000
@@ -32,23 +33,27 @@ CHUNK = 1000  # resamples drawn at a time: bounds memory at CHUNK x queries
 GROUP_KINDS = ("by_map_size", "by_place", "by_height")
 
 
+def _keyed(by_threshold: dict) -> dict:
+    return {threshold_key(k): v for k, v in by_threshold.items()}
+
+
 @dataclass(frozen=True)
 class GroupComparison:
     queries: int
     pairs: int
     delta_rds: float
-    delta_ma: dict[str, float]
+    delta_ma: dict[float, float]  # keyed by threshold K in metres, as Summary.ma
     ci95_rds: tuple[float, float]
-    ci95_ma: dict[str, tuple[float, float]]
+    ci95_ma: dict[float, tuple[float, float]]
     p_rds: float
-    p_ma: dict[str, float]
+    p_ma: dict[float, float]
     better_share: float
 
     def as_dict(self) -> dict:
         return {"queries": self.queries, "pairs": self.pairs,
-                "delta": {"rds": self.delta_rds, "ma": dict(self.delta_ma)},
-                "ci95": {"rds": list(self.ci95_rds), "ma": {k: list(v) for k, v in self.ci95_ma.items()}},
-                "p_value": {"rds": self.p_rds, "ma": dict(self.p_ma)},
+                "delta": {"rds": self.delta_rds, "ma": _keyed(self.delta_ma)},
+                "ci95": {"rds": list(self.ci95_rds), "ma": {threshold_key(k): list(v) for k, v in self.ci95_ma.items()}},
+                "p_value": {"rds": self.p_rds, "ma": _keyed(self.p_ma)},
                 "better_share": self.better_share}
 
 
@@ -64,7 +69,7 @@ class Comparison:
 
 @dataclass(frozen=True)
 class CompareResult:
-    protocol: dict
+    protocol: Protocol
     fingerprint: str
     baseline: str
     baseline_report: Report
@@ -216,7 +221,7 @@ def compare_runs(method: Sequence[PairResults], baseline: Sequence[PairResults],
     if resamples < 1:
         raise ValueError(f"resamples must be at least 1, not {resamples}")
     thresholds = tuple(float(k) for k in thresholds)
-    keys = [threshold_key(k) for k in thresholds]
+    keys = list(thresholds)
     reports_a = [summarize(r, thresholds) for r in method]
     reports_b = [summarize(r, thresholds) for r in baseline]
     columns_a = np.mean([_metric_columns(r, thresholds) for r in method], axis=0)
@@ -257,7 +262,7 @@ def compare_results(named: dict[str, PairResults], baseline: str, thresholds,
         comparisons.append(Comparison(
             method=name, report=report, overall=found[("overall", "all")],
             **{kind: {g: v for (k, g), v in found.items() if k == kind} for kind in GROUP_KINDS}))
-    return CompareResult(protocol=base.protocol.as_dict(), fingerprint=base.truth.fingerprint,
+    return CompareResult(protocol=base.protocol, fingerprint=base.truth.fingerprint,
                          baseline=baseline, baseline_report=summarize(base, thresholds),
                          resamples=resamples, seed=seed,
                          thresholds=tuple(float(k) for k in thresholds),

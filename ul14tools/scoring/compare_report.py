@@ -18,7 +18,7 @@ def to_dict(result: CompareResult) -> dict:
     return {
         "format": COMPARE_FORMAT,
         "tool": {"name": "ul14tools", "version": __version__},
-        "protocol": result.protocol["name"],
+        "protocol": result.protocol.name,
         "dataset": {"fingerprint": result.fingerprint,
                     "pairs": result.baseline_report.pairs, "queries": result.baseline_report.queries},
         "baseline": result.baseline,
@@ -49,14 +49,14 @@ def _p(p: float) -> str:
 
 
 def _overall_table(result: CompareResult, c) -> list[str]:
-    keys = [threshold_key(k) for k in result.thresholds]
+    keys = list(result.thresholds)
     base, mine, g = result.baseline_report.overall, c.report.overall, c.overall
     lines = [f"| metric | {c.method} | {result.baseline} | delta | 95 % CI | p |",
              "|---|---|---|---|---|---|",
              f"| RDS | {100 * mine.rds:.2f} | {100 * base.rds:.2f} | {_signed(g.delta_rds)} | "
              f"{_interval(g.ci95_rds)} | {_p(g.p_rds)} |"]
     for k in keys:
-        lines.append(f"| MA@{k} | {100 * mine.ma[k]:.2f} | {100 * base.ma[k]:.2f} | "
+        lines.append(f"| MA@{threshold_key(k)} | {100 * mine.ma[k]:.2f} | {100 * base.ma[k]:.2f} | "
                      f"{_signed(g.delta_ma[k])} | {_interval(g.ci95_ma[k])} | {_p(g.p_ma[k])} |")
     return lines
 
@@ -70,8 +70,7 @@ def _group_rows(label: str, groups: dict[str, GroupComparison]) -> list[str]:
 
 
 def to_markdown(result: CompareResult) -> str:
-    p = result.protocol
-    lines = [f"## Paired comparison against `{result.baseline}`, protocol `{p['name']}`", "",
+    lines = [f"## Paired comparison against `{result.baseline}`, protocol `{result.protocol.name}`", "",
              f"- data set: `{result.fingerprint}`, {result.baseline_report.queries} queries, "
              f"{result.baseline_report.pairs} pairs",
              "- RDS x 100 and MA@K in %; delta = method minus baseline, in points",
@@ -93,15 +92,15 @@ def to_csv(result: CompareResult) -> str:
     writer = csv.writer(out, lineterminator="\n")
     writer.writerow(["protocol", "fingerprint", "baseline", "method", "group_by", "group", "metric",
                      "delta", "ci95_low", "ci95_high", "p_value", "better_share", "queries", "pairs"])
-    keys = [threshold_key(k) for k in result.thresholds]
+    keys = list(result.thresholds)
     for c in result.comparisons:
         rows = [("overall", "all", c.overall)]
         rows += [(kind[3:], name, g) for kind in GROUP_KINDS for name, g in getattr(c, kind).items()]
         for group_by, name, g in rows:
             metrics = [("rds", g.delta_rds, g.ci95_rds, g.p_rds)]
-            metrics += [(f"ma@{k}", g.delta_ma[k], g.ci95_ma[k], g.p_ma[k]) for k in keys]
+            metrics += [(f"ma@{threshold_key(k)}", g.delta_ma[k], g.ci95_ma[k], g.p_ma[k]) for k in keys]
             for metric, delta, ci, pv in metrics:
-                writer.writerow([result.protocol["name"], result.fingerprint, result.baseline,
+                writer.writerow([result.protocol.name, result.fingerprint, result.baseline,
                                  c.method, group_by, name, metric, repr(delta), repr(ci[0]),
                                  repr(ci[1]), repr(pv), repr(g.better_share), g.queries, g.pairs])
     return out.getvalue()
@@ -133,7 +132,7 @@ def forest_png(result: CompareResult) -> bytes:
     ax.set_ylabel("map size")
     ax.grid(axis="x", alpha=0.3)
     ax.legend(fontsize=8, loc="best")
-    ax.set_title(f"Paired comparison, protocol {result.protocol['name']}")
+    ax.set_title(f"Paired comparison, protocol {result.protocol.name}")
     fig.tight_layout()
     buf = io.BytesIO()
     fig.savefig(buf, format="png")

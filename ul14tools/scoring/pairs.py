@@ -12,7 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .evaluate import PairResults
-from .summary import threshold_key
+from .protocol import threshold_key
 
 PAIR_COLUMNS = ("query", "satellite", "map_size", "place", "height", "error_m", "rds")
 

@@ -13,6 +13,12 @@ from .. import geo
 DEFAULT_THRESHOLDS_M = (3.0, 5.0, 10.0, 20.0, 30.0, 40.0, 50.0)
 
 
+def threshold_key(k: float) -> str:
+    """JSON/CSV key of a threshold: ``3`` for 3.0, ``2.5`` for 2.5 (exact, never rounded)."""
+    k = float(k)
+    return str(int(k)) if k.is_integer() else repr(k)
+
+
 @dataclass(frozen=True)
 class Protocol:
     """How predictions are turned into metre errors and relative distance scores."""
@@ -63,6 +69,17 @@ PROTOCOLS = {
         pixel_offset=0.5, distance="geodesic",
     ),
 }
+
+
+def protocol_from_dict(details: dict) -> Protocol:
+    """The named protocol, checked against the details a result file recorded."""
+    protocol = get_protocol(details.get("name"))
+    if protocol.as_dict() != details:
+        diff = sorted(k for k in set(details) | set(protocol.as_dict())
+                      if details.get(k) != protocol.as_dict().get(k))
+        raise ValueError(f"protocol {protocol.name!r} is recorded with other details "
+                         f"({', '.join(diff)}) than this version of ul14tools defines")
+    return protocol
 
 
 def get_protocol(name: str) -> Protocol:

@@ -9,6 +9,7 @@ import numpy as np
 
 from .. import __version__
 from .evaluate import PairResults
+from .protocol import protocol_from_dict
 from .summary import Report, Summary, threshold_key
 
 RESULT_FORMAT = "ul14tools-result/1"
@@ -21,11 +22,11 @@ def to_dict(report: Report, submission: str | None = None) -> dict:
     return {
         "format": RESULT_FORMAT,
         "tool": {"name": "ul14tools", "version": __version__},
-        "protocol": report.protocol["name"],
-        "protocol_details": report.protocol,
+        "protocol": report.protocol.name,
+        "protocol_details": report.protocol.as_dict(),
         "dataset": {
             "fingerprint": report.fingerprint, "pairs": report.pairs, "queries": report.queries,
-            "inconsistent_views": len(report.inconsistent_views),
+            "inconsistent_views": report.n_inconsistent,
             "inconsistency_tolerance_px": report.tolerance_px,
         },
         "submission": submission,
@@ -45,8 +46,8 @@ def _pct(x: float) -> str:
 
 
 def _table(title: str, label: str, rows: dict[str, Summary], thresholds) -> list[str]:
-    keys = [threshold_key(k) for k in thresholds]
-    head = [label, "pairs", "coverage %", "side (m)", "RDS"] + [f"MA@{k}" for k in keys] \
+    keys = [float(k) for k in thresholds]
+    head = [label, "pairs", "coverage %", "side (m)", "RDS"] + [f"MA@{threshold_key(k)}" for k in keys] \
         + ["median error (m)"]
     lines = [f"### {title}", "", "| " + " | ".join(head) + " |",
              "|" + "---|" * len(head)]
@@ -62,11 +63,11 @@ def to_markdown(report: Report) -> str:
     """Tables with RDS x 100 and MA in %, as the paper prints them."""
     p = report.protocol
     lines = [
-        f"## UL14 scores, protocol `{p['name']}`", "",
-        f"- protocol: {p['description']}",
+        f"## UL14 scores, protocol `{p.name}`", "",
+        f"- protocol: {p.description}",
         f"- data set: `{report.fingerprint}`, {report.queries} queries, {report.pairs} pairs",
         "- RDS x 100; MA@K = % of pairs with error "
-        f"{'<=' if p['threshold_test'].endswith('<= K') else '<'} K metres",
+        f"{'<=' if p.inclusive else '<'} K metres",
     ]
     bad = report.inconsistent_views
     if bad:
@@ -86,16 +87,16 @@ def to_markdown(report: Report) -> str:
 
 def to_csv(report: Report) -> str:
     """One row per group; rds and ma as fractions."""
-    keys = [threshold_key(k) for k in report.thresholds]
+    keys = [float(k) for k in report.thresholds]
     out = io.StringIO()
     writer = csv.writer(out, lineterminator="\n")
     writer.writerow(["protocol", "fingerprint", "group_by", "group", "count", "covered", "rds"]
-                    + [f"ma@{k}" for k in keys] + ["median_error_m", "side_m"])
+                    + [f"ma@{threshold_key(k)}" for k in keys] + ["median_error_m", "side_m"])
     rows = [("overall", "all", report.overall)]
     for attr, _ in GROUPS:
         rows += [(attr[3:], name, s) for name, s in getattr(report, attr).items()]
     for group_by, name, s in rows:
-        writer.writerow([report.protocol["name"], report.fingerprint, group_by, name, s.count,
+        writer.writerow([report.protocol.name, report.fingerprint, group_by, name, s.count,
                          s.covered, repr(s.rds)] + [repr(s.ma[k]) for k in keys]
                         + [repr(s.median_error_m), repr(s.side_m)])
     return out.getvalue()
@@ -126,10 +127,54 @@ def plot_png(results: PairResults, report: Report) -> bytes:
     ax.set_xlim(0, top)
     ax.set_ylim(0, 100)
     ax.grid(alpha=0.3)
-    ax.set_title(f"MA versus threshold, protocol {report.protocol['name']}")
+    ax.set_title(f"MA versus threshold, protocol {report.protocol.name}")
     ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0)
     fig.tight_layout()
     buf = io.BytesIO()
     fig.savefig(buf, format="png")
     plt.close(fig)
     return buf.getvalue()
+
+
+def _summary_from(data, where: str) -> Summary:
+    try:
+        median = data["median_error_m"]
+        return Summary(count=int(data["count"]), covered=int(data["covered"]), rds=float(data["rds"]),
+                       ma={float(k): float(v) for k, v in data["ma"].items()},
+                       median_error_m=float("inf") if median is None else float(median),
+                       side_m=float(data["side_m"]))
+    except (KeyError, TypeError, ValueError, AttributeError) as exc:
+        raise ValueError(f"{where}: not a summary of a result file ({exc!r})") from None
+
+
+def read_result(source) -> Report:
+    """A :class:`Report` from a result file written by ``ul14 score --json`` (a path), or from
+    its parsed dict; the inverse of :func:`to_dict` (without the per-pair table, which the file
+    does not hold)."""
+    where = "result"
+    if not isinstance(source, dict):
+        where = str(source)
+        try:
+            with open(source, encoding="utf-8") as f:
+                source = json.load(f)
+        except (OSError, ValueError) as exc:
+            raise ValueError(f"{where}: unreadable result file: {exc}") from None
+    if not isinstance(source, dict) or source.get("format") != RESULT_FORMAT:
+        raise ValueError(f"{where}: not a ul14tools result file (format {RESULT_FORMAT})")
+    try:
+        try:
+            protocol = protocol_from_dict(source["protocol_details"])
+        except ValueError as exc:
+            raise ValueError(f"{where}: {exc}") from None
+        dataset = source["dataset"]
+        return Report(
+            protocol=protocol, fingerprint=dataset["fingerprint"], pairs=int(dataset["pairs"]),
+            queries=int(dataset["queries"]),
+            thresholds=tuple(float(k) for k in source["thresholds_m"]),
+            overall=_summary_from(source["overall"], f"{where}: overall"),
+            **{attr: {k: _summary_from(v, f"{where}: {attr}.{k}") for k, v in source[attr].items()}
+               for attr, _ in GROUPS},
+            tolerance_px=float(dataset["inconsistency_tolerance_px"]),
+            inconsistent_count=int(dataset["inconsistent_views"]))
+    except (KeyError, TypeError, AttributeError) as exc:
+        raise ValueError(f"{where}: incomplete result file (missing {exc})") from None

@@ -6,13 +6,9 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .evaluate import PairResults
+from .pairs import PairTable, pair_table
+from .protocol import Protocol, threshold_key  # noqa: F401  (threshold_key: re-exported)
 from .truth import DEFAULT_TOLERANCE_PX
-
-
-def threshold_key(k: float) -> str:
-    """JSON/CSV key of a threshold: ``3`` for 3.0, ``2.5`` for 2.5 (exact, never rounded)."""
-    k = float(k)
-    return str(int(k)) if k.is_integer() else repr(k)
 
 
 @dataclass(frozen=True)
@@ -20,7 +16,7 @@ class Summary:
     count: int
     covered: int
     rds: float  # mean over all pairs of the group, missing pairs count 0
-    ma: dict[str, float]  # threshold key -> fraction of pairs with error within K metres
+    ma: dict[float, float]  # threshold K in metres -> fraction of pairs with error within K
     median_error_m: float
     side_m: float  # mean real side length of the group's views
 
@@ -31,7 +27,7 @@ class Summary:
     def as_dict(self) -> dict:
         return {
             "count": self.count, "covered": self.covered, "coverage": self.coverage,
-            "rds": self.rds, "ma": dict(self.ma),
+            "rds": self.rds, "ma": {threshold_key(k): v for k, v in self.ma.items()},
             "median_error_m": self.median_error_m if np.isfinite(self.median_error_m) else None,
             "side_m": self.side_m,
         }
@@ -39,7 +35,10 @@ class Summary:
 
 @dataclass(frozen=True)
 class Report:
-    protocol: dict
+    """Every summary of one scored submission. ``per_pair``: the per-pair table the summaries
+    were computed from (None for a report read back from a result file)."""
+
+    protocol: Protocol
     fingerprint: str
     pairs: int
     queries: int
@@ -50,11 +49,25 @@ class Report:
     by_height: dict[str, Summary]
     inconsistent_views: list[tuple[str, str, float]] = field(default_factory=list)
     tolerance_px: float = DEFAULT_TOLERANCE_PX
+    per_pair: PairTable | None = field(default=None, repr=False, compare=False)
+    #: Set for a report read from a file, which stores only the number of inconsistent views.
+    inconsistent_count: int | None = field(default=None, compare=False)
+
+    @property
+    def n_inconsistent(self) -> int:
+        return len(self.inconsistent_views) if self.inconsistent_count is None else self.inconsistent_count
+
+    @classmethod
+    def from_json(cls, source) -> "Report":
+        """A report from a result file (``ul14 score --json``) or its parsed dict."""
+        from .report import read_result
+
+        return read_result(source)
 
 
 def _summary(results: PairResults, mask: np.ndarray, thresholds, side_m) -> Summary:
     err = results.error_m[mask]
-    ma = {threshold_key(k): float(np.mean(results.protocol.hits(err, k))) for k in thresholds}
+    ma = {float(k): float(np.mean(results.protocol.hits(err, k))) for k in thresholds}
     return Summary(
         count=int(mask.sum()), covered=int(results.covered[mask].sum()),
         rds=float(results.rds[mask].mean()), ma=ma,
@@ -77,7 +90,7 @@ def summarize(results: PairResults, thresholds, tolerance_px: float = DEFAULT_TO
     residual = truth.label_residual_px()
     bad = np.flatnonzero(~(residual <= tolerance_px))
     return Report(
-        protocol=results.protocol.as_dict(),
+        protocol=results.protocol,
         fingerprint=truth.fingerprint,
         pairs=len(truth),
         queries=truth.n_queries,
@@ -88,4 +101,5 @@ def summarize(results: PairResults, thresholds, tolerance_px: float = DEFAULT_TO
         by_height=_grouped(results, truth.uav_height, thresholds, side_m),
         inconsistent_views=[(*truth.keys[j], float(residual[j])) for j in bad],
         tolerance_px=tolerance_px,
+        per_pair=pair_table(results),
     )
