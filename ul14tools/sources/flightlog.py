@@ -17,19 +17,26 @@ from mcap.writer import Writer
 
 from ..atomic import atomic_path
 
+#: The epoch of the logs ``ul14 synth`` writes and of ``ul14 export mcap`` replays (an arbitrary
+#: instant, 2023-11-14): fixed, so that both outputs are reproducible byte for byte.
+START_NS = 1_700_000_000_000_000_000
+
 IMAGE_SCHEMA = "foxglove.CompressedImage"
 FIX_SCHEMA = "foxglove.LocationFix"
-_TIME = {"type": "object", "properties": {"sec": {"type": "integer"}, "nsec": {"type": "integer"}}}
+# The properties Foxglove reads, as in github.com/foxglove/schemas, schemas/jsonschema/
+# CompressedImage.json and LocationFix.json ("time" is {sec, nsec}).
+TIME_SCHEMA = {"type": "object",
+               "properties": {"sec": {"type": "integer"}, "nsec": {"type": "integer"}}}
 _SCHEMAS = {
     IMAGE_SCHEMA: {
         "title": IMAGE_SCHEMA, "type": "object",
-        "properties": {"timestamp": _TIME, "frame_id": {"type": "string"},
+        "properties": {"timestamp": TIME_SCHEMA, "frame_id": {"type": "string"},
                        "data": {"type": "string", "contentEncoding": "base64"},
                        "format": {"type": "string"}},
     },
     FIX_SCHEMA: {
         "title": FIX_SCHEMA, "type": "object",
-        "properties": {"timestamp": _TIME, "frame_id": {"type": "string"},
+        "properties": {"timestamp": TIME_SCHEMA, "frame_id": {"type": "string"},
                        "latitude": {"type": "number"}, "longitude": {"type": "number"},
                        "altitude": {"type": "number"},
                        "position_covariance": {"type": "array", "items": {"type": "number"}},
@@ -47,18 +54,24 @@ class Frame:
     altitude_m: float
 
 
-def _stamp(t_ns: int) -> dict:
+def stamp(t_ns: int) -> dict:
+    """A Foxglove ``time`` from nanoseconds."""
     return {"sec": t_ns // 1_000_000_000, "nsec": t_ns % 1_000_000_000}
 
 
 class JsonMcapWriter:
-    """Foxglove-schema messages, JSON-encoded, into an MCAP file (written atomically)."""
+    """Foxglove-schema messages, JSON-encoded, into an MCAP file (written atomically).
 
-    def __init__(self, stream):
+    The flight-log schemas are registered first, always in the same order; ``extra_schemas``
+    (name -> JSON schema) after them, for writers of other messages (the replay).
+    """
+
+    def __init__(self, stream, extra_schemas: dict[str, dict] | None = None):
         self.writer = Writer(stream)
         self.writer.start(profile="", library="ul14tools")
+        schemas = {**_SCHEMAS, **(extra_schemas or {})}
         self.schemas = {name: self.writer.register_schema(name, "jsonschema", json.dumps(s).encode())
-                        for name, s in _SCHEMAS.items()}
+                        for name, s in schemas.items()}
         self.channels: dict[str, int] = {}
 
     def _channel(self, topic: str, schema: str) -> int:
@@ -66,16 +79,27 @@ class JsonMcapWriter:
             self.channels[topic] = self.writer.register_channel(topic, "json", self.schemas[schema])
         return self.channels[topic]
 
-    def image(self, topic: str, t_ns: int, jpeg: bytes, frame_id: str = "uav_camera") -> None:
-        msg = {"timestamp": _stamp(t_ns), "frame_id": frame_id,
-               "data": base64.b64encode(jpeg).decode("ascii"), "format": "jpeg"}
-        self.writer.add_message(self._channel(topic, IMAGE_SCHEMA), t_ns, json.dumps(msg).encode(), t_ns)
+    def message(self, topic: str, schema: str, t_ns: int, msg: dict) -> None:
+        """One message, logged and published at ``t_ns``; NaN or infinity is refused, as JSON
+        has no such numbers."""
+        data = json.dumps(msg, allow_nan=False).encode()
+        self.writer.add_message(self._channel(topic, schema), t_ns, data, t_ns)
+
+    def metadata(self, name: str, data: dict[str, str]) -> None:
+        """An MCAP Metadata record (string keys and values)."""
+        self.writer.add_metadata(name, data)
+
+    def image(self, topic: str, t_ns: int, jpeg: bytes, frame_id: str = "uav_camera",
+              format: str = "jpeg") -> None:
+        msg = {"timestamp": stamp(t_ns), "frame_id": frame_id,
+               "data": base64.b64encode(jpeg).decode("ascii"), "format": format}
+        self.message(topic, IMAGE_SCHEMA, t_ns, msg)
 
     def fix(self, topic: str, t_ns: int, lat: float, lon: float, alt: float,
             frame_id: str = "uav") -> None:
-        msg = {"timestamp": _stamp(t_ns), "frame_id": frame_id, "latitude": lat, "longitude": lon,
+        msg = {"timestamp": stamp(t_ns), "frame_id": frame_id, "latitude": lat, "longitude": lon,
                "altitude": alt, "position_covariance": [0.0] * 9, "position_covariance_type": 0}
-        self.writer.add_message(self._channel(topic, FIX_SCHEMA), t_ns, json.dumps(msg).encode(), t_ns)
+        self.message(topic, FIX_SCHEMA, t_ns, msg)
 
     def finish(self) -> None:
         self.writer.finish()
