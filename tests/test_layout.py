@@ -324,3 +324,10 @@ def test_names_equal_as_numbers_still_sort_deterministically():
     names = ["10.jpg", "01.jpg", "2.jpg", "1.jpg", "a1.jpg", "1.5.jpg"]
     assert sorted(names, key=natural_key) == sorted(reversed(names), key=natural_key)
     assert sorted(["A_80_10", "A_80_2", "A_100_1"], key=natural_key) == ["A_80_2", "A_80_10", "A_100_1"]
+
+
+def test_a_name_and_the_same_name_with_a_number_compare():
+    from ul14tools.layout import natural_key
+
+    names = ["Foo10", "Foo", "Foo2", "10.jpg", "Foo_80_1", "Foo_80_10", "Foo_80_9"]
+    assert sorted(names, key=natural_key) == ["10.jpg", "Foo", "Foo2", "Foo10", "Foo_80_1", "Foo_80_9", "Foo_80_10"]

@@ -144,7 +144,9 @@ def _cmd_predict(args) -> int:
 def _cmd_overlay(args) -> int:
     from .leaderboard.overlay import render_overlay
 
-    print(f"wrote {render_overlay(args.data, args.pred, args.out, views=args.views, overwrite=args.overwrite)}")
+    path = render_overlay(args.data, args.pred, args.out, views=args.views, protocol=args.protocol,
+                          overwrite=args.overwrite, heatmaps=args.heatmaps)
+    print(f"wrote {path}")
     return 0
 
 
@@ -152,7 +154,8 @@ def _cmd_leaderboard_add(args) -> int:
     from .leaderboard.board import add_entry
 
     path = add_entry(args.board, args.result, args.method, url=args.url, paper=args.paper,
-                     notes=args.notes, new_dataset=args.new_dataset, example=args.example)
+                     notes=args.notes, new_dataset=args.new_dataset, example=args.example,
+                     pairs=args.pairs, pipeline_check=args.pipeline_check)
     print(f"added {path}")
     return 0
 
@@ -168,7 +171,10 @@ def _cmd_leaderboard_render(args) -> int:
 def _cmd_export_mcap(args) -> int:
     from .export import export_mcap
 
-    print(f"wrote {export_mcap(args.data, args.pred, args.out, allow_missing=args.allow_missing, overwrite=args.overwrite)}")
+    path = export_mcap(args.data, args.pred, args.out, protocol=args.protocol,
+                       allow_missing=args.allow_missing, overwrite=args.overwrite,
+                       method=args.method, max_side=args.max_side)
+    print(f"wrote {path}")
     return 0
 
 
@@ -381,12 +387,23 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=_cmd_predict)
 
     p = sub.add_parser("overlay", help="draw true and predicted positions on a few views",
-                       description="Write a PNG strip of views with the true (red) and "
-                                   "predicted (blue) UAV positions and their metre errors.")
-    p.add_argument("--data", required=True, type=Path)
-    p.add_argument("--pred", required=True, type=Path)
-    p.add_argument("--out", required=True, type=Path)
-    p.add_argument("--views", type=int, default=4)
+                       description="Write a picture of a few views: the UAV photo beside each "
+                                   "satellite view, the true (red) and predicted (blue) UAV "
+                                   "positions, a legend and each view's metre error; with "
+                                   "--heatmaps, the model's heatmap blended over the view.")
+    p.add_argument("--data", required=True, type=Path, help="the folder holding the query folders")
+    p.add_argument("--pred", required=True, type=Path,
+                   help="predictions, in any format 'ul14 score' reads")
+    p.add_argument("--out", required=True, type=Path,
+                   help="the picture to write: .png or .jpg (the format follows the suffix)")
+    p.add_argument("--views", type=int, default=4,
+                   help="how many views, spread evenly over the split's pairs (default 4)")
+    p.add_argument("--protocol", default="ul14", choices=("ul14", "geodesic"),
+                   help="the protocol of the metre errors shown (default ul14)")
+    p.add_argument("--heatmaps", type=Path,
+                   help="the folder 'ul14 predict --checkpoint ... --heatmaps DIR' wrote: each shown "
+                        "view's heatmap, normalised per view, is blended under the marks "
+                        "(default: none, the plain satellite view)")
     p.add_argument("--overwrite", action="store_true",
                    help="replace existing output files (default: refuse)")
     p.set_defaults(func=_cmd_overlay)
@@ -396,19 +413,30 @@ def build_parser() -> argparse.ArgumentParser:
     lsub = p.add_subparsers(dest="leaderboard_command", required=True, metavar="ACTION")
     q = lsub.add_parser("add", help="add a result JSON (from ul14 score --json)",
                         description="Validate a result and add it as an entry.")
-    q.add_argument("result", type=Path)
-    q.add_argument("--method", required=True)
+    q.add_argument("result", type=Path, help="the result JSON of 'ul14 score --json'")
+    q.add_argument("--method", required=True, help="the method's name as the board shows it")
     q.add_argument("--board", type=Path, default=Path("leaderboard"), help="board folder (default leaderboard)")
-    q.add_argument("--url")
-    q.add_argument("--paper")
-    q.add_argument("--notes")
-    q.add_argument("--example", type=Path, help="an example image (overlay or heatmap) to show")
+    q.add_argument("--url", help="the method's code or project page; linked when it is an "
+                                 "http(s) URL, else shown as text (default: none)")
+    q.add_argument("--paper", help="the method's paper: an http(s) URL (linked) or a citation "
+                                   "(shown as text) (default: none)")
+    q.add_argument("--notes", help="a line about the run: settings, training, hardware (default: none)")
+    q.add_argument("--example", type=Path,
+                   help="an example image to show, e.g. from 'ul14 overlay' (default: none)")
+    q.add_argument("--pairs", type=Path,
+                   help="the per-pair CSV of the same scoring ('ul14 score --pairs'), checked "
+                        "against the result; gives the entry page its error CDF and histogram "
+                        "(default: none, the page says they are not available)")
+    q.add_argument("--pipeline-check", action="store_true",
+                   help="mark the entry as a pipeline check (e.g. a model trained a few epochs): "
+                        "shown apart, labelled, never ranked (default: a result, ranked)")
     q.add_argument("--new-dataset", metavar="NAME",
                    help="open a section for a data set the board does not hold yet")
     q.set_defaults(func=_cmd_leaderboard_add)
     q = lsub.add_parser("render", help="write README.md and index.html",
-                        description="Render the board as Markdown and a static HTML page.")
-    q.add_argument("--board", type=Path, default=Path("leaderboard"))
+                        description="Render the board as Markdown, a static index.html and "
+                                    "a page per entry (pages/), figures in assets/.")
+    q.add_argument("--board", type=Path, default=Path("leaderboard"), help="board folder (default leaderboard)")
     q.add_argument("--out", type=Path, help="output folder (default: the board folder)")
     q.add_argument("--overwrite", action="store_true",
                    help="replace existing output files (default: refuse)")
@@ -417,14 +445,22 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("export", help="export predictions for replay",
                        description="Export a localisation run.")
     esub = p.add_subparsers(dest="export_command", required=True, metavar="FORMAT")
-    q = esub.add_parser("mcap", help="ground truth, predictions and UAV frames as an MCAP log",
-                        description="Write /uav/camera/image, /groundtruth/fix and "
-                                    "/prediction/<view> (foxglove schemas, JSON) to an MCAP file.")
+    q = esub.add_parser("mcap", help="a localisation run as an MCAP replay for Foxglove",
+                        description="Write the UAV frames, the satellite views with true and predicted "
+                                    "points, the true and predicted positions and the per-view errors "
+                                    "(foxglove schemas, JSON) to an MCAP file; open it in Foxglove with "
+                                    "docs/foxglove-layout.json.")
     q.add_argument("--pred", required=True, type=Path)
     q.add_argument("--data", required=True, type=Path)
     q.add_argument("--out", required=True, type=Path)
     q.add_argument("--allow-missing", action="store_true",
                    help="export a submission that lacks some pairs (default: refuse, as score does)")
+    q.add_argument("--method", help="method name in the replay's metadata (default: the predictions "
+                                    "file's stem)")
+    q.add_argument("--protocol", default="ul14", choices=("ul14", "geodesic"),
+                   help="scoring protocol of the errors shown (default ul14)")
+    q.add_argument("--max-side", type=int, help="shrink images to at most N pixels a side, re-encoded "
+                                                "as JPEG (default: the original files)")
     q.add_argument("--overwrite", action="store_true",
                    help="replace existing output files (default: refuse)")
     q.set_defaults(func=_cmd_export_mcap)

@@ -111,9 +111,11 @@ def natural_key(name: str):
     stem, dot, ext = name.partition(".")
     if stem.isdigit() and not any(ch.isdigit() for ch in ext):
         # the usual "<i>.jpg": the key the regular expression below would give, only faster
-        return ("", int(stem), dot + ext, name)
+        return (("", int(stem), dot + ext), name)
+    # Text and numbers alternate, text first, so two keys compare text with text and numbers
+    # with numbers; the parts are one tuple so that "Foo" and "Foo10" compare too (prefix first).
     parts = re.split(r"(\d+)", name)
-    return (*(int(t) if i % 2 else t for i, t in enumerate(parts)), name)
+    return (tuple(int(t) if i % 2 else t for i, t in enumerate(parts)), name)
 
 
 def _is_utf8(text: str) -> bool:
