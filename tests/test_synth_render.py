@@ -11,6 +11,8 @@ from ul14tools.synth import (METRES_PER_PX, UavShot, WorldSpec, draw_shots, rend
                              render_world)
 from ul14tools.synth.camera import (CameraEffects, footprint_corners, footprint_side_px,
                                     render_uav_view_with, uav_homography)
+from ul14tools.synth.world.common import px
+from ul14tools.synth.world.layout import build_layout
 
 YEARS = (2019, 2022)
 
@@ -103,17 +105,15 @@ def test_years_differ_in_season_and_sun():
 
 
 def test_some_buildings_are_built_or_demolished_between_years():
-    from ul14tools.synth import world
-
     size = 1200
-    layout = world._build_layout(2, size, len(YEARS))
+    layout = build_layout(2, size, len(YEARS))
     changed = [b for b in layout.buildings if b.present(0) != b.present(1)]
     assert 1 <= len(changed) < len(layout.buildings) / 2
     ims = render_world(2, WorldSpec(size, YEARS))
     diff = np.abs(_gray(ims[YEARS[0]]) - _gray(ims[YEARS[1]]))
     for b in changed:
         mask = np.zeros((size, size), np.uint8)
-        for p in b.polys(-world._px(1.0)):
+        for p in b.polys(-px(1.0)):
             cv2.fillPoly(mask, [np.round(p).astype(np.int32)], 1)
         if mask.sum() > 400:        # inside the world
             # a roof in one year, ground in the other: far more change than elsewhere

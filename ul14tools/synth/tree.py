@@ -23,7 +23,7 @@ from geographiclib.geodesic import Geodesic
 from .. import atomic
 from ..geo import Corners
 from ..sources.exif import GpsFix, write_jpeg
-from ..sources.flightlog import write_flight
+from ..sources.flightlog import START_NS, write_flight
 from ..sources.orthophoto import write_tiled_tiff
 from ..sources.posinfo import write_posinfo
 from .camera import draw_shots, render_uav_view
@@ -34,7 +34,6 @@ PLACES = (("Alder", 30.2650, 120.1210), ("Birch", 31.0240, 121.4330), ("Cedar", 
           ("Dogwood", 39.9990, 116.3260), ("Elm", 34.2580, 108.9510), ("Fir", 30.5130, 114.4130))
 HEIGHTS = (80, 90, 100)
 FRAME_PERIOD_NS = 6_000_000_000
-START_NS = 1_700_000_000_000_000_000  # an arbitrary epoch for the logs
 
 
 @dataclass(frozen=True)
