@@ -4,7 +4,7 @@
 What it does (all in one run):
 
 1. set-up (timed separately, not measured): writes a source tree in the layout
-   ``ul14tools.build.sources`` reads::
+   ``ul14tools.builder.sources`` reads::
 
        SRC/satellite/2019/Bench.tif     SIZE x SIZE RGB uint8 tiled TIFF (256 x 256, zip)
        SRC/satellite/2019/PosInfo.txt   its corners, 0.13 m per pixel around 30.26 N 120.12 E
@@ -436,7 +436,7 @@ def render(args, setup, ours, naive, base, n_views, info, checks) -> str:
         lines.append(f"| {label} | {r['wall_s']:.2f} | {n_views / r['wall_s']:.1f} | "
                      f"{_mib(r['peak_rss_mib'])} | {_mib(r['peak_pss_mib'])} | "
                      f"{_mib(r['time_maxrss_mib'])} | {r['procs']} |")
-    lines.append(f"| for scale: interpreter + `ul14tools.build` imports, no work | "
+    lines.append(f"| for scale: interpreter + `ul14tools.builder` imports, no work | "
                  f"{base['wall_s']:.2f} | - | {_mib(base['peak_rss_mib'])} | "
                  f"{_mib(base['peak_pss_mib'])} | {_mib(base['time_maxrss_mib'])} | {base['procs']} |")
     if len(ours["at_peak"]) > 1:
@@ -508,8 +508,8 @@ def _run(args, workdir: Path) -> int:
                  str(naive_dest)]
     naive = measure(naive_cmd, "naive", logs / "naive.log")
     # what the interpreter and the builder's imports alone take (no work), for scale
-    base = measure([sys.executable, "-c", "import ul14tools.cli, ul14tools.build.runner, "
-                    "ul14tools.build.sweep"], "imports only", logs / "imports.log")
+    base = measure([sys.executable, "-c", "import ul14tools.cli, ul14tools.builder.runner, "
+                    "ul14tools.builder.sweep"], "imports only", logs / "imports.log")
 
     expected = args.queries * len(MAP_SIZES)
     problems = []

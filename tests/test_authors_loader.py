@@ -13,7 +13,7 @@ import os
 import cv2
 import pytest
 
-from ul14tools.build import BuildOptions, build_split
+from ul14tools.builder import BuildOptions, build_split
 
 VIEW_FIELDS = ("tl_E", "tl_N", "br_E", "br_N", "center_distribute_X", "center_distribute_Y", "map_size")
 

@@ -8,7 +8,7 @@ import pytest
 
 from ul14tools.baselines.matching import NccMatcher, SiftMatcher, footprint_px
 from ul14tools.baselines.predict import predict_split
-from ul14tools.build import BuildOptions, build_split
+from ul14tools.builder import BuildOptions, build_split
 from ul14tools.cli import main
 from ul14tools.scoring.api import score_files
 from ul14tools.synth.tree import SynthSpec, write_synth_sources

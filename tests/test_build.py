@@ -10,12 +10,12 @@ import pytest
 
 from conftest import write_rows
 from ul14tools import splitmeta
-from ul14tools.build import BuildOptions, build_split
-from ul14tools.build.options import staging_root
-from ul14tools.build import sweep as sweep_module
-from ul14tools.build.plan import plan_all
-from ul14tools.build.sources import discover
-from ul14tools.build.sweep import Band, cut_view
+from ul14tools.builder import BuildOptions, build_split
+from ul14tools.builder.options import staging_root
+from ul14tools.builder import sweep as sweep_module
+from ul14tools.builder.plan import plan_all
+from ul14tools.builder.sources import discover
+from ul14tools.builder.sweep import Band, cut_view
 from ul14tools.cli import main
 from ul14tools.crop import Box
 from ul14tools.layout import read_test_split
@@ -102,7 +102,7 @@ def test_views_cross_the_border_with_mean_padding(tiny_sources):
     orthos, _ = discover(src, "exif", None, problems)
     ortho = next(o for o in orthos if o.place == "Alpha" and o.year == 2019)
     full = info["orthos"][("Alpha", 2019)]
-    from ul14tools.build.plan import ViewPlan
+    from ul14tools.builder.plan import ViewPlan
     for box in (Box(-40, -30, 100), Box(400, 500, 100), Box(-10, 200, 600)):
         view = ViewPlan("0.jpg", ortho, box, 64, 0, 0, None, (0, 0), 2019)
         got = cut_view(Band(ortho, 2, box.left, box.right), view)
@@ -172,7 +172,7 @@ def test_byte_identical_across_workers_and_shards(tiny_sources, built_test, tmp_
 def test_resume_after_a_crash(tiny_sources, built_test, tmp_path, monkeypatch):
     src, _ = tiny_sources
     _, reference, _ = built_test
-    from ul14tools.build.writer import QueryWriter
+    from ul14tools.builder.writer import QueryWriter
     calls = {"n": 0}
     original = QueryWriter.add_view
 

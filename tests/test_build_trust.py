@@ -18,11 +18,11 @@ from pathlib import Path
 import pytest
 
 from ul14tools import splitmeta
-from ul14tools.build import BuildOptions, build_split
-from ul14tools.build import locks as locks_module
-from ul14tools.build import writer as writer_module
-from ul14tools.build.locks import FileLock, LockHeld
-from ul14tools.build.options import lock_dir, staging_root
+from ul14tools.builder import BuildOptions, build_split
+from ul14tools.builder import locks as locks_module
+from ul14tools.builder import writer as writer_module
+from ul14tools.builder.locks import FileLock, LockHeld
+from ul14tools.builder.options import lock_dir, staging_root
 from ul14tools.cli import main
 from ul14tools.errors import ProblemsError
 from ul14tools.outputs import OutputRefused

@@ -17,7 +17,7 @@ if os.environ.get("CI"):
 else:
     torch = pytest.importorskip("torch")
 
-from ul14tools.build import BuildOptions, build_split  # noqa: E402
+from ul14tools.builder import BuildOptions, build_split  # noqa: E402
 from ul14tools.cli import main  # noqa: E402
 from ul14tools.models.checkpoints import CheckpointError  # noqa: E402
 from ul14tools.models.infer import for_inference, predict_with_model  # noqa: E402

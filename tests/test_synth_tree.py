@@ -5,7 +5,7 @@ import math
 import pytest
 from geographiclib.geodesic import Geodesic
 
-from ul14tools.build import BuildOptions, build_split
+from ul14tools.builder import BuildOptions, build_split
 from ul14tools.cli import main
 from ul14tools.layout import read_test_split
 from ul14tools.scoring.truth import GroundTruth

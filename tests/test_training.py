@@ -11,7 +11,7 @@ if os.environ.get("CI"):
 else:
     torch = pytest.importorskip("torch")
 
-from ul14tools.build import BuildOptions, build_split  # noqa: E402
+from ul14tools.builder import BuildOptions, build_split  # noqa: E402
 from ul14tools.cli import main  # noqa: E402
 from ul14tools.models.data import TrainDataset  # noqa: E402
 from ul14tools.models.infer import predict_with_model  # noqa: E402
