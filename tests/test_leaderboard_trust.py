@@ -113,16 +113,17 @@ def test_readme_has_exactly_the_expected_table_rows(hostile_readme):
     assert len(rows) == 2 * (2 + n) + 2 + len(reported_rows()["rows"])
     header, separator, *entries = rows[:2 + n]
     assert all(len(_md_cells(r)) == len(HEAD) for r in [header, *entries])
-    assert sorted(_md_literal(_md_cells(r)[0]) for r in entries) == \
+    assert sorted(_md_literal(_md_cells(r)[HEAD.index("method")]) for r in entries) == \
         sorted(" ".join(name.split()) for name in HOSTILE)
 
 
 def test_readme_holds_no_raw_html_and_no_forged_heading(hostile_readme):
     assert not re.search(r"<\s*(script|img)", hostile_readme, re.IGNORECASE)
-    assert not re.search(r"(?<!\\)\]\(", hostile_readme)  # no link: its brackets are escaped
+    # no link from a name or a note (their brackets are escaped): only the page's own link
+    assert re.findall(r"(?<!\\)\]\(([^)]*)\)", hostile_readme) == ["index.html"]
     headings = [line for line in hostile_readme.splitlines() if line.startswith("#")]
-    assert headings == ["# Leaderboard", "## set ## forged heading \\| x",
-                        "## Reported on UL14 (not reproduced here)"]
+    assert headings == ["# Leaderboard", "## set ## forged heading \\| x", "### Protocol `ul14`",
+                        "#### RDS per map size", "## Reported on UL14 (not reproduced here)"]
 
 
 # --- example images ---------------------------------------------------------------------
@@ -281,7 +282,37 @@ def test_entries_with_legacy_file_names_keep_working(result, tmp_path, capsys):
     assert str(legacy) in capsys.readouterr().err
     assert _add(board, _write(tmp_path, result), "ncc") == 0
     assert main(["leaderboard", "render", "--board", str(board)]) == 0
-    assert "| sift | ul14 |" in (board / "README.md").read_text()
+    assert re.search(r"^\| \d+ \| sift \|", (board / "README.md").read_text(), re.MULTILINE)
+
+
+def test_an_entry_without_the_newer_fields_is_a_ranked_result(result, tmp_path):
+    """Entries written before per-pair tables and pipeline checks existed."""
+    board = tmp_path / "board"
+    assert _add(board, _write(tmp_path, result), "old") == 0
+    path = _entry_files(board)[0]
+    data = json.loads(path.read_text())
+    del data["pairs"], data["pipeline_check"]
+    path.write_text(json.dumps(data))
+    [entry] = load_entries(board)
+    assert entry.pairs is None and entry.pipeline_check is False
+    assert main(["leaderboard", "render", "--board", str(board)]) == 0
+    assert re.search(r"^\| 1 \| old \|", (board / "README.md").read_text(), re.MULTILINE)
+    assert "error CDF and histogram are not available" in (board / "pages" / f"{path.stem}.html").read_text()
+
+
+@pytest.mark.parametrize("change, message", [
+    (lambda d: d.__setitem__("pipeline_check", "yes"), "pipeline_check must be true or false"),
+    (lambda d: d.__setitem__("pairs", "../x.pairs.csv"), "pairs must be the name of a .pairs.csv file"),
+    (lambda d: d.__setitem__("pairs", "x.csv"), "pairs must be the name of a .pairs.csv file"),
+], ids=["pipeline-check-text", "pairs-path", "pairs-suffix"])
+def test_render_refuses_a_bad_newer_field(result, tmp_path, capsys, change, message):
+    board = tmp_path / "board"
+    assert _add(board, _write(tmp_path, result), "M") == 0
+    broken = _break_on_disk(board, change)
+    capsys.readouterr()
+    assert main(["leaderboard", "render", "--board", str(board)]) == 2
+    err = capsys.readouterr().err
+    assert str(broken) in err and message in err
 
 
 def test_examples_of_two_sections_get_their_own_assets(result, tmp_path):
@@ -293,7 +324,7 @@ def test_examples_of_two_sections_get_their_own_assets(result, tmp_path):
                 "--new-dataset", "two") == 0
     assert main(["leaderboard", "render", "--board", str(board)]) == 0
     page = (board / "index.html").read_text()
-    sources = re.findall(r"src='(assets/section\d-example-[^']+)'", page)
+    sources = re.findall(r'src="(assets/section\d-example-[^"]+)"', page)
     assert len(sources) == 2 and len(set(sources)) == 2
     shown = sorted(int(_decode(board / s)[0, 0, 0]) for s in sources)
     assert shown == [40, 200]
@@ -304,7 +335,7 @@ def test_an_entry_file_with_an_odd_name_gets_a_plain_asset_name(result, tmp_path
     assert _add(board, _write(tmp_path, result), "M", "--example", str(_image(tmp_path / "e.png", 70))) == 0
     _entry_files(board)[0].rename(board / "entries" / "my entry '<x>'.json")
     assert main(["leaderboard", "render", "--board", str(board)]) == 0
-    [source] = re.findall(r"src='(assets/section0-example-[^']+)'", (board / "index.html").read_text())
+    [source] = re.findall(r'src="(assets/section0-example-[^"]+)"', (board / "index.html").read_text())
     assert re.fullmatch(r"assets/section0-example-my-entry-x-[0-9a-f]{8}\.png", source)
     assert int(_decode(board / source)[0, 0, 0]) == 70
 
@@ -378,6 +409,16 @@ def test_render_refuses_a_users_own_file(board, tmp_path, capsys, name):
     assert (out / name).read_text().startswith(MARKER)
 
 
+@pytest.mark.parametrize("name", ["assets", "pages"])
+def test_render_never_replaces_a_folder_it_did_not_write(board, tmp_path, capsys, name):
+    out = tmp_path / "site"
+    (out / name).mkdir(parents=True)
+    (out / name / "mine.html").write_text("my own page\n")
+    assert main(["leaderboard", "render", "--board", str(board), "--out", str(out), "--overwrite"]) == 2
+    assert f"{out / name}: exists and was not written" in capsys.readouterr().err
+    assert sorted(p.name for p in out.iterdir()) == [name] and (out / name / "mine.html").is_file()
+
+
 def test_render_refuses_an_out_inside_the_entries(board, capsys):
     assert main(["leaderboard", "render", "--board", str(board), "--out", str(board / "entries")]) == 2
     assert "inside the input folder" in capsys.readouterr().err
@@ -422,3 +463,12 @@ def test_render_writes_readable_files_and_keeps_their_modes(board, tmp_path, uma
 def test_entry_files_are_readable(board, umask_022):
     files = [board / "board.json", *(board / "entries").iterdir()]
     assert {p.name: _mode(p) for p in files} == {p.name: 0o644 for p in files}
+
+
+def test_pages_hold_no_raw_html_from_names_or_notes(hostile_readme, tmp_path):
+    board = tmp_path / "board"  # the hostile_readme fixture's board, rendered
+    for page in [board / "index.html", *(board / "pages").glob("*.html")]:
+        text = page.read_text()
+        assert "<script>alert" not in text and "<img src=x" not in text and "<script>x" not in text, page
+        assert "&lt;script&gt;x&lt;/script&gt;" in text, page  # the notes, shown as text
+    assert "&lt;img src=x onerror=alert(1)&gt;" in (board / "index.html").read_text()

@@ -74,9 +74,9 @@ def _int_list(text: str) -> tuple[int, ...]:
 
 
 def _cmd_build(args) -> int:
-    from .build import BuildOptions, build_split
-    from .build.runner import parse_shard
-    from .build.options import UL14_MAP_SIZES
+    from .builder import BuildOptions, build_split
+    from .builder.runner import parse_shard
+    from .builder.options import UL14_MAP_SIZES
 
     if bool(args.places) == args.all_places:
         print("ul14 build: name the places of this split with --places A,B, or give --all-places",
@@ -123,12 +123,17 @@ def _cmd_predict(args) -> int:
     if (args.method is None) == (args.checkpoint is None):
         print("ul14 predict: give either --method or --checkpoint", file=sys.stderr)
         return EXIT_INPUT
+    if args.decode is not None and args.checkpoint is None:
+        print("ul14 predict: --decode applies to --checkpoint only", file=sys.stderr)
+        return EXIT_INPUT
     if args.checkpoint is not None:
-        from .models.infer import predict_checkpoint
+        from .models.infer import decoded_outputs, predict_checkpoint
 
-        path = predict_checkpoint(args.checkpoint, args.data, args.out, heatmaps=args.heatmaps,
-                                  overwrite=args.overwrite, show_progress=not args.no_progress)
-        print(f"wrote {path}")
+        decode = args.decode or "ours"
+        predict_checkpoint(args.checkpoint, args.data, args.out, heatmaps=args.heatmaps,
+                           overwrite=args.overwrite, show_progress=not args.no_progress, decode=decode)
+        for name, path in decoded_outputs(args.out, decode).items():
+            print(f"wrote {path} ({name} decoding)")
         return 0
     from .baselines.predict import predict_split
 
@@ -202,11 +207,15 @@ def _cmd_train(args) -> int:
         options["upsample"] = False
     if args.backbone:
         options["backbone"] = args.backbone
+    if args.xcorr_scale is not None:
+        options["xcorr_scale"] = args.xcorr_scale
     cfg = TrainConfig(model=args.model, data=str(args.data), out=str(args.out),
                       val=str(args.val) if args.val else None, epochs=args.epochs, batch_size=args.batch_size,
-                      lr=args.lr, milestones=tuple(args.milestones), center_r=args.center_r, negative_weight=args.negative_weight,
+                      lr=args.lr, milestones=tuple(args.milestones), weight_decay=args.weight_decay,
+                      drop_path=args.drop_path, center_r=args.center_r, negative_weight=args.negative_weight,
                       hanning=not args.balance_loss, sat_size=args.sat_size, uav_size=args.uav_size,
-                      augment=args.augment, pretrained=str(args.pretrained) if args.pretrained else None, model_options=options,
+                      augment=args.augment, uav_input=args.uav_input,
+                      pretrained=str(args.pretrained) if args.pretrained else None, model_options=options,
                       seed=args.seed, workers=args.workers, max_steps=args.max_steps)
     result = train(cfg, resume=args.resume, overwrite=args.overwrite, show_progress=not args.no_progress)
     print(f"trained {result['epochs']} epoch(s), {result['step']} steps; checkpoint {result['checkpoint']}")
@@ -222,7 +231,10 @@ def _cmd_models_summary(args) -> int:
         return EXIT_INPUT
     import json
 
-    rows = [summarize_model(name) for name in args.model]
+    def progress(message: str) -> None:  # the counts take about a minute: say what is running
+        print(f"ul14 models summary: {message} ...", file=sys.stderr, flush=True)
+
+    rows = [summarize_model(name, progress=progress) for name in args.model]
     print(json.dumps(rows, indent=2) if args.json else to_markdown(rows), end="" if not args.json else "\n")
     return 0
 
@@ -375,6 +387,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--method", choices=("center", "random", "ncc", "sift"), help="a training-free method")
     p.add_argument("--checkpoint", type=Path, help="a trained model's checkpoint (ul14 train)")
     p.add_argument("--heatmaps", type=Path, help="with --checkpoint: write each heatmap as a PNG here")
+    p.add_argument("--decode", choices=("ours", "authors", "both"),
+                   help="with --checkpoint: heatmap to position: ours (argmax cell of the map before "
+                        "upsampling), authors (sigmoid, Hanning filter of Center-R, resize to the input, "
+                        "integer argmax), or both (OUT ours and OUT-stem-authors.csv beside it); default ours")
     p.add_argument("--data", required=True, type=Path, help="the folder holding the query folders")
     p.add_argument("--out", required=True, type=Path, help="predictions CSV to write")
     p.add_argument("--workers", type=int, default=1, help="processes (default 1)")
@@ -397,10 +413,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", required=True, type=Path,
                    help="the picture to write: .png or .jpg (the format follows the suffix)")
     p.add_argument("--views", type=int, default=4,
-                   help="how many views, spread evenly over the split's pairs (default 4)")
+                   help="how many views, spread over the queries and from the smallest map size "
+                        "to the largest (default 4)")
     p.add_argument("--protocol", default="ul14", choices=("ul14", "geodesic"),
                    help="the protocol of the metre errors shown (default ul14)")
-    p.add_argument("--heatmaps", type=Path,
+    p.add_argument("--heatmaps", type=Path, metavar="DIR",
                    help="the folder 'ul14 predict --checkpoint ... --heatmaps DIR' wrote: each shown "
                         "view's heatmap, normalised per view, is blended under the marks "
                         "(default: none, the plain satellite view)")
@@ -423,7 +440,7 @@ def build_parser() -> argparse.ArgumentParser:
     q.add_argument("--notes", help="a line about the run: settings, training, hardware (default: none)")
     q.add_argument("--example", type=Path,
                    help="an example image to show, e.g. from 'ul14 overlay' (default: none)")
-    q.add_argument("--pairs", type=Path,
+    q.add_argument("--pairs", type=Path, metavar="CSV",
                    help="the per-pair CSV of the same scoring ('ul14 score --pairs'), checked "
                         "against the result; gives the entry page its error CDF and histogram "
                         "(default: none, the page says they are not available)")
@@ -431,7 +448,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="mark the entry as a pipeline check (e.g. a model trained a few epochs): "
                         "shown apart, labelled, never ranked (default: a result, ranked)")
     q.add_argument("--new-dataset", metavar="NAME",
-                   help="open a section for a data set the board does not hold yet")
+                   help="open a section for a data set the board does not hold yet "
+                        "(default: refuse such a result once the board holds a data set)")
     q.set_defaults(func=_cmd_leaderboard_add)
     q = lsub.add_parser("render", help="write README.md and index.html",
                         description="Render the board as Markdown, a static index.html and "
@@ -477,7 +495,18 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--lr", type=float, default=4e-4, help="backbone lr; 1.5 x after the backbone")
     p.add_argument("--milestones", type=_int_list, default=(10, 14, 16),
                    help="epochs after which the lr is divided by 5 (default 10,14,16)")
-    p.add_argument("--pretrained", type=Path, help="local backbone weights (nothing is downloaded)")
+    p.add_argument("--weight-decay", type=float, default=5e-4, help="AdamW weight decay (default 5e-4, the authors')")
+    p.add_argument("--drop-path", type=float,
+                   help="stochastic depth rate of the backbones (default the authors': 0.2 for PCPVT-S, 0.1 for "
+                        "DeiT-S; 0 for any other backbone)")
+    p.add_argument("--xcorr-scale", type=float,
+                   help="scale of the cross-correlation (default the authors': 0.01 for wamf-fpi, 0.001 for fpi)")
+    p.add_argument("--uav-input", choices=("square", "squash"), default="square",
+                   help="UAV photo to model input: its centre square (the paper's text) or the whole frame "
+                        "resized to a square (the authors' loaders); the same on our builds, which store a "
+                        "square (default square)")
+    p.add_argument("--pretrained", type=Path, help="local backbone weights (nothing is downloaded); for fpi also "
+                                                   "a distilled DeiT-S (its distillation token and heads are dropped)")
     p.add_argument("--backbone", help="another timm backbone: for wamf-fpi one with feature levels at "
                                       "strides 4, 8, 16 (e.g. resnet18); for fpi a ViT")
     p.add_argument("--sat-size", type=int, default=400)
@@ -505,8 +534,9 @@ def build_parser() -> argparse.ArgumentParser:
                        description="Inspect the FPI and WAMF-FPI reference models.")
     msub = p.add_subparsers(dest="models_command", required=True, metavar="ACTION")
     q = msub.add_parser("summary", help="parameters, GMACs and output shape beside Table 2",
-                        description="Parameters (as counted in the paper and actually used), "
-                                    "multiply-accumulates at 400 / 128 input, output shape.")
+                        description="Parameters and multiply-accumulates at 400 / 128 input, ours and as "
+                                    "counted in the paper (docs/models.md), and the output shape; "
+                                    "progress on stderr.")
     q.add_argument("--model", action="append", choices=("fpi", "wamf-fpi"),
                    help="model(s) to summarise (default both)")
     q.add_argument("--json", action="store_true", help="JSON instead of a Markdown table")

@@ -13,7 +13,7 @@ from pathlib import Path
 
 from . import atomic
 from .baselines.predict import METHODS, predict_split
-from .build import BuildOptions, build_split
+from .builder import BuildOptions, build_split
 from .export import export_mcap
 from .layout import read_test_split
 from .outputs import Output, check_outputs
@@ -108,29 +108,32 @@ def run_demo(out: Path, seed: int = 0, stream=None, synth: SynthSpec = DEMO_SYNT
             predict_split(split, method, pred, workers=workers, seed=seed, show_progress=True)
         stage(f"score {method}")
         result_json = out / "results" / f"{method}.json"
+        pairs = out / "results" / f"{method}-pairs.csv"
         report = api.score_files(data, pred, json_path=result_json,
                                  csv_path=out / "results" / f"{method}.csv",
-                                 plot_path=out / "results" / f"{method}-ma.png", out=None)
-        example = render_overlay(data, pred, out / "results" / f"{method}-overlay.png")
+                                 plot_path=out / "results" / f"{method}-ma.png", out=None, pairs_path=pairs)
+        # a model's example shows its heatmaps (normalised per view) under the marks
+        heatmaps = out / "models" / method / "heatmaps" if method in trained else None
+        example = render_overlay(data, pred, out / "results" / f"{method}-overlay.png", heatmaps=heatmaps)
         notes = DESCRIPTIONS.get(method, "")
         if method in trained:
             notes = f"{method.upper()} trained {model_epochs} epochs on the CPU from random weights, 160 px input"
-            example = sorted((out / "models" / method / "heatmaps").glob("*.png"))[0]
         if method == "sift":
             notes += f"; {100 * fallback.fallback_share:.1f} % of views fell back to NCC"
-        add_entry(board, result_json, method, notes=notes, example=example,
-                  new_dataset="synthetic demo world")
+        # A few epochs only show that training works: the board lists such rows apart, unranked.
+        add_entry(board, result_json, method, notes=notes, example=example, pairs=pairs,
+                  pipeline_check=method in trained, new_dataset="synthetic demo world")
         results[method] = to_dict(report)
     stage("leaderboard and MCAP")
     readme, index = render(board)
-    best = max(results, key=lambda m: results[m]["overall"]["rds"])
+    best = max((m for m in results if m not in trained), key=lambda m: results[m]["overall"]["rds"])
     replay = export_mcap(data, out / "predictions" / f"{best}.csv", out / f"replay-{best}.mcap")
     table = ["| method | RDS | MA@3 | MA@5 | MA@10 | MA@20 | MA@50 | what |",
              "|---|---|---|---|---|---|---|---|"]
     for method, res in results.items():
         o = res["overall"]
         ma = [f"{100 * o['ma'][k]:.2f}" for k in ("3", "5", "10", "20", "50")]
-        what = DESCRIPTIONS.get(method, f"trained {model_epochs} epochs on the CPU (short demo run)")
+        what = DESCRIPTIONS.get(method, f"pipeline check: trained {model_epochs} epochs on the CPU, not a result")
         table.append(f"| {method} | {100 * o['rds']:.2f} | " + " | ".join(ma) + f" | {what} |")
     summary = "\n".join(table) + "\n"
     atomic.write_text(out / "summary.md", summary)

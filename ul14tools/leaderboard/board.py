@@ -3,13 +3,16 @@
     <board>/board.json        the data sets this board accepts, by fingerprint
     <board>/entries/*.json    one entry each: who, where from, and the result JSON itself
     <board>/entries/*.png     an entry's example image, re-encoded from what the user gave
+    <board>/entries/*.pairs.csv  an entry's per-pair table (``ul14 score --pairs``), re-written
     <board>/.board.lock       flock()ed by every ``add`` around its read-modify-write
 """
 from __future__ import annotations
 
 import contextlib
+import csv
 import datetime
 import fcntl
+import io
 import hashlib
 import json
 import math
@@ -22,6 +25,7 @@ from pathlib import Path
 from .. import atomic
 from ..errors import ProblemsError
 from ..outputs import Output, check_outputs
+from ..scoring.pairs import PAIR_COLUMNS, PairTable, to_pairs_csv
 from ..scoring.protocol import PROTOCOLS
 from ..scoring.report import RESULT_FORMAT
 
@@ -31,6 +35,10 @@ LOCK_NAME = ".board.lock"
 _FINGERPRINT = re.compile(r"^sha256:[0-9a-f]{64}$")
 # What an entry may name as its example: a file beside it, never a path out of entries/.
 _EXAMPLE_NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]*$")
+_PAIRS_SUFFIX = ".pairs.csv"
+# The per-pair table must reproduce the result's overall RDS and MA@K: the same pairs, scored
+# the same way (floats are stored exactly, only the order of the summation may differ).
+_PAIRS_TOLERANCE = 1e-9
 GROUPS = ("by_map_size", "by_place", "by_height")
 _READABLE_CHARS = 40  # of the method name kept in an entry's file name
 
@@ -49,6 +57,8 @@ class Entry:
     added: str
     example: str | None  # file name of an example image beside the entry
     result: dict
+    pairs: str | None = None  # file name of the per-pair table beside the entry
+    pipeline_check: bool = False  # a run that only checks the pipeline (a few epochs): not ranked
 
     @property
     def fingerprint(self) -> str:
@@ -200,6 +210,13 @@ def validate_entry(data, path: Path) -> list[str]:
     example = data.get("example")
     if example is not None and not (isinstance(example, str) and _EXAMPLE_NAME.match(example)):
         problems.append(f"{where}: example must be the name of a file beside the entry, got {example!r}")
+    pairs = data.get("pairs")
+    if pairs is not None and not (isinstance(pairs, str) and _EXAMPLE_NAME.match(pairs)
+                                  and pairs.endswith(_PAIRS_SUFFIX)):
+        problems.append(f"{where}: pairs must be the name of a {_PAIRS_SUFFIX} file beside the entry, "
+                        f"got {pairs!r}")
+    if not isinstance(data.get("pipeline_check", False), bool):
+        problems.append(f"{where}: pipeline_check must be true or false, got {data['pipeline_check']!r}")
     return problems + validate_result(data.get("result"), f"{where}: result")
 
 
@@ -255,8 +272,108 @@ def load_entries(board: Path) -> list[Entry]:
             raise LeaderboardError(problems)
         entries.append(Entry(path, data["method"], data.get("url"), data.get("paper"),
                              data.get("notes"), data.get("added", ""), data.get("example"),
-                             data["result"]))
+                             data["result"], data.get("pairs"), data.get("pipeline_check", False)))
     return entries
+
+
+# --- per-pair tables ---------------------------------------------------------------------
+
+def _pair_row(fields: list[str], where: str, problems: list[str]) -> tuple | None:
+    if len(fields) != len(PAIR_COLUMNS):
+        problems.append(f"{where}: expected {len(PAIR_COLUMNS)} fields, got {len(fields)}")
+        return None
+    query, satellite, map_size, place, height, error_m, rds = fields
+    try:
+        size, err, score = float(map_size), float(error_m), float(rds)
+        level = int(height)
+    except ValueError:
+        problems.append(f"{where}: map_size, error_m and rds must be numbers and height a whole number")
+        return None
+    if not (math.isfinite(size) and size > 0):
+        problems.append(f"{where}: map_size must be a positive number, got {map_size!r}")
+    elif not (err >= 0):  # inf (no prediction) is allowed, NaN and negatives are not
+        problems.append(f"{where}: error_m must be a number >= 0 or inf, got {error_m!r}")
+    elif not (0 <= score <= 1):
+        problems.append(f"{where}: rds must be a fraction in [0, 1], got {rds!r}")
+    elif math.isinf(err) and score != 0:
+        problems.append(f"{where}: a pair without prediction (error_m inf) must have rds 0, got {rds!r}")
+    else:
+        return (query, satellite, size, place, level, err, score)
+    return None
+
+
+def _pair_table(rows: list[tuple]) -> PairTable:
+    import numpy as np
+
+    columns = list(zip(*rows)) if rows else [()] * len(PAIR_COLUMNS)
+    kinds = (object, object, float, object, np.int64, float, float)
+    return PairTable(*(np.array(c, dtype=k) for c, k in zip(columns, kinds)))
+
+
+def _check_pairs_match(pairs: PairTable, result: dict, source: str, problems: list[str]) -> None:
+    """The table must hold the result's pairs: their count, overall RDS and MA@K."""
+    import numpy as np
+
+    expected = result["overall"]["count"]
+    if len(pairs) != expected:
+        problems.append(f"{source}: {len(pairs)} pair rows, but the result scored {expected} pairs")
+        return
+    if not len(pairs):
+        return
+    rds = float(np.mean(pairs.rds))
+    if abs(rds - result["overall"]["rds"]) > _PAIRS_TOLERANCE:
+        problems.append(f"{source}: the mean rds of the rows is {rds!r}, the result's overall RDS is "
+                        f"{result['overall']['rds']!r}: not this result's pairs")
+    protocol = PROTOCOLS[result["protocol"]]
+    errors = pairs.error_m
+    for key, fraction in result["overall"]["ma"].items():
+        share = float(np.mean(protocol.hits(errors, float(key))))
+        if abs(share - fraction) > _PAIRS_TOLERANCE:
+            problems.append(f"{source}: {100 * share:.2f} % of the rows are within {key} m, the result's "
+                            f"MA@{key} is {100 * fraction:.2f} %: not this result's pairs")
+
+
+def read_pairs(path: Path, result: dict, owner: str) -> PairTable:
+    """The per-pair CSV at ``path`` (``ul14 score --pairs``), checked against ``result``;
+    ``owner`` names who gave it (a flag or an entry) in the refusal."""
+    source = f"{path} ({owner})"
+    try:
+        text = Path(path).read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise LeaderboardError([f"{source}: no such per-pair table"]) from None
+    except (OSError, ValueError) as exc:
+        raise LeaderboardError([f"{source}: unreadable per-pair table: {exc}"]) from None
+    lines = csv.reader(io.StringIO(text, newline=""))
+    header = next(lines, None)
+    if header != list(PAIR_COLUMNS):
+        raise LeaderboardError([f"{source} line 1: the header must be {','.join(PAIR_COLUMNS)} "
+                                f"(as 'ul14 score --pairs' writes it), got {header!r}"])
+    problems: list[str] = []
+    rows = []
+    limit = result["overall"]["count"]
+    for number, fields in enumerate(lines, start=2):
+        if len(rows) > limit:  # more rows than the result has pairs: no need to read on
+            break
+        row = _pair_row(fields, f"{source} line {number}", problems)
+        if row is not None:
+            rows.append(row)
+        if len(problems) >= 10:
+            problems.append(f"{source}: stopped after 10 problems")
+            break
+    if problems:
+        raise LeaderboardError(problems)
+    pairs = _pair_table(rows)
+    _check_pairs_match(pairs, result, source, problems)
+    if problems:
+        raise LeaderboardError(problems)
+    return pairs
+
+
+def entry_pairs(entry: Entry) -> PairTable | None:
+    """The entry's stored per-pair table, checked again; None when it has none."""
+    if entry.pairs is None:
+        return None
+    return read_pairs(entry.path.parent / entry.pairs, entry.result, f"per-pair table of {entry.path}")
 
 
 def example_png(path: Path, owner: str) -> bytes:
@@ -274,7 +391,7 @@ def example_png(path: Path, owner: str) -> bytes:
         raise LeaderboardError([f"{path} ({owner}): unreadable example image: {exc}"]) from None
     try:
         image = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_UNCHANGED) if data else None
-        ok, png = (False, None) if image is None else cv2.imencode(".png", image)
+        ok, png = (False, None) if image is None else cv2.imencode(".png", image, [cv2.IMWRITE_PNG_COMPRESSION, 9])
     except cv2.error:
         ok = False
     if not ok:
@@ -308,15 +425,17 @@ def _dump(data) -> str:
     return json.dumps(data, indent=2, allow_nan=False) + "\n"
 
 
-def _write_entry(board: Path, stem: str, body: dict, meta: dict | None, png: bytes | None) -> Path:
-    """Write example, board.json (when a data set is new) and entry; undo all on failure.
+def _write_entry(board: Path, stem: str, body: dict, meta: dict | None, png: bytes | None,
+                 pairs_csv: str | None = None) -> Path:
+    """Write example, pairs, board.json (when a data set is new) and entry; undo all on failure.
 
     board.json goes before the entry: a crash in between leaves an empty section, which a
     second ``add`` fills, never an entry that no section shows."""
     entries = board / "entries"
     target = entries / f"{stem}.json"
     example = entries / f"{stem}.png" if png is not None else None
-    for path in (target, example):
+    pairs = entries / f"{stem}{_PAIRS_SUFFIX}" if pairs_csv is not None else None
+    for path in (target, example, pairs):
         if path is not None and path.exists():
             raise LeaderboardError([f"{path}: already exists"])
     board_json = board / "board.json"
@@ -326,6 +445,9 @@ def _write_entry(board: Path, stem: str, body: dict, meta: dict | None, png: byt
         if example is not None:
             atomic.write_bytes(example, png)
             written.append(example)
+        if pairs is not None:
+            atomic.write_text(pairs, pairs_csv)
+            written.append(pairs)
         if meta is not None:
             atomic.write_text(board_json, json.dumps(meta, indent=2, sort_keys=True) + "\n")
         atomic.write_text(target, _dump(body))
@@ -343,13 +465,17 @@ def _write_entry(board: Path, stem: str, body: dict, meta: dict | None, png: byt
 
 def add_entry(board: Path, result_path: Path, method: str, url: str | None = None,
               paper: str | None = None, notes: str | None = None, new_dataset: str | None = None,
-              example: Path | None = None, today: str | None = None) -> Path:
+              example: Path | None = None, today: str | None = None, pairs: Path | None = None,
+              pipeline_check: bool = False) -> Path:
     """Validate a result and write it as a new entry; refuse duplicates and foreign data sets.
 
+    ``pairs``: the per-pair CSV of the same scoring (``ul14 score --pairs``), for the entry
+    page's error distribution. ``pipeline_check``: the run only checks that the pipeline
+    works (a few epochs); the board shows it apart and never ranks it.
     Safe to run concurrently: the read-modify-write of the board happens under its lock."""
     board = Path(board)
     check_outputs([Output(board, flag="--board", folder=True)],
-                  inputs=[result_path, example])
+                  inputs=[result_path, example, pairs])
     result = _load_json(result_path, "result file")
     problems = validate_result(result, str(result_path))
     if not method.strip():
@@ -357,11 +483,14 @@ def add_entry(board: Path, result_path: Path, method: str, url: str | None = Non
     if problems:
         raise LeaderboardError(problems)
     png = example_png(example, "--example") if example is not None else None
+    pairs_csv = to_pairs_csv(read_pairs(pairs, result, "--pairs")) if pairs is not None else None
     fingerprint, protocol = result["dataset"]["fingerprint"], result["protocol"]
     stem = entry_stem(fingerprint, protocol, method)
     body = {"format": ENTRY_FORMAT, "method": method, "url": url, "paper": paper, "notes": notes,
             "added": today or datetime.date.today().isoformat(),
-            "example": f"{stem}.png" if png is not None else None, "result": result}
+            "example": f"{stem}.png" if png is not None else None,
+            "pairs": f"{stem}{_PAIRS_SUFFIX}" if pairs_csv is not None else None,
+            "pipeline_check": bool(pipeline_check), "result": result}
     board.mkdir(parents=True, exist_ok=True)
     with board_lock(board):
         meta = load_board(board)
@@ -378,7 +507,7 @@ def add_entry(board: Path, result_path: Path, method: str, url: str | None = Non
             if (entry.fingerprint, entry.protocol, entry.method) == (fingerprint, protocol, method):
                 raise LeaderboardError([f"{entry.path}: {method!r} already has a {protocol} "
                                         "result on this data set; remove that entry to replace it"])
-        return _write_entry(board, stem, body, new_meta, png)
+        return _write_entry(board, stem, body, new_meta, png, pairs_csv)
 
 
 def reported_rows() -> dict:

@@ -1,6 +1,10 @@
-"""Example overlays: satellite views with the true (red) and predicted (blue) UAV position."""
+"""Example overlays: a few views, each the UAV photo beside its satellite view with the true
+(red) and predicted (blue) UAV position, a legend and the metre error; for a model, its
+heatmap (normalised per view) blended over the satellite view under both marks."""
 from __future__ import annotations
 
+import io
+from dataclasses import dataclass
 from pathlib import Path
 
 import cv2
@@ -12,9 +16,14 @@ from ..outputs import check_outputs
 from ..scoring.api import score
 from ..scoring.truth import GroundTruth
 
-TILE = 256
 # The image format follows the output's suffix, so that the bytes match the name.
-FORMATS = {".png": ".png", ".jpg": ".jpg", ".jpeg": ".jpg"}
+FORMATS = {".png": "png", ".jpg": "jpeg", ".jpeg": "jpeg"}
+TRUE_COLOUR, PRED_COLOUR = "#e41a1c", "#1f5fff"  # red and blue, as every caption says
+HEATMAP_CMAP = "inferno"
+_PANEL_INCHES = (5.6, 3.1)  # one view: UAV photo and satellite view side by side
+_SAT_PIXELS = 320  # pictures are shrunk to about this many pixels across before drawing
+_DPI = 90  # 1008 x 603 pixels for 4 views: legible, and about 0.7 MB as a PNG
+_JET_TOLERANCE = 12.0  # largest colour distance of a pixel from the nearest JET colour
 
 
 def image_format(out: Path) -> str:
@@ -24,43 +33,238 @@ def image_format(out: Path) -> str:
     return FORMATS[suffix]
 
 
-def render_overlay(data, pred, out, views: int = 4, protocol: str = "ul14",
-                   overwrite: bool = False) -> Path:
-    """An image strip of ``views`` views spread over the split, each marked and captioned with
-    its metre error (PNG or JPEG, by the suffix of ``out``)."""
-    fmt = image_format(out)
+# --- heatmaps ----------------------------------------------------------------------------
+
+def heatmap_file(heatmaps: Path, query: str, satellite: str) -> Path:
+    """Where ``ul14 predict --checkpoint --heatmaps DIR`` writes a view's heatmap."""
+    return Path(heatmaps) / f"{query}_{Path(satellite).stem}.png"
+
+
+def _jet_lut() -> np.ndarray:
+    """The 256 BGR colours of OpenCV's JET map, index = heatmap value x 255."""
+    return cv2.applyColorMap(np.arange(256, dtype=np.uint8)[None], cv2.COLORMAP_JET)[0].astype(np.float32)
+
+
+def read_heatmap(path: Path) -> np.ndarray:
+    """A heatmap PNG as values in [0, 1]: grey (8 or 16 bit) as is, a JET colour picture
+    (what ``ul14 predict --heatmaps`` writes: sigmoid x 255 through OpenCV's JET map) mapped
+    back through that map. Anything else is refused, naming the file."""
+    image = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+    if image is None:
+        if not Path(path).is_file():
+            raise OSError(f"{path}: no heatmap for this view (write them with "
+                          "'ul14 predict --checkpoint ... --heatmaps DIR')")
+        raise OSError(f"{path}: cannot decode the heatmap")
+    if image.ndim == 2:
+        return image.astype(np.float32) / np.iinfo(image.dtype).max
+    if image.shape[2] != 3 or image.dtype != np.uint8:
+        raise ValueError(f"{path}: a heatmap must be a grey or a JET colour picture (8-bit BGR)")
+    colours, inverse = np.unique(image.reshape(-1, 3), axis=0, return_inverse=True)
+    distance = np.linalg.norm(colours[:, None, :].astype(np.float32) - _jet_lut()[None], axis=2)
+    nearest = distance.argmin(axis=1)
+    if distance[np.arange(len(colours)), nearest].max() > _JET_TOLERANCE:
+        raise ValueError(f"{path}: not a JET heatmap as 'ul14 predict --heatmaps' writes it "
+                         "(it holds colours that are not on the JET map)")
+    return (nearest[inverse.reshape(-1)].reshape(image.shape[:2]) / 255.0).astype(np.float32)
+
+
+def normalise(heat: np.ndarray) -> np.ndarray:
+    """Min-max per view: the view's lowest value 0, its highest 1 (all 0 when flat), so that
+    a model's preference shows even where its raw scores span a narrow range."""
+    low, high = float(heat.min()), float(heat.max())
+    if high <= low:
+        return np.zeros_like(heat, dtype=np.float32)
+    return ((heat - low) / (high - low)).astype(np.float32)
+
+
+# --- the views shown ---------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class ShownView:
+    """One view of the overlay, in the stored image's pixels."""
+
+    query: str
+    satellite: str
+    map_size: float
+    uav_path: Path
+    sat_path: Path
+    true_rc: tuple[float, float]
+    pred_rc: tuple[float, float] | None  # None: no prediction for this pair
+    error_m: float | None
+
+
+def _spread(keys, n: int) -> list[int]:
+    """Pair indices of ``n`` views: queries spread evenly over the split (so over places and
+    heights), the i-th from the i-th of n steps through its views (from the first map size to
+    the last); with more views than queries, pairs spread evenly."""
+    starts = [j for j, (q, _) in enumerate(keys) if j == 0 or keys[j - 1][0] != q]
+    if n > len(starts):
+        return np.linspace(0, len(keys) - 1, num=n).round().astype(int).tolist()
+    ends = starts[1:] + [len(keys)]
+    picks = []
+    for i, q in enumerate(np.linspace(0, len(starts) - 1, num=n).round().astype(int)):
+        count = ends[q] - starts[q]
+        picks.append(starts[q] + round(i * (count - 1) / max(1, n - 1)))
+    return picks
+
+
+def pick_views(data, pred, views: int = 4, protocol: str = "ul14") -> list[ShownView]:
+    """``views`` views spread over the split (see :func:`_spread`), each with its truth,
+    prediction and metre error."""
     if views < 1:
         raise ValueError(f"--views must be at least 1, not {views}")
-    check_outputs([out], inputs=[data, pred], overwrite=overwrite)
     split = read_test_split(data)
     truth = GroundTruth.from_split(split)
     results, _ = score(truth, pred, protocol=protocol, allow_missing=True)
-    picks = np.linspace(0, len(truth) - 1, num=min(views, len(truth))).round().astype(int)
-    tiles = []
-    for j in picks:
+    queries = {q.name: q for q in split.queries}
+    shown = []
+    for j in dict.fromkeys(_spread(truth.keys, min(views, len(truth)))):
         q, s = truth.keys[j]
-        path = split.root / q / "Satellite" / s
-        img = cv2.imread(str(path))
-        if img is None:
-            raise OSError(f"{path}: cannot decode the satellite view")
-        k = TILE / img.shape[1]
-        img = cv2.resize(img, (TILE, int(round(img.shape[0] * k))), interpolation=cv2.INTER_AREA)
-        gt = (int(truth.label_col[j] * k), int(truth.label_row[j] * k))
-        cv2.circle(img, gt, 9, (0, 0, 255), 2)
-        if results.covered[j]:
-            p = (int(results.pred_col[j] * k), int(results.pred_row[j] * k))
-            cv2.circle(img, p, 6, (255, 128, 0), 2)
-            caption = f"{results.error_m[j]:.1f} m"
-        else:
-            caption = "no prediction"
-        cv2.rectangle(img, (0, 0), (TILE, 22), (0, 0, 0), -1)
-        cv2.putText(img, f"{q} {s}: {caption}", (4, 16), cv2.FONT_HERSHEY_SIMPLEX, 0.42,
-                    (255, 255, 255), 1, cv2.LINE_AA)
-        tiles.append(img)
-    height = max(t.shape[0] for t in tiles)
-    strip = np.hstack([np.pad(t, ((0, height - t.shape[0]), (0, 4), (0, 0))) for t in tiles])
-    ok, buf = cv2.imencode(fmt, strip)
-    if not ok:
-        raise OSError(f"{out}: could not encode the overlay as {fmt}")
-    atomic.write_bytes(out, buf.tobytes())
+        covered = bool(results.covered[j])
+        shown.append(ShownView(
+            query=q, satellite=s, map_size=float(truth.map_size[j]), uav_path=queries[q].uav_path,
+            sat_path=split.root / q / "Satellite" / s,
+            true_rc=(float(truth.label_row[j]), float(truth.label_col[j])),
+            pred_rc=(float(results.pred_row[j]), float(results.pred_col[j])) if covered else None,
+            error_m=float(results.error_m[j]) if covered else None))
+    return shown
+
+
+# --- drawing -----------------------------------------------------------------------------
+
+def _rgb(path: Path, what: str) -> np.ndarray:
+    image = cv2.imread(str(path), cv2.IMREAD_COLOR)
+    if image is None:
+        raise OSError(f"{path}: cannot decode the {what}")
+    return cv2.cvtColor(image, cv2.COLOR_BGR2RGB)
+
+
+def _shrunk(image: np.ndarray, pixels: int) -> tuple[np.ndarray, float]:
+    """``image`` at about ``pixels`` across (never enlarged) and the factor applied."""
+    k = min(1.0, pixels / max(image.shape[:2]))
+    if k == 1.0:
+        return image, 1.0
+    size = (max(1, round(image.shape[1] * k)), max(1, round(image.shape[0] * k)))
+    return cv2.resize(image, size, interpolation=cv2.INTER_AREA), k
+
+
+def blend(sat: np.ndarray, heat: np.ndarray) -> np.ndarray:
+    """The heatmap's colours over the satellite view, opaque where the heatmap is high and
+    nearly clear where it is low, so the ground stays readable around the peak. ``heat`` in
+    [0, 1] (see :func:`normalise`), resized to the view."""
+    from matplotlib import colormaps
+
+    heat = cv2.resize(heat, (sat.shape[1], sat.shape[0]), interpolation=cv2.INTER_LINEAR)
+    colour = colormaps[HEATMAP_CMAP](heat)[..., :3] * 255
+    alpha = (0.15 + 0.7 * heat)[..., None]
+    return (sat * (1 - alpha) + colour * alpha).clip(0, 255).astype(np.uint8)
+
+
+def _caption(view: ShownView) -> str:
+    error = "no prediction" if view.error_m is None else f"error {view.error_m:.1f} m"
+    return f"{view.query} / {view.satellite} (map {view.map_size:g}): {error}"
+
+
+def _draw_view(panel, view: ShownView, heatmaps: Path | None) -> None:
+    """One view into the subfigure ``panel``: its caption, the UAV photo, the satellite view."""
+    uav, _ = _shrunk(_rgb(view.uav_path, "UAV photo"), _SAT_PIXELS)
+    sat, k = _shrunk(_rgb(view.sat_path, "satellite view"), _SAT_PIXELS)
+    if heatmaps is not None:
+        sat = blend(sat, normalise(read_heatmap(heatmap_file(heatmaps, view.query, view.satellite))))
+    # widths in proportion to the aspect ratios: both pictures are drawn at the same height
+    uav_ax, sat_ax = panel.subplots(1, 2, width_ratios=(uav.shape[1] / uav.shape[0], sat.shape[1] / sat.shape[0]))
+    panel.subplots_adjust(left=0.01, right=0.99, bottom=0.02, top=0.84, wspace=0.04)
+    panel.suptitle(_caption(view), fontsize=9.5, fontweight="bold", color="#222", y=0.985)
+    uav_ax.imshow(uav)
+    uav_ax.set_title("UAV photo", fontsize=8, color="#555", pad=3)
+    sat_ax.imshow(sat)
+    sat_ax.set_title("satellite view" + (" + model heatmap" if heatmaps is not None else ""),
+                     fontsize=8, color="#555", pad=3)
+
+    def at(rc):  # a stored pixel index -> the drawn image's coordinates (pixel centres)
+        return (rc[1] + 0.5) * k - 0.5, (rc[0] + 0.5) * k - 0.5
+
+    tx, ty = at(view.true_rc)
+    if view.pred_rc is not None:
+        px, py = at(view.pred_rc)
+        sat_ax.plot([tx, px], [ty, py], color="white", lw=1.3, ls=(0, (3, 2)), alpha=0.9)
+        # clip_on=False: a prediction on the view's edge is drawn whole, not cut in half
+        sat_ax.plot(px, py, marker="X", ms=11, color=PRED_COLOUR, mec="white", mew=1.3, ls="none",
+                    clip_on=False, zorder=5)
+    # the ring is wider than the cross, so that an exact prediction shows both
+    sat_ax.plot(tx, ty, marker="o", ms=15, mfc="none", mec="white", mew=3.8, ls="none", clip_on=False, zorder=4)
+    sat_ax.plot(tx, ty, marker="o", ms=15, mfc="none", mec=TRUE_COLOUR, mew=2.2, ls="none", clip_on=False,
+                zorder=4)
+    sat_ax.set_xlim(-0.5, sat.shape[1] - 0.5)
+    sat_ax.set_ylim(sat.shape[0] - 0.5, -0.5)
+    for ax in (uav_ax, sat_ax):
+        ax.set_xticks([])
+        ax.set_yticks([])
+        for side in ax.spines.values():
+            side.set_color("#bbb")
+
+
+def _legend(band, with_heatmap: bool) -> None:
+    from matplotlib.lines import Line2D
+
+    handles = [Line2D([], [], marker="o", ms=11, mfc="none", mec=TRUE_COLOUR, mew=2, ls="none",
+                      label="true position (label)"),
+               Line2D([], [], marker="X", ms=10, color=PRED_COLOUR, mec="white", ls="none",
+                      label="predicted position"),
+               Line2D([], [], color="#777", lw=1.3, ls=(0, (3, 2)), label="error (metres in each title)")]
+    band.legend(handles=handles, loc="center left", bbox_to_anchor=(0.005, 0.5), ncol=3, frameon=False,
+                fontsize=8.5, handletextpad=0.3, columnspacing=1.4)
+    if with_heatmap:
+        from matplotlib import colormaps
+        from matplotlib.cm import ScalarMappable
+        from matplotlib.colors import Normalize
+
+        bar = band.add_axes((0.74, 0.22, 0.19, 0.26))
+        band.colorbar(ScalarMappable(Normalize(0, 1), colormaps[HEATMAP_CMAP]), cax=bar,
+                      orientation="horizontal", ticks=[])
+        bar.set_title("model heatmap, min-max per view", fontsize=8, pad=3)
+        band.text(0.735, 0.35, "low", ha="right", va="center", fontsize=7.5, color="#555")
+        band.text(0.935, 0.35, "high", ha="left", va="center", fontsize=7.5, color="#555")
+
+
+def overlay_image(shown: list[ShownView], heatmaps: Path | None = None, fmt: str = "png") -> bytes:
+    """The overlay of ``shown`` as encoded image bytes (``fmt``: png or jpeg)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    cols = min(2, len(shown))
+    rows = -(-len(shown) // cols)
+    legend_in = 0.5
+    panel_w, panel_h = _PANEL_INCHES
+    fig = plt.figure(figsize=(panel_w * cols, panel_h * rows + legend_in), dpi=_DPI, facecolor="white")
+    try:
+        views_part, band = fig.subfigures(2, 1, height_ratios=(panel_h * rows, legend_in))
+        panels = np.atleast_1d(views_part.subfigures(rows, cols)).ravel()
+        for panel, view in zip(panels, shown):
+            _draw_view(panel, view, heatmaps)
+        _legend(band, heatmaps is not None)
+        buf = io.BytesIO()
+        fig.savefig(buf, format=fmt, facecolor="white")
+    finally:
+        plt.close(fig)
+    return buf.getvalue()
+
+
+def render_overlay(data, pred, out, views: int = 4, protocol: str = "ul14",
+                   overwrite: bool = False, heatmaps=None) -> Path:
+    """Write the overlay of ``views`` views spread over the split (PNG or JPEG, by the suffix
+    of ``out``). ``heatmaps``: the folder of ``ul14 predict --checkpoint ... --heatmaps``,
+    blended under the marks; every shown view's heatmap must be there."""
+    fmt = image_format(out)
+    if views < 1:
+        raise ValueError(f"--views must be at least 1, not {views}")
+    heatmaps = Path(heatmaps) if heatmaps is not None else None
+    if heatmaps is not None and not heatmaps.is_dir():
+        raise OSError(f"{heatmaps} (--heatmaps): no such folder")
+    check_outputs([out], inputs=[data, pred] + ([heatmaps] if heatmaps is not None else []),
+                  overwrite=overwrite)
+    shown = pick_views(data, pred, views, protocol)
+    atomic.write_bytes(out, overlay_image(shown, heatmaps, fmt))
     return Path(out)

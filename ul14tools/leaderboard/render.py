@@ -1,24 +1,33 @@
-"""Render a board: README.md (Markdown tables) and a static index.html (sortable tables, MA
-curves, example overlays) that opens from disk with no server and no network."""
+"""Render a board: README.md (Markdown tables), a static index.html and one page per entry
+(pages/<id>.html), with their figures in assets/; every file opens from disk with no server
+and no network.
+
+Tables come one per data set and protocol (``ul14`` and ``geodesic`` results cannot be
+compared), ranked by RDS with the best value of each column marked; pipeline checks are shown
+apart and never ranked; the paper's reported figures stay in their own section.
+"""
 from __future__ import annotations
 
-import hashlib
 import html
 import re
 import shutil
 import tempfile
 from pathlib import Path
-from urllib.parse import quote
 
 from .. import atomic
 from ..outputs import Output, check_outputs
-from .board import (Entry, LeaderboardError, board_lock, example_png, load_board, load_entries,
-                    readable_slug, reported_rows)
+from . import pages, plots
+from .board import Entry, LeaderboardError, board_lock, entry_pairs, example_png, reported_rows
+from .tables import (MA_KEYS, METRICS, ProtocolTable, Section, best_rows, group_keys,
+                     page_id, percent, safe_url, sections)
 
-MA_KEYS = ("3", "5", "10", "20", "30", "40", "50")
-#: The first line of README.md and index.html: how a re-render knows the files are its own.
+#: The first line of README.md, index.html and every entry page: how a re-render knows the
+#: files are its own.
 MARKER = "<!-- written by ul14 leaderboard render: edit the board's entries, not this file -->"
-_MD_ESCAPED = re.compile(r"([\\`|\[\]])")
+ASSETS, PAGES = pages.ASSETS, pages.PAGES
+#: Folders a render rewrites as a whole; each carries this marker file.
+FOLDER_MARKER = ".written-by-ul14-leaderboard-render"
+_MD_ESCAPED = re.compile(r"([\\`|\[\]*_])")
 
 
 def written_by_render(path: Path) -> bool:
@@ -31,234 +40,184 @@ def written_by_render(path: Path) -> bool:
     return first.rstrip(b"\r\n") == MARKER.encode()
 
 
+# --- Markdown ----------------------------------------------------------------------------
+
 def md_text(text) -> str:
     """``text`` as literal Markdown inside a table cell or heading: one line (every run of
     white space, newlines included, becomes one space), no HTML (<, >, & escaped), and no
-    cell break, link or code span (|, [, ], ` and \\ backslash-escaped)."""
+    cell break, link, emphasis or code span (|, [, ], *, _, ` and \\ backslash-escaped)."""
     one_line = " ".join(str(text).split())
     return _MD_ESCAPED.sub(r"\\\1", html.escape(one_line, quote=False))
 
 
+def _md_link(text, label: str) -> str:
+    """A Markdown link for an http(s) URL, anything else as literal text."""
+    if not text:
+        return ""
+    url = safe_url(text)
+    return f"[{label}]({url})" if url is not None else md_text(text)
+
+
 def _md_row(cells) -> str:
-    return "| " + " | ".join(md_text(c) for c in cells) + " |"
+    return "| " + " | ".join(cells) + " |"
 
 
-def _pct(x) -> str:
-    return "-" if x is None else f"{100 * x:.2f}"
+def _md_number(column, value, best: bool) -> str:
+    text = column.text(value)
+    return f"**{text}**" if best else text
 
 
-def _sections(board: Path):
-    """[(fingerprint, data set name, entries best first)], every file validated."""
-    meta = load_board(board)
-    entries = load_entries(board)
-    out = []
-    for fingerprint, info in meta["datasets"].items():
-        rows = sorted((e for e in entries if e.fingerprint == fingerprint),
-                      key=lambda e: (e.protocol, -e.result["overall"]["rds"], e.method))
-        out.append((fingerprint, info["name"], rows))
-    return out
+#: The columns of a README results table (a pipeline-check table has all but the rank).
+HEAD = ["#", "method"] + [c.heading for c in METRICS] + ["added", "paper", "code", "notes", "example"]
 
 
-def _asset_id(e: Entry) -> str:
-    """The entry's id where it is a plain file name, else a readable part and its hash."""
-    if re.fullmatch(r"[A-Za-z0-9][A-Za-z0-9._-]*", e.id):
-        return e.id
-    digest = hashlib.sha256(e.id.encode("utf-8", "surrogateescape")).hexdigest()[:8]
-    return f"{readable_slug(e.id) or 'entry'}-{digest}"
+def _md_separator(numeric: list[bool]) -> str:
+    return "|" + "".join("---:|" if n else "---|" for n in numeric)
 
 
-def _examples(sections) -> dict[str, bytes]:
-    """{asset file name: PNG bytes} of every entry's example, re-encoded; an entry whose
-    example is missing or not an image is refused by its file name."""
-    out = {}
-    for n, (_, _, rows) in enumerate(sections):
-        for e in rows:
-            if e.example:
-                out[_example_asset(n, e)] = example_png(e.path.parent / e.example, f"example of {e.path}")
-    return out
+def _md_table(entries: list[Entry], ranks: list[int] | None, examples: dict[str, str]) -> list[str]:
+    head = HEAD if ranks is not None else HEAD[1:]
+    values = [[c.value(e.result["overall"]) for e in entries] for c in METRICS]
+    best = [best_rows(c, v) if ranks is not None else set() for c, v in zip(METRICS, values)]
+    lines = [_md_row(head), _md_separator([h == "#" or h in {c.heading for c in METRICS} for h in head])]
+    for i, e in enumerate(entries):
+        cells = [str(ranks[i])] if ranks is not None else []
+        cells.append(md_text(e.method))
+        cells += [_md_number(c, values[n][i], i in best[n]) for n, c in enumerate(METRICS)]
+        example = f"[image]({ASSETS}/{examples[e.id]})" if e.id in examples else ""
+        cells += [md_text(e.added), _md_link(e.paper, "paper"), _md_link(e.url, "code"),
+                  md_text(e.notes or ""), example]
+        lines.append(_md_row(cells))
+    return lines
 
 
-def _example_asset(section: int, e: Entry) -> str:
-    return f"section{section}-example-{_asset_id(e)}.png"
+def _md_scales(t: ProtocolTable) -> list[str]:
+    rds = METRICS[0]
+    scales = group_keys(t.results[0].result, "by_map_size")
+    values = [[rds.value(e.result["by_map_size"][s]) if s in e.result["by_map_size"] else None
+               for e in t.results] for s in scales]
+    best = [best_rows(rds, v) for v in values]
+    lines = [_md_row(["#", "method"] + scales), _md_separator([True, False] + [True] * len(scales))]
+    for i, (e, rank) in enumerate(zip(t.results, t.ranks)):
+        lines.append(_md_row([str(rank), md_text(e.method)]
+                             + [_md_number(rds, values[n][i], i in best[n]) for n in range(len(scales))]))
+    return lines
 
 
-def _row_cells(e: Entry) -> list[str]:
-    o = e.result["overall"]
-    about = "; ".join(x for x in (e.notes, e.paper, e.url) if x)
-    return [e.method, e.protocol, _pct(o["rds"])] + [_pct(o["ma"].get(k)) for k in MA_KEYS] + \
-        [_pct(o.get("coverage", 1.0)), e.added, about]
+def _md_section(s: Section, examples: dict[str, str]) -> list[str]:
+    lines = [f"## {md_text(s.name)}", "", f"Data set `{s.fingerprint}`.", ""]
+    for t in s.tables:
+        lines += [f"### Protocol `{t.protocol}`", ""]
+        if t.results:
+            lines += _md_table(t.results, t.ranks, examples) + [""]
+        else:
+            lines += ["No results under this protocol yet, only pipeline checks.", ""]
+        if t.checks:
+            lines += ["#### Pipeline checks (not results, not ranked)", "",
+                      "Trained only a few epochs to show that the pipeline works end to end; their "
+                      "figures say nothing about the methods.", ""]
+            lines += _md_table(t.checks, None, examples) + [""]
+        if t.results:
+            lines += ["#### RDS per map size", ""] + _md_scales(t) + [""]
+    return lines
 
 
-HEAD = ["method", "protocol", "RDS"] + [f"MA@{k}" for k in MA_KEYS] + ["coverage", "added", "notes"]
-
-
-def _scales(e: Entry) -> list[str]:
-    return sorted(e.result["by_map_size"], key=float)
+def _markdown(board_sections: list[Section], examples: dict[str, str]) -> str:
+    lines = [MARKER, "# Leaderboard", "",
+             "RDS x 100, MA@K in % (share of pairs within K metres), median error in metres, coverage "
+             "in % of pairs predicted. `#` is the rank by RDS; **bold** marks the best value of each "
+             "column (none where all rows agree); `-` is no value. Each data set and protocol has its "
+             "own table: `ul14` and `geodesic` results cannot be compared. Pipeline checks (a few "
+             "epochs) are listed apart and never ranked. Rendered by `ul14 leaderboard render`; every "
+             "row is a validated `ul14 score` result; [index.html](index.html) has the figures and a "
+             "page per entry.", ""]
+    for s in board_sections:
+        lines += _md_section(s, examples)
+    rep = reported_rows()
+    lines += ["## Reported on UL14 (not reproduced here)", "", f"{md_text(rep['source'])}; {md_text(rep['dataset'])}.",
+              "These figures are quoted, not measured by this toolkit, and are kept apart from the "
+              "rows above.", "", _md_row(["method", "source", "RDS"] + [f"MA@{k}" for k in MA_KEYS]),
+              _md_separator([False, False] + [True] * (1 + len(MA_KEYS)))]
+    for r in rep["rows"]:
+        lines.append(_md_row([md_text(r["method"]), md_text(r["table"]), METRICS[0].text(percent(r["rds"]))]
+                             + [METRICS[1].text(percent(r["ma"].get(k))) for k in MA_KEYS]))
+    return "\n".join(lines) + "\n"
 
 
 def to_markdown(board: Path) -> str:
     """The board as Markdown tables."""
-    return _markdown(_sections(Path(board)))
+    board_sections = sections(Path(board))
+    return _markdown(board_sections, _example_names(board_sections))
 
 
-def _markdown(sections) -> str:
-    lines = [MARKER, "# Leaderboard", "",
-             "RDS x 100, MA@K in % (share of pairs within K metres). Rendered by "
-             "`ul14 leaderboard render`; every row is a validated `ul14 score` result.", ""]
-    for fingerprint, name, rows in sections:
-        lines += [f"## {md_text(name)}", "", f"Data set `{fingerprint}`.", "",
-                  _md_row(HEAD), "|" + "---|" * len(HEAD)]
-        lines += [_md_row(_row_cells(e)) for e in rows]
-        if rows:
-            scales = _scales(rows[0])
-            lines += ["", "RDS per map size:", "", _md_row(["method", "protocol"] + scales),
-                      "|" + "---|" * (len(scales) + 2)]
-            for e in rows:
-                cells = [_pct(e.result["by_map_size"].get(s, {}).get("rds")) for s in scales]
-                lines.append(_md_row([e.method, e.protocol] + cells))
-        lines.append("")
-    rep = reported_rows()
-    lines += ["## Reported on UL14 (not reproduced here)", "", f"{rep['source']}; {rep['dataset']}.",
-              "These figures are quoted, not measured by this toolkit, and are kept apart from the "
-              "rows above.", "", "| method | source | RDS | " + " | ".join(f"MA@{k}" for k in MA_KEYS) + " |",
-              "|" + "---|" * (3 + len(MA_KEYS))]
-    for r in rep["rows"]:
-        lines.append(_md_row([r["method"], r["table"], _pct(r["rds"])]
-                             + [_pct(r["ma"].get(k)) for k in MA_KEYS]))
-    return "\n".join(lines) + "\n"
+# --- assets ------------------------------------------------------------------------------
+
+def _example_asset(section: int, e: Entry) -> str:
+    return f"section{section}-example-{page_id(e)}.png"
 
 
-def _plot_curves(path: Path, series, title: str) -> None:
-    """series: [(label, {threshold key: fraction})] -> MA-versus-threshold lines."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, ax = plt.subplots(figsize=(7, 4.2), dpi=90)
-    for label, ma in series:
-        ks = sorted((float(k), v) for k, v in ma.items())
-        if ks:
-            ax.plot([k for k, _ in ks], [100 * v for _, v in ks], marker="o", ms=3, label=label)
-    ax.set_xlabel("threshold K (m)")
-    ax.set_ylabel("MA@K (%)")
-    ax.set_ylim(0, 100)
-    ax.grid(alpha=0.3)
-    ax.set_title(title, fontsize=10)
-    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0)
-    fig.tight_layout()
-    with atomic.atomic_path(path) as tmp:
-        fig.savefig(tmp, format="png")
-    plt.close(fig)
+def _example_names(board_sections) -> dict[str, str]:
+    """{entry id: asset name} of every entry with an example."""
+    return {e.id: _example_asset(s.number, e) for s in board_sections for e in s.entries if e.example}
 
 
-def _plot_scales(path: Path, rows: list[Entry], title: str) -> None:
-    """Small multiples: one panel per map size, one MA curve per method."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    scales = _scales(rows[0])
-    cols = 4
-    nrows = -(-len(scales) // cols)
-    fig, axes = plt.subplots(nrows, cols, figsize=(12, 2.6 * nrows), dpi=80, squeeze=False,
-                             sharex=True, sharey=True)
-    for ax, scale in zip(axes.flat, scales):
-        for e in rows:
-            ma = e.result["by_map_size"].get(scale, {}).get("ma", {})
-            ks = sorted((float(k), v) for k, v in ma.items())
-            ax.plot([k for k, _ in ks], [100 * v for _, v in ks], marker=".", label=f"{e.method} ({e.protocol})")
-        ax.set_title(f"map size {scale}", fontsize=9)
-        ax.set_ylim(0, 100)
-        ax.grid(alpha=0.3)
-    for ax in list(axes.flat)[len(scales):]:
-        ax.axis("off")
-    axes.flat[0].legend(fontsize=7)
-    fig.suptitle(title, fontsize=10)
-    fig.supxlabel("threshold K (m)", fontsize=9)
-    fig.supylabel("MA@K (%)", fontsize=9)
-    fig.tight_layout()
-    with atomic.atomic_path(path) as tmp:
-        fig.savefig(tmp, format="png")
-    plt.close(fig)
+def _examples(board_sections) -> dict[str, bytes]:
+    """{asset file name: PNG bytes} of every entry's example, re-encoded; an entry whose
+    example is missing or not an image is refused by its file name."""
+    return {_example_asset(s.number, e): example_png(e.path.parent / e.example, f"example of {e.path}")
+            for s in board_sections for e in s.entries if e.example}
 
 
-_SCRIPT = """
-function sortTable(th) {
-  const table = th.closest('table'), body = table.tBodies[0];
-  const i = Array.from(th.parentNode.children).indexOf(th);
-  const dir = th.dataset.dir === 'desc' ? 1 : -1; th.dataset.dir = dir === 1 ? 'asc' : 'desc';
-  const val = r => { const t = r.children[i].textContent; const n = parseFloat(t); return isNaN(n) ? t : n; };
-  Array.from(body.rows).sort((a, b) => { const x = val(a), y = val(b);
-    return (x > y ? 1 : x < y ? -1 : 0) * dir; }).forEach(r => body.appendChild(r));
-}
-function countImages() {
-  const imgs = Array.from(document.images);
-  const loaded = imgs.filter(i => i.complete && i.naturalWidth > 0).length;
-  document.body.dataset.images = imgs.length; document.body.dataset.imagesLoaded = loaded;
-}
-window.addEventListener('load', countImages);
-"""
-
-_STYLE = """
-body { font-family: sans-serif; margin: 2em; max-width: 1300px; }
-table { border-collapse: collapse; margin: 1em 0; font-size: 14px; }
-th, td { border: 1px solid #ccc; padding: 4px 8px; text-align: right; }
-th { background: #eee; cursor: pointer; } td:first-child, th:first-child { text-align: left; }
-img { max-width: 100%; } code { font-size: 12px; } .reported { color: #555; }
-"""
-
-
-def _html_table(cls: str, head: list[str], rows: list[list[str]]) -> str:
-    th = "".join(f'<th onclick="sortTable(this)">{html.escape(h)}</th>' for h in head)
-    body = "".join("<tr>" + "".join(f"<td>{html.escape(c)}</td>" for c in r) + "</tr>" for r in rows)
-    return f'<table class="{cls}"><thead><tr>{th}</tr></thead><tbody>{body}</tbody></table>'
-
-
-ASSETS = "assets"
-ASSETS_MARKER = ".written-by-ul14-leaderboard-render"
+def _pair_tables(board_sections) -> dict:
+    """{entry id: its per-pair table} of every entry that has one, each checked again."""
+    out = {}
+    for s in board_sections:
+        for e in s.entries:
+            table = entry_pairs(e)
+            if table is not None:
+                out[e.id] = table
+    return out
 
 
 def _check_out(board: Path, out: Path, overwrite: bool) -> None:
     """Refuse, before anything is written, to replace a README.md or index.html that this
-    renderer did not write (unless ``overwrite``), or any assets folder not its own."""
-    final_assets = out / ASSETS
+    renderer did not write (unless ``overwrite``), or any assets or pages folder not its own."""
+    folders = [out / ASSETS, out / PAGES]
     check_outputs([Output(out / "README.md", ours=written_by_render),
                    Output(out / "index.html", ours=written_by_render),
-                   Output(final_assets, folder=True)],
+                   *(Output(f, folder=True) for f in folders)],
                   inputs=[board / "board.json", board / "entries"], overwrite=overwrite)
-    if final_assets.exists() and not (final_assets / ASSETS_MARKER).exists():
-        # --overwrite replaces files, never a whole folder of someone else's files.
-        raise LeaderboardError([f"{final_assets}: exists and was not written by 'ul14 leaderboard render'; "
-                                "choose another --out"])
+    for folder in folders:
+        if folder.exists() and not (folder / FOLDER_MARKER).exists():
+            # --overwrite replaces files, never a whole folder of someone else's files.
+            raise LeaderboardError([f"{folder}: exists and was not written by 'ul14 leaderboard render'; "
+                                    "choose another --out"])
 
 
 def render(board: Path, out: Path | None = None, overwrite: bool = False) -> tuple[Path, Path]:
-    """Write README.md, index.html and assets/ into ``out`` (default: the board itself).
+    """Write README.md, index.html, pages/ and assets/ into ``out`` (default: the board itself).
 
-    Every entry is validated and every example decoded before anything is written; the page
-    is rendered into a temporary folder first and swapped in at the end, so a failure leaves
-    the previous page intact. Files this renderer wrote are replaced without ``overwrite``;
-    an ``assets`` folder that it did not write is never touched."""
+    Every entry is validated, every example decoded and every per-pair table checked before
+    anything is written; the site is rendered into a temporary folder first and swapped in at
+    the end, so a failure leaves the previous one intact. Files this renderer wrote are
+    replaced without ``overwrite``; folders that it did not write are never touched."""
     board = Path(board)
     out = Path(out) if out is not None else board
     _check_out(board, out, overwrite)
     with board_lock(board, shared=True, create=False):  # a snapshot between two adds
-        sections = _sections(board)
-        examples = _examples(sections)
+        board_sections = sections(board)
+        examples = _examples(board_sections)
+        pair_tables = _pair_tables(board_sections)
     out.mkdir(parents=True, exist_ok=True)
-    final_assets = out / ASSETS
     staging = Path(tempfile.mkdtemp(prefix=".render-", dir=out))
     try:
-        index_html = _render_into(sections, examples, staging / ASSETS)
-        readme_md = _markdown(sections)
-        (staging / ASSETS / ASSETS_MARKER).write_text("rendered by ul14 leaderboard render\n")
-        old = None
-        if final_assets.exists():
-            old = staging / "old-assets"
-            final_assets.rename(old)
-        (staging / ASSETS).rename(final_assets)
+        index_html = _render_into(board_sections, examples, pair_tables, staging)
+        readme_md = _markdown(board_sections, _example_names(board_sections))
+        for name in (ASSETS, PAGES):
+            (staging / name / FOLDER_MARKER).write_text("rendered by ul14 leaderboard render\n")
+            if (out / name).exists():
+                (out / name).rename(staging / f"old-{name}")
+            (staging / name).rename(out / name)
         atomic.write_text(out / "index.html", index_html)
         atomic.write_text(out / "README.md", readme_md)
     finally:
@@ -266,51 +225,58 @@ def render(board: Path, out: Path | None = None, overwrite: bool = False) -> tup
     return out / "README.md", out / "index.html"
 
 
-def _img(src: str, alt: str) -> str:
-    return f"<img alt='{html.escape(alt)}' src='{html.escape(quote(f'{ASSETS}/{src}'))}'>"
-
-
-def _render_into(sections, examples: dict[str, bytes], assets: Path) -> str:
-    """The index.html text; plots and examples are written into ``assets``."""
-    assets.mkdir(parents=True)
-    parts = [MARKER,
-             f"<!doctype html><html><head><meta charset='utf-8'><title>ul14tools leaderboard</title>"
-             f"<style>{_STYLE}</style><script>{_SCRIPT}</script></head><body>",
-             "<h1>Leaderboard</h1><p>RDS x 100 and MA@K in %. Click a column to sort.</p>"]
-    for n, (fingerprint, name, rows) in enumerate(sections):
-        parts.append(f"<h2>{html.escape(name)}</h2><p>Data set <code>{fingerprint}</code></p>")
-        parts.append(_html_table("entries", HEAD, [_row_cells(e) for e in rows]))
-        if not rows:
+def _section_plots(s: Section, assets: Path) -> dict:
+    """The MA figures of each protocol's results: {(protocol, kind): asset name}."""
+    names = {}
+    for t in s.tables:
+        if not t.results:
             continue
-        scales = _scales(rows[0])
-        parts.append("<h3>RDS per map size</h3>")
-        parts.append(_html_table("scales", ["method", "protocol"] + scales,
-                                 [[e.method, e.protocol] + [_pct(e.result["by_map_size"].get(s, {}).get("rds"))
-                                                            for s in scales] for e in rows]))
-        curves = assets / f"section{n}-ma.png"
-        _plot_curves(curves, [(f"{e.method} ({e.protocol})", e.result["overall"]["ma"]) for e in rows],
-                     f"MA versus threshold: {name}")
-        per_scale = assets / f"section{n}-ma-per-scale.png"
-        _plot_scales(per_scale, rows, f"MA versus threshold per map size: {name}")
-        parts.append(f"<h3>MA versus threshold</h3>{_img(curves.name, 'MA curves')}")
-        parts.append(f"<h3>Per map size</h3>{_img(per_scale.name, 'MA curves per map size')}")
-        with_examples = [e for e in rows if e.example]
-        if with_examples:
-            parts.append("<h3>Examples</h3><p>Red: true position; blue: prediction.</p>")
-        for e in with_examples:
-            target = _example_asset(n, e)
-            atomic.write_bytes(assets / target, examples[target])
-            parts.append(f"<h4>{html.escape(e.method)}</h4>{_img(target, f'example {e.method}')}")
+        curves = f"section{s.number}-{t.protocol}-ma.png"
+        plots.plot_curves(assets / curves, [(e.method, e.result["overall"]["ma"]) for e in t.results],
+                          f"MA versus threshold: {s.name}, protocol {t.protocol}")
+        per_scale = f"section{s.number}-{t.protocol}-ma-per-scale.png"
+        plots.plot_scales(assets / per_scale, t.results, f"MA versus threshold per map size: {s.name}, "
+                                                         f"protocol {t.protocol}")
+        names[t.protocol, "ma"], names[t.protocol, "scales"] = curves, per_scale
+    return names
+
+
+def _entry_pages(s: Section, examples: dict[str, str], pair_tables: dict, assets: Path, pages_dir: Path) -> None:
+    for t in s.tables:
+        ranked = dict(zip((e.id for e in t.results), t.ranks))
+        for e in t.results + t.checks:
+            pid = page_id(e)
+            curves = f"entry-{pid}-ma.png"
+            plots.plot_entry_curves(assets / curves, e)
+            errors = None
+            if e.id in pair_tables:
+                errors = f"entry-{pid}-errors.png"
+                thresholds = sorted(float(k) for k in e.result["overall"]["ma"])
+                plots.plot_errors(assets / errors, pair_tables[e.id].error_m, thresholds,
+                                  f"{e.method}: metre errors of {len(pair_tables[e.id])} pairs ({e.protocol})")
+            rank = (ranked[e.id], len(t.results)) if e.id in ranked else None
+            body = pages.entry_html(e, s, rank, {"example": examples.get(e.id), "curves": curves,
+                                                 "errors": errors}, MARKER)
+            atomic.write_text(pages_dir / f"{pid}.html", body)
+
+
+def _render_into(board_sections, examples: dict[str, bytes], pair_tables: dict, staging: Path) -> str:
+    """The index.html text; figures, examples and entry pages are written under ``staging``."""
+    assets, pages_dir = staging / ASSETS, staging / PAGES
+    assets.mkdir(parents=True)
+    pages_dir.mkdir(parents=True)
+    for name, png in examples.items():
+        atomic.write_bytes(assets / name, png)
+    names = _example_names(board_sections)
+    section_plots = {}
+    for s in board_sections:
+        section_plots[s.number] = _section_plots(s, assets)
+        _entry_pages(s, names, pair_tables, assets, pages_dir)
     rep = reported_rows()
-    parts.append("<h2>Reported on UL14 (not reproduced here)</h2>"
-                 f"<p class='reported'>{html.escape(rep['source'])}; {html.escape(rep['dataset'])}. "
-                 "Quoted figures, kept apart from the rows measured above.</p>")
-    parts.append(_html_table("reported", ["method", "source", "RDS"] + [f"MA@{k}" for k in MA_KEYS],
-                             [[r["method"], r["table"], _pct(r["rds"])] + [_pct(r["ma"].get(k)) for k in MA_KEYS]
-                              for r in rep["rows"]]))
-    reported_png = assets / "reported-ma.png"
-    _plot_curves(reported_png, [(r["method"], r["ma"]) for r in rep["rows"] if len(r["ma"]) > 2],
-                 "Reported MA versus threshold (UL14, WAMF-FPI paper)")
-    parts.append(_img(reported_png.name, "reported MA curves"))
-    parts.append("</body></html>")
-    return "\n".join(parts) + "\n"
+    reported_png = "reported-ma.png"
+    plots.plot_curves(assets / reported_png, [(r["method"], r["ma"]) for r in rep["rows"] if len(r["ma"]) > 2],
+                      "Reported MA versus threshold (UL14, WAMF-FPI paper)")
+    return pages.board_html(board_sections, section_plots, names, rep, reported_png, MARKER)
+
+
+__all__ = ["MARKER", "HEAD", "md_text", "render", "to_markdown", "written_by_render"]

@@ -1,0 +1,174 @@
+"""What the board's tables hold: sections per data set and protocol, ranks, columns, the best
+value of each column and which links are safe. The Markdown (render.py) and the HTML pages
+(pages.py) both read this module, so that the two always show the same thing."""
+from __future__ import annotations
+
+import math
+import re
+from dataclasses import dataclass
+from typing import Callable
+from urllib.parse import quote, urlsplit
+
+from .board import Entry, load_board, load_entries, readable_slug
+from ..scoring.protocol import PROTOCOLS
+
+#: The MA thresholds the board's tables show (the defaults of ``ul14 score``).
+MA_KEYS = ("3", "5", "10", "20", "30", "40", "50")
+MISSING = "-"
+
+
+def percent(x) -> float | None:
+    return None if x is None else 100 * x
+
+
+@dataclass(frozen=True)
+class Column:
+    """A numeric column of a result summary (an entry's overall figures, or one group's)."""
+
+    heading: str
+    value: Callable[[dict], float | None]  # of a summary dict of the result JSON
+    better: str  # "high" or "low": which end is best
+    digits: int = 2
+    hint: str = ""
+
+    def text(self, value: float | None) -> str:
+        return MISSING if value is None else f"{value:.{self.digits}f}"
+
+
+def ma_column(key: str) -> Column:
+    return Column(f"MA@{key}", lambda s: percent(s["ma"].get(key)), "high",
+                  hint=f"% of pairs localised within {key} m")
+
+
+def metric_columns(ma_keys=MA_KEYS) -> list[Column]:
+    return [Column("RDS", lambda s: percent(s["rds"]), "high", hint="relative distance score x 100"),
+            *(ma_column(k) for k in ma_keys),
+            Column("median m", lambda s: s.get("median_error_m"), "low", digits=1,
+                   hint="median error in metres"),
+            Column("coverage", lambda s: percent(s.get("coverage", 1.0)), "high", digits=1,
+                   hint="% of pairs predicted")]
+
+
+METRICS = metric_columns()
+
+
+def best_rows(column: Column, values: list[float | None]) -> set[int]:
+    """Indices of the rows holding the column's best value as shown (rounded as printed);
+    none where fewer than two rows have a value or every row shows the same."""
+    shown = [None if v is None else round(v, column.digits) for v in values]
+    present = [v for v in shown if v is not None]
+    if len(present) < 2 or len(set(present)) == 1:
+        return set()
+    best = max(present) if column.better == "high" else min(present)
+    return {i for i, v in enumerate(shown) if v == best}
+
+
+def ranks(entries: list[Entry]) -> list[int]:
+    """Competition ranks by overall RDS (1, 2, 2, 4) of entries sorted best first."""
+    out = []
+    for i, e in enumerate(entries):
+        tied = i and e.result["overall"]["rds"] == entries[i - 1].result["overall"]["rds"]
+        out.append(out[-1] if tied else i + 1)
+    return out
+
+
+# --- links -------------------------------------------------------------------------------
+
+_CONTROL = re.compile(r"[\x00-\x20\x7f]")
+
+
+def safe_url(text) -> str | None:
+    """``text`` as a link target when it is a plain http(s) URL with a host, else None (the
+    page shows it as text): no javascript:, data:, file: or relative targets."""
+    if not isinstance(text, str) or _CONTROL.search(text):
+        return None
+    try:
+        parts = urlsplit(text)
+    except ValueError:
+        return None
+    if parts.scheme.lower() not in ("http", "https") or not parts.hostname:
+        return None
+    # Percent-encode what could end a Markdown link or an HTML attribute; keep URL syntax.
+    return quote(text, safe=":/?#@!$&*+,;=%~")
+
+
+# --- sections ----------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class ProtocolTable:
+    """The entries of one data set scored under one protocol: results, ranked best first,
+    and pipeline checks (runs that only show the pipeline works), never ranked."""
+
+    protocol: str
+    results: list[Entry]
+    checks: list[Entry]
+
+    @property
+    def ranks(self) -> list[int]:
+        return ranks(self.results)
+
+
+@dataclass(frozen=True)
+class Section:
+    number: int  # position on the board: names its assets
+    fingerprint: str
+    name: str
+    tables: list[ProtocolTable]
+
+    @property
+    def entries(self) -> list[Entry]:
+        return [e for t in self.tables for e in t.results + t.checks]
+
+
+def _best_first(entries) -> list[Entry]:
+    return sorted(entries, key=lambda e: (-e.result["overall"]["rds"], e.method, e.id))
+
+
+def sections(board) -> list[Section]:
+    """Every data set of the board with its tables, one per protocol; every file validated."""
+    meta = load_board(board)
+    entries = load_entries(board)
+    out = []
+    for n, (fingerprint, info) in enumerate(meta["datasets"].items()):
+        mine = [e for e in entries if e.fingerprint == fingerprint]
+        tables = [ProtocolTable(p, _best_first(e for e in mine if e.protocol == p and not e.pipeline_check),
+                                _best_first(e for e in mine if e.protocol == p and e.pipeline_check))
+                  for p in PROTOCOLS if any(e.protocol == p for e in mine)]
+        out.append(Section(n, fingerprint, info["name"], tables))
+    return out
+
+
+def protocol_note(protocol: str) -> str:
+    return PROTOCOLS[protocol].description
+
+
+def page_id(e: Entry) -> str:
+    """The entry's id where it is a plain file name, else a readable part and its hash:
+    names its page and assets."""
+    import hashlib
+
+    if re.fullmatch(r"[A-Za-z0-9][A-Za-z0-9._-]*", e.id):
+        return e.id
+    digest = hashlib.sha256(e.id.encode("utf-8", "surrogateescape")).hexdigest()[:8]
+    return f"{readable_slug(e.id) or 'entry'}-{digest}"
+
+
+def group_keys(result: dict, group: str) -> list[str]:
+    """A result's groups in reading order: map sizes and heights numerically, places by name."""
+    keys = list(result[group])
+    if group in ("by_map_size", "by_height"):
+        return sorted(keys, key=lambda k: float(k) if _is_number(k) else math.inf)
+    return sorted(keys)
+
+
+def _is_number(text: str) -> bool:
+    try:
+        float(text)
+    except ValueError:
+        return False
+    return True
+
+
+def ma_keys_of(result: dict) -> list[str]:
+    """Every threshold of a result, numerically."""
+    return sorted(result["overall"]["ma"], key=float)
