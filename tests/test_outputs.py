@@ -301,3 +301,36 @@ def test_posinfo_refuses_corners_off_the_globe(tmp_path, line, why):
     with pytest.raises(LayoutError, match=why) as info:
         parse_posinfo(path)
     assert f"{path}: line 1" in str(info.value)
+
+
+def test_fixture_and_synth_refuse_a_folder_inside_a_split(capsys, split_copy):
+    before = tree_digest(split_copy)
+    assert main(["fixture", str(split_copy / "fx")]) == 2
+    assert main(["synth", str(first_query(split_copy) / "sx"), "--seed", "1", "--places", "1"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("refusing to write") == 2
+    assert tree_digest(split_copy) == before and not (split_copy / "fx").exists()
+
+
+def test_fixture_refuses_a_folder_inside_a_source_tree(capsys, tiny_sources):
+    root, _ = tiny_sources
+    assert main(["fixture", str(root / "fx")]) == 2
+    assert "source tree" in capsys.readouterr().err and not (root / "fx").exists()
+
+
+def test_guard_refuses_an_existing_folder_that_cannot_be_written(tmp_path):
+    import subprocess
+
+    folder = tmp_path / "locked"
+    folder.mkdir()
+    # root ignores mode bits; the immutable flag binds root too (skip where chattr is unavailable)
+    if subprocess.run(["chattr", "+i", str(folder)], capture_output=True).returncode != 0:
+        os.chmod(folder, 0o500)
+        if os.access(folder, os.W_OK):
+            pytest.skip("cannot make a folder unwritable here")
+    try:
+        with pytest.raises(OutputRefused, match="the folder is not writable"):
+            check_outputs([Output(folder, folder=True)])
+    finally:
+        subprocess.run(["chattr", "-i", str(folder)], capture_output=True)
+        os.chmod(folder, 0o755)

@@ -311,15 +311,17 @@ def test_quoted_field_spanning_lines_is_named_by_its_first_line(small_truth, tmp
 # --- reading is bounded -------------------------------------------------------------------------
 
 def test_many_more_rows_than_pairs_stop_reading(small_truth, tmp_path):
-    """A file with 50 times the data set's pairs is refused at the first row beyond them: a
-    line past that point that would be a problem of its own is never read."""
+    """A file with 50 times the data set's pairs is refused at the first row beyond them, with
+    the rows read so far named (here duplicates); a line past that point is never read."""
     n = len(small_truth)
     row = ",".join(_rows(small_truth)[0]) + "\n"
     pred = tmp_path / "p.csv"
     pred.write_bytes(("query,satellite,row,col\n" + row * (50 * n)).encode() + b"\xff,\xff,1,1\n")
+    raw = read_predictions(pred, max_rows=n)
+    assert raw.stopped_at == f"line {n + 2}" and len(raw.keys) == n
     with pytest.raises(SubmissionError) as bounded:
-        read_predictions(pred, max_rows=n)
-    assert bounded.value.counts == {"too many rows": 1}
+        align(raw, small_truth, PROTOCOLS["ul14"])
+    assert bounded.value.counts == {"duplicate pair": n - 1, "too many rows": 1}
     assert f"line {n + 2}: more predictions than the data set's {n} pairs" in str(bounded.value)
     with pytest.raises(SubmissionError) as unbounded:
         read_predictions(pred)
@@ -520,3 +522,12 @@ def test_huge_integers_are_reported_not_raised(small_split_dir, small_truth, tmp
     pred.write_text("\n".join(lines) + "\n")
     assert main(["score", "--data", str(small_split_dir), "--pred", str(pred)]) == 2
     assert "line 3: column 'row'" in capsys.readouterr().err
+
+
+def test_a_few_rows_too_many_are_each_named_with_the_true_pair_count(small_split_dir, small_truth, tmp_path, capsys):
+    n = len(small_truth)
+    rows = _rows(small_truth) + _rows(small_truth)[:1200 - n] * 10
+    pred = write_rows(tmp_path / "p.csv", ["query", "satellite", "row", "col"], rows[:n + 1200])
+    assert main(["score", "--data", str(small_split_dir), "--pred", str(pred)]) == 2
+    err = capsys.readouterr().err
+    assert f"more predictions than the data set's {n} pairs" in err and "duplicate pair: 1000" in err

@@ -24,7 +24,7 @@ import numpy as np
 
 from . import __version__
 from .atomic import atomic_path
-from .layout import Query, TestSplit, read_test_split
+from .layout import Query, TestSplit, read_finished_split
 from .outputs import check_outputs
 from .scoring.api import score
 from .scoring.evaluate import PairResults
@@ -212,7 +212,7 @@ def export_mcap(data: str | Path, pred: str | Path, out: str | Path, protocol: s
     a side (default: the original images)."""
     _check_max_side(max_side)
     check_outputs([out], inputs=[data, pred], overwrite=overwrite)
-    split = read_test_split(data)
+    split = read_finished_split(data)
     truth = GroundTruth.from_split(split)
     results, _ = score(truth, pred, protocol=protocol, allow_missing=allow_missing)
     method = Path(pred).stem if method is None else method

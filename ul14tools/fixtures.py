@@ -18,6 +18,7 @@ import numpy as np
 from . import atomic, geo
 from .layout import Query, SatelliteView, TestSplit, write_query_json
 from .manifest import write_manifest
+from .outputs import Output, check_outputs
 
 UL14_MAP_SIZES = tuple(range(700, 1900, 100))
 #: Places at real latitudes; the names are ours.
@@ -81,6 +82,7 @@ def make_test_split(dest: str | Path, seed: int = 0, spec: FixtureSpec = Fixture
     dest = Path(dest)
     if dest.exists():
         raise FileExistsError(f"{dest}: already exists; refusing to overwrite")
+    check_outputs([Output(dest, "DEST", folder=True)])  # never inside a split or a source tree
     rng = np.random.default_rng(seed)
     sat_bytes = [_jpeg(rng, spec.image_size) for _ in range(4)]
     uav_bytes = _jpeg(rng, 32)

@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-from . import atomic
+from . import atomic, splitmeta
 from .errors import LayoutError
 from .geo import Corners
 from .manifest import ImageSizes
@@ -344,6 +344,15 @@ def read_train_pair(folder: Path, problems: list[str]) -> TrainPair | None:
     if len(problems) > start:
         return None
     return TrainPair(folder.name, place, height, index, uav, tuple(sats))
+
+
+def read_finished_split(split_root: str | Path) -> TestSplit:
+    """:func:`read_test_split`, refused when the split is a ul14 build that did not finish
+    (what scoring, predicting and exporting read: a half-built split gives half a score)."""
+    why = splitmeta.unfinished_build(split_root)
+    if why is not None:
+        raise LayoutError([why])
+    return read_test_split(split_root)
 
 
 def read_train_split(split_root: str | Path) -> list[TrainPair]:

@@ -130,6 +130,8 @@ def _problems_of(out: Output, inputs: list[tuple[Path, Path]], overwrite: bool) 
             return [f"{where}: the file exists; pass --overwrite to replace it"]
     elif path.exists() and not path.is_dir():
         return [f"{where}: it is a file; name a folder"]
+    elif path.is_dir() and not os.access(path, os.W_OK | os.X_OK):
+        return [f"{where}: the folder is not writable"]
     parent = _nearest_existing(path.parent)
     if not parent.is_dir():
         return [f"{where}: {parent} is not a folder"]

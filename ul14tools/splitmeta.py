@@ -49,3 +49,14 @@ def existing(path: Path) -> Path | None:
         if candidate.is_file():
             return candidate
     return None
+
+
+def unfinished_build(split: str | Path) -> str | None:
+    """Why ``split`` must not be scored as it is: a ul14 build record without a manifest means
+    the build stopped before every query was on disk. None for a finished build, and for a split
+    that carries no build record (a downloaded one)."""
+    record = existing(build_record_path(split))
+    if record is None or existing(manifest_path(split)) is not None:
+        return None
+    return (f"{split}: an unfinished ul14 build ({record} but no manifest): run the same build "
+            "again to finish it; `ul14 validate` says what is missing")

@@ -13,7 +13,7 @@ import numpy as np
 from tqdm import tqdm
 
 from .. import atomic, geo
-from ..layout import Query, TestSplit, read_test_split
+from ..layout import Query, TestSplit, read_finished_split
 from ..outputs import Output, check_outputs
 from .matching import NccMatcher, SiftMatcher
 from .trivial import center_of, random_in
@@ -90,10 +90,12 @@ def predict_split(split: TestSplit | str | Path, method: str, out: str | Path, w
     out = Path(out)
     meta_path = out.with_name(out.name + ".meta.json")
     root = split.root if isinstance(split, TestSplit) else split
-    check_outputs([out, Output(meta_path, "--out (.meta.json)", ours=_is_meta)], inputs=[root],
+    check_outputs([out], inputs=[root], overwrite=overwrite)
+    # its side file only once the CSV itself may be written: one line per refusal
+    check_outputs([Output(meta_path, "--out (.meta.json)", ours=_is_meta)], inputs=[root],
                   overwrite=overwrite)
     if not isinstance(split, TestSplit):
-        split = read_test_split(split)
+        split = read_finished_split(split)
     start = time.perf_counter()
     queries = list(split.queries)
     results: dict[str, list] = {}
@@ -122,6 +124,7 @@ def predict_split(split: TestSplit | str | Path, method: str, out: str | Path, w
     result = PredictResult(out, method, len(lines) - 1, fallbacks, time.perf_counter() - start)
     meta = {"method": method, "seed": seed, "fov_deg": fov_deg, "pairs": result.pairs,
             "fallbacks": fallbacks, "fallback_share": result.fallback_share,
-            "seconds": result.seconds, "workers": workers, "data": str(split.root)}
+            "seconds": result.seconds, "workers": workers, "data": str(split.root),
+            "fingerprint": split.fingerprint()}
     atomic.write_text(meta_path, json.dumps(meta, indent=2) + "\n")
     return result

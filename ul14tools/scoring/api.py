@@ -1,10 +1,12 @@
 """Score files end to end: what ``ul14 score`` does, callable from Python."""
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 from .. import atomic
-from ..layout import read_test_split
+from ..errors import SubmissionError
+from ..layout import read_finished_split
 from ..outputs import Output, check_outputs
 from . import compare, compare_report
 from . import report as reporting
@@ -19,9 +21,23 @@ from .truth import GroundTruth
 EXTRA_ROWS_NAMED = 1000
 
 
+def _check_sidecar(truth: GroundTruth, pred_path) -> None:
+    """``ul14 predict`` records the data set it predicted beside its CSV: refuse predictions of
+    another data set (same query names, other ground truth) instead of scoring them."""
+    side = Path(f"{pred_path}.meta.json")
+    try:
+        made_on = json.loads(side.read_text(encoding="utf-8")).get("fingerprint")
+    except (OSError, ValueError, AttributeError):
+        return  # no sidecar, or not ours: nothing recorded to check
+    if isinstance(made_on, str) and made_on != truth.fingerprint:
+        raise SubmissionError([f"{pred_path}: predicted on another data set ({made_on}, recorded in "
+                               f"{side.name}); this one is {truth.fingerprint}"])
+
+
 def score(truth: GroundTruth, pred_path, protocol="ul14", thresholds=DEFAULT_THRESHOLDS_M,
           allow_missing=False) -> tuple[PairResults, Report]:
     """Validate a predictions file against ``truth`` and score it."""
+    _check_sidecar(truth, pred_path)
     proto = get_protocol(protocol)
     # A file can never hold more valid rows than the truth has pairs. Reading stops a little
     # beyond that (memory stays bounded for a huge file), so that a few extra rows are still
@@ -46,7 +62,7 @@ def score_files(data, pred, protocol="ul14", thresholds=DEFAULT_THRESHOLDS_M,
                    ((json_path, "--json"), (csv_path, "--csv"), (plot_path, "--plot"),
                     (pairs_path, "--pairs")) if p is not None],
                   inputs=[data, pred], overwrite=overwrite)
-    truth = GroundTruth.from_split(read_test_split(data))
+    truth = GroundTruth.from_split(read_finished_split(data))
     results, report = score(truth, pred, protocol, thresholds, allow_missing)
     markdown = reporting.to_markdown(report)
     rendered = {}
@@ -93,7 +109,7 @@ def compare_files(data, preds, names=None, baseline=None, protocol="ul14",
     check_outputs([Output(Path(p), flag) for p, flag in
                    ((json_path, "--json"), (csv_path, "--csv"), (plot_path, "--plot")) if p is not None],
                   inputs=[data, *preds], overwrite=overwrite)
-    truth = GroundTruth.from_split(read_test_split(data))
+    truth = GroundTruth.from_split(read_finished_split(data))
     # Every file is scored without --allow-missing: each covers every pair, so all cover the same.
     named = {name: score(truth, p, protocol, thresholds)[0] for name, p in zip(names, preds)}
     result = compare.compare_results(named, baseline, thresholds, resamples, seed)

@@ -53,6 +53,8 @@ class RawPredictions:
     a: np.ndarray
     b: np.ndarray
     lines: list[str]  # where each prediction came from ("line 7", "item 3")
+    #: Where reading stopped because the file holds more rows than ``max_rows`` (None: read to the end).
+    stopped_at: str | None = None
 
 
 @dataclass(frozen=True)
@@ -170,6 +172,7 @@ class _Collector:
         self.problems = _Problems(path)
         self.max_rows = max_rows
         self.rows = 0
+        self.stopped_at: str | None = None
         self.kind: str | None = None
         self.keys: list[tuple[str, str]] = []
         self.a: list[float] = []
@@ -183,9 +186,9 @@ class _Collector:
             return False
         self.rows += 1
         if self.max_rows is not None and self.rows > self.max_rows:
-            self.problems.add("too many rows", where,
-                              f"more predictions than the data set's {self.max_rows} pairs; "
-                              "stopped reading")
+            # not a problem yet: align() says so with the data set's own pair count, after
+            # naming the unknown and duplicated rows read so far
+            self.stopped_at = where
             return False
         return True
 
@@ -215,7 +218,7 @@ class _Collector:
             self.problems.raise_if_any()
         return RawPredictions(self.problems.path, self.kind, self.keys,
                               np.array(self.a, dtype=np.float64),
-                              np.array(self.b, dtype=np.float64), self.lines)
+                              np.array(self.b, dtype=np.float64), self.lines, self.stopped_at)
 
 
 class _Unreadable(Exception):
@@ -588,6 +591,10 @@ def align(raw: RawPredictions, truth: GroundTruth, protocol: Protocol,
     out-of-image predictions."""
     problems = _Problems(raw.path)
     n = len(truth)
+    if raw.stopped_at is not None:  # said first: the rows named after it are only examples
+        problems.add("too many rows", raw.stopped_at,
+                     f"more predictions than the data set's {n} pairs (each pair is predicted at "
+                     "most once); stopped reading here")
     a = np.full(n, np.nan)
     b = np.full(n, np.nan)
     seen: dict[int, str] = {}
@@ -602,6 +609,8 @@ def align(raw: RawPredictions, truth: GroundTruth, protocol: Protocol,
             continue
         seen[j] = raw.lines[i]
         a[j], b[j] = raw.a[i], raw.b[i]
+    if raw.stopped_at is not None:
+        problems.raise_if_any()
     covered = np.zeros(n, dtype=bool)
     covered[list(seen)] = True
     if not allow_missing and not covered.all():

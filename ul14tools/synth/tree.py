@@ -22,6 +22,7 @@ from geographiclib.geodesic import Geodesic
 
 from .. import atomic
 from ..geo import Corners
+from ..outputs import Output, check_outputs
 from ..sources.exif import GpsFix, write_jpeg
 from ..sources.flightlog import START_NS, write_flight
 from ..sources.orthophoto import write_tiled_tiff
@@ -67,6 +68,7 @@ def write_synth_sources(dest: str | Path, seed: int, spec: SynthSpec = SynthSpec
     dest = Path(dest)
     if dest.exists():
         raise FileExistsError(f"{dest}: already exists; refusing to overwrite")
+    check_outputs([Output(dest, "SRC", folder=True)])  # never inside a split or a source tree
     if not 1 <= spec.places <= len(PLACES):
         raise ValueError(f"--places must be between 1 and {len(PLACES)}")
     if spec.queries < 1 or spec.world_px < 512:
