@@ -211,3 +211,20 @@ def test_a_killed_run_resumes_and_keeps_finished_cells(tmp_path):
     assert digests(first) == kept
     results = json.loads((out / "results.json").read_text())
     assert all(c["done"] for c in results["cells"])
+
+
+@pytest.mark.parametrize("damage", ["garbage", "other json", "missing"])
+def test_a_damaged_score_of_a_finished_cell_is_made_again(smoke_run, damage):
+    score = smoke_run / "cells" / "wamf-fpi-seed1" / "score.json"
+    good = json.loads(score.read_text())
+    checkpoint = smoke_run / "cells" / "wamf-fpi-seed1" / "run" / "last.pt"
+    trained = checkpoint.stat().st_mtime_ns
+    if damage == "garbage":
+        score.write_bytes(b"\xa5\x00garbage")
+    elif damage == "other json":
+        score.write_text('{"format": 1}')
+    else:
+        score.unlink()
+    assert main(["experiment", "run", str(SMOKE), "--out", str(smoke_run)]) == 0
+    assert json.loads(score.read_text())["overall"] == good["overall"]
+    assert checkpoint.stat().st_mtime_ns == trained  # only the score step ran again

@@ -237,9 +237,10 @@ def test_an_unreadable_entry_file_is_named(board_of_two, tmp_path, capsys):
     (lambda d: d.__setitem__("protocol", ["ul14"]), "protocol must be one of ul14, geodesic"),
     (lambda d: d["protocol_details"].__setitem__("name", "geodesic"), "protocol_details must be an object naming"),
     (lambda d: d["dataset"].__setitem__("pairs", -4), "dataset.pairs: must be a whole number"),
+    (lambda d: d["overall"].__setitem__("covered", 3), "overall.coverage: 1.0 disagrees with covered / count"),
 ], ids=["coverage-7", "coverage-negative", "group-coverage", "rds-bool", "ma-text", "count-negative",
         "count-fraction", "covered-over-count", "median-negative", "side-zero", "thresholds-text",
-        "protocol-list", "protocol-details-differ", "pairs-negative"])
+        "protocol-list", "protocol-details-differ", "pairs-negative", "covered-contradicts-coverage"])
 def test_add_refuses_a_field_out_of_range(result, tmp_path, capsys, change, message):
     board = tmp_path / "board"
     assert _add(board, _write(tmp_path, result, change=change), "M") == 2

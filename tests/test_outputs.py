@@ -334,3 +334,45 @@ def test_guard_refuses_an_existing_folder_that_cannot_be_written(tmp_path):
     finally:
         subprocess.run(["chattr", "-i", str(folder)], capture_output=True)
         os.chmod(folder, 0o755)
+
+
+def test_demo_reruns_over_its_own_folder_but_keeps_a_users_file(tmp_path):
+    import io
+
+    from ul14tools.demo import SynthSpec, run_demo
+
+    out, small = tmp_path / "demo", SynthSpec(places=2, queries=1, world_px=800)
+    run_demo(out, synth=small, models=False, stream=io.StringIO())
+    run_demo(out, synth=small, models=False, stream=io.StringIO())  # its own files: replaced
+    (out / "results" / "my-notes.txt").write_text("precious")
+    with pytest.raises(FileExistsError, match="results/my-notes.txt"):
+        run_demo(out, synth=small, models=False, stream=io.StringIO())
+    assert (out / "results" / "my-notes.txt").read_text() == "precious"
+
+
+def test_an_interrupted_demo_folder_is_replaced_only_when_it_holds_demo_folders(tmp_path, capsys):
+    import json as _json
+
+    from ul14tools.demo import MARKER
+
+    out = tmp_path / "demo"
+    (out / "sources").mkdir(parents=True)
+    (out / "sources" / "partial.tif").write_bytes(b"x")
+    (out / MARKER).write_text(_json.dumps({"written_by": "ul14 demo", "complete": False}))
+    (out / "thesis.tex").write_text("mine")
+    assert main(["demo", "--out", str(out), "--no-models"]) == 2
+    assert "thesis.tex" in capsys.readouterr().err and (out / "thesis.tex").is_file()
+
+
+def test_a_leaderboard_board_is_protected_from_other_commands(capsys, small_split_dir, oracle_csv, tmp_path):
+    result = tmp_path / "r.json"
+    assert main(["score", "--data", str(small_split_dir), "--pred", str(oracle_csv), "--json", str(result)]) == 0
+    board = tmp_path / "board"
+    assert main(["leaderboard", "add", str(result), "--method", "Oracle", "--board", str(board),
+                 "--new-dataset", "small"]) == 0
+    assert main(["leaderboard", "render", "--board", str(board)]) == 0  # its own board
+    record = board / "board.json"
+    before = digest(record)
+    assert main(["score", "--data", str(small_split_dir), "--pred", str(oracle_csv),
+                 "--json", str(record), "--overwrite"]) == 2
+    assert "leaderboard" in capsys.readouterr().err and digest(record) == before

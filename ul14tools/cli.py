@@ -9,6 +9,7 @@ from . import __version__
 from .errors import ProblemsError
 
 EXIT_INPUT = 2  # bad input: nothing was written
+EXIT_INTERRUPTED = 130  # the shell's code for a command ended by Ctrl-C
 
 
 def _thresholds(text: str) -> tuple[float, ...]:
@@ -577,6 +578,10 @@ def main(argv: list[str] | None = None) -> int:
     except (OSError, ValueError) as exc:  # a path that cannot be read or written, a bad value
         print(f"ul14 {args.command}: {exc}", file=sys.stderr)
         return EXIT_INPUT
+    except KeyboardInterrupt:  # Ctrl-C: every writer renames complete files only; say so briefly
+        print(f"ul14 {args.command}: interrupted; nothing half-written was left (rerun to resume "
+              "where the command can)", file=sys.stderr)
+        return EXIT_INTERRUPTED
 
 
 if __name__ == "__main__":

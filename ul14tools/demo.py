@@ -28,20 +28,49 @@ DEMO_SYNTH = SynthSpec(places=3, queries=3)
 TEST_PLACES = ("Alder", "Birch")  # the third synthetic place, Cedar, is for training
 MODEL_EPOCHS = 3
 MARKER = ".ul14-demo"  # only a folder carrying this marker is ever replaced by the demo
+# What the demo writes at the top of its folder (checked when an interrupted run left no list).
+DEMO_ENTRIES = {"sources", "data", "models", "predictions", "results", "leaderboard", "summary.md",
+                "summary.json"}
 DESCRIPTIONS = {"center": "image centre", "random": "uniform random position (seed 0)",
                 "ncc": "multi-scale, multi-rotation normalised cross-correlation",
                 "sift": "SIFT + ratio test + RANSAC homography, NCC fallback"}
 
 
+def _files(out: Path) -> set[str]:
+    return {p.relative_to(out).as_posix() for p in out.rglob("*") if not p.is_dir()}
+
+
 def _prepare(out: Path) -> None:
+    """Make ``out`` the demo's folder. An earlier demo folder is replaced only when it holds
+    nothing but what that demo wrote (its marker lists every file); anything else is refused."""
     check_outputs([Output(out, folder=True)])  # never inside a split or a source tree
     if out.exists():
-        if not (out / MARKER).exists():
+        marker = out / MARKER
+        if not marker.is_file():
             raise FileExistsError(f"{out}: exists and was not written by 'ul14 demo'; "
                                   "choose another --out")
+        try:
+            recorded = json.loads(marker.read_text(encoding="utf-8"))
+            written = set(recorded["files"]) if recorded.get("complete") else None
+        except (OSError, ValueError, KeyError, TypeError, AttributeError):
+            written = None
+        present = _files(out) - {MARKER}
+        # an interrupted demo recorded no list: only the folders it makes may be there
+        foreign = sorted(present - written) if written is not None else \
+            sorted(f for f in present if f.split("/")[0] not in DEMO_ENTRIES and not f.startswith("replay-"))
+        if foreign:
+            shown = ", ".join(foreign[:5]) + (f" and {len(foreign) - 5} more" if len(foreign) > 5 else "")
+            raise FileExistsError(f"{out}: holds files 'ul14 demo' did not write ({shown}); move them "
+                                  "away or choose another --out")
         shutil.rmtree(out)
     out.mkdir(parents=True)
-    (out / MARKER).write_text("written by ul14 demo; deleted and rewritten on the next run\n")
+    atomic.write_text(out / MARKER, json.dumps({"written_by": "ul14 demo", "complete": False}) + "\n")
+
+
+def _seal(out: Path) -> None:
+    """Record every file this run wrote, so that the next run replaces exactly these."""
+    atomic.write_text(out / MARKER, json.dumps({"written_by": "ul14 demo", "complete": True,
+                                               "files": sorted(_files(out) - {MARKER})}, indent=0) + "\n")
 
 
 def models_available() -> bool:
@@ -145,4 +174,5 @@ def run_demo(out: Path, seed: int = 0, stream=None, synth: SynthSpec = DEMO_SYNT
     print(f"page:    {index} (and {readme})", file=stream)
     print(f"replay:  {replay} (best method: {best}; open it in an MCAP viewer such as Foxglove)",
           file=stream)
+    _seal(out)
     return results

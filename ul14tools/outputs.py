@@ -3,8 +3,8 @@
 An output is refused when it
 - is one of the command's inputs (the same path after resolving symlinks, or the same file
   through a hard link),
-- lies inside one of the command's input folders, or inside any UL14 split, query folder or
-  source tree (found by their markers on the way up from the output),
+- lies inside one of the command's input folders, or inside any UL14 split, query folder,
+  source tree or leaderboard board (found by their markers on the way up from the output),
 - is an existing file that the command did not write itself, unless ``overwrite`` is given,
 - cannot be written (an existing folder where a file is wanted, a parent that is a file or
   not writable), or two outputs name the same path.
@@ -82,6 +82,17 @@ def _is_split(d: Path) -> bool:
     return False
 
 
+def _is_board(d: Path) -> bool:
+    record = d / "board.json"
+    if not record.is_file():
+        return False
+    try:
+        with open(record, encoding="utf-8") as f:
+            return '"ul14tools-board/1"' in f.read(4096)
+    except (OSError, UnicodeDecodeError):
+        return False
+
+
 def protected_tree(folder: Path) -> str | None:
     """What ``folder`` is, if it is data that no output may land in: None otherwise."""
     if _is_query_folder(folder):
@@ -90,6 +101,8 @@ def protected_tree(folder: Path) -> str | None:
         return "source tree"
     if _is_split(folder):
         return "split"
+    if _is_board(folder):
+        return "leaderboard"
     return None
 
 
@@ -106,7 +119,8 @@ def _nearest_existing(path: Path) -> Path:
     return path
 
 
-def _problems_of(out: Output, inputs: list[tuple[Path, Path]], overwrite: bool) -> list[str]:
+def _problems_of(out: Output, inputs: list[tuple[Path, Path]], overwrite: bool,
+                 own: set[Path]) -> list[str]:
     given = Path(out.path)
     path = given.resolve()
     where = f"refusing to write {given} ({out.flag})"
@@ -118,7 +132,7 @@ def _problems_of(out: Output, inputs: list[tuple[Path, Path]], overwrite: bool) 
             return [f"{where}: it lies inside the input folder {raw}"]
     first = path if not out.may_be_tree else path.parent
     for folder in (first, *first.parents):
-        if folder.is_dir():
+        if folder.is_dir() and folder not in own:
             kind = protected_tree(folder)
             if kind is not None:
                 place = "it is" if folder == path else "it lies inside"
@@ -141,13 +155,18 @@ def _problems_of(out: Output, inputs: list[tuple[Path, Path]], overwrite: bool) 
 
 
 def check_outputs(outputs: Iterable[Output | Path | str | None],
-                  inputs: Iterable[Path | str | None] = (), overwrite: bool = False) -> None:
-    """Raise :class:`OutputRefused` naming every output that must not be written."""
+                  inputs: Iterable[Path | str | None] = (), overwrite: bool = False,
+                  own: Iterable[Path | str] = ()) -> None:
+    """Raise :class:`OutputRefused` naming every output that must not be written.
+
+    ``own``: protected folders that this command keeps itself (``ul14 leaderboard`` its board),
+    so their markers do not refuse it; every other rule still applies inside them."""
     chosen = [o if isinstance(o, Output) else Output(Path(o)) for o in outputs if o is not None]
     sources = [(Path(p), Path(p).resolve()) for p in inputs if p is not None]
+    owned = {Path(p).resolve() for p in own}
     problems: list[str] = []
     for out in chosen:
-        problems += _problems_of(out, sources, overwrite)
+        problems += _problems_of(out, sources, overwrite, owned)
     resolved = [Path(o.path).resolve() for o in chosen]
     for k, path in enumerate(resolved):
         if path in resolved[:k]:

@@ -143,13 +143,26 @@ class Runner:
                        "--json", str(folder / "score.json"), "--overwrite"]),
         ]
 
+    def finished(self, cell: Cell) -> bool:
+        """Recorded as done, and every step's output still there and readable."""
+        record = self.read_cell(cell)
+        folder = self.cell_dir(cell)
+        return bool(record and record.get("done")) and all(
+            _step_output_ok(step, folder) for step in ("train", "predict", "score"))
+
     def run_cell(self, cell: Cell, train: Path, test: Path, total: int) -> dict:
         folder = self.cell_dir(cell)
         record = self.read_cell(cell)
-        if record is not None and record.get("done"):
+        if self.finished(cell):
             return record
         folder.mkdir(parents=True, exist_ok=True)
-        previous = {s["step"]: s for s in (record or {}).get("steps", []) if s.get("exit") == 0}
+        # steps that succeeded before an interruption are kept while their output is intact;
+        # a damaged or missing output is made again (and every step after it)
+        previous = {}
+        for s in (record or {}).get("steps", []):
+            if s.get("exit") != 0 or not _step_output_ok(s.get("step"), folder):
+                break
+            previous[s["step"]] = s
         record = {"name": cell.name, "variant": cell.variant, "model": cell.model,
                   "options": cell.options, "seed": cell.seed, "done": False, "steps": []}
         resume = (folder / "run" / "last.pt").is_file()
@@ -178,7 +191,7 @@ class Runner:
     def run(self) -> tuple[list[dict], dict]:
         train, test, data_commands = self.prepare_data()
         cells = cells_of(self.plan)
-        finished = [c for c in cells if (r := self.read_cell(c)) is not None and r.get("done")]
+        finished = [c for c in cells if self.finished(c)]
         self.done = len(finished)
         if finished:
             self.say(f"{len(finished)} of {len(cells)} cells already finished; kept as they are")
@@ -187,6 +200,23 @@ class Runner:
             list(pool.map(lambda c: self.run_cell(c, train, test, len(cells)), todo))
         records = [self.read_cell(c) or {"name": c.name, "done": False} for c in cells]
         return records, {"train": str(train), "test": str(test), "commands": data_commands}
+
+
+def _step_output_ok(step: str | None, folder: Path) -> bool:
+    """Whether what ``step`` of a cell wrote is still there (and, for a score, readable)."""
+    if step == "train":
+        return (folder / "run" / "last.pt").is_file()
+    if step == "predict":
+        return (folder / "predictions.csv").is_file()
+    if step == "score":
+        from ..scoring.report import read_result
+
+        try:
+            read_result(folder / "score.json")
+        except ValueError:
+            return False
+        return True
+    return False
 
 
 def _claim(out: Path, plan: Plan):

@@ -11,6 +11,7 @@ from ..layout import read_test_split
 from ..scoring.api import score
 from ..scoring.compare import compare_runs
 from ..scoring.protocol import DEFAULT_THRESHOLDS_M
+from ..scoring.report import read_result, to_dict
 from ..scoring.summary import threshold_key
 from ..scoring.truth import GroundTruth
 from .plan import Plan
@@ -26,7 +27,8 @@ def _cell_result(out: Path, record: dict) -> dict:
     entry["commands"] = [s["command"] for s in record.get("steps", [])]
     entry["seconds"] = record.get("seconds")
     if record.get("done"):
-        result = json.loads((folder / "score.json").read_text(encoding="utf-8"))
+        report = read_result(folder / "score.json")  # a damaged file: a ValueError naming it
+        result = to_dict(report)
         entry["overall"] = {"rds": result["overall"]["rds"], "ma": result["overall"]["ma"]}
         entry["by_map_size"] = {k: {"rds": v["rds"], "ma": v["ma"]} for k, v in result["by_map_size"].items()}
         entry["checkpoint"] = str(folder / "run" / "last.pt")

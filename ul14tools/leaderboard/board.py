@@ -137,6 +137,11 @@ def _check_summary(summary, where: str, problems: list[str]) -> None:
     for key in ("rds", "coverage"):
         if key in summary and not _is_fraction(summary[key]):
             problems.append(f"{where}.{key}: must be a fraction in [0, 1], got {summary[key]!r}")
+    covered, count, coverage = summary.get("covered"), summary.get("count"), summary.get("coverage")
+    if _is_count(covered) and _is_count(count) and count > 0 and _is_fraction(coverage) \
+            and covered <= count and abs(coverage - covered / count) > 1e-9:
+        problems.append(f"{where}.coverage: {coverage!r} disagrees with covered / count = "
+                        f"{covered} / {count}")
     if "ma" in summary:
         _check_ma(summary["ma"], f"{where}.ma", problems)
     median = summary.get("median_error_m")
@@ -475,7 +480,7 @@ def add_entry(board: Path, result_path: Path, method: str, url: str | None = Non
     Safe to run concurrently: the read-modify-write of the board happens under its lock."""
     board = Path(board)
     check_outputs([Output(board, flag="--board", folder=True)],
-                  inputs=[result_path, example, pairs])
+                  inputs=[result_path, example, pairs], own=[board])
     result = _load_json(result_path, "result file")
     problems = validate_result(result, str(result_path))
     if not method.strip():

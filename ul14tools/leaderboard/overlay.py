@@ -11,7 +11,7 @@ import cv2
 import numpy as np
 
 from .. import atomic
-from ..layout import read_test_split
+from ..layout import read_finished_split
 from ..outputs import check_outputs
 from ..scoring.api import score
 from ..scoring.truth import GroundTruth
@@ -113,7 +113,7 @@ def pick_views(data, pred, views: int = 4, protocol: str = "ul14") -> list[Shown
     prediction and metre error."""
     if views < 1:
         raise ValueError(f"--views must be at least 1, not {views}")
-    split = read_test_split(data)
+    split = read_finished_split(data)
     truth = GroundTruth.from_split(split)
     results, _ = score(truth, pred, protocol=protocol, allow_missing=True)
     queries = {q.name: q for q in split.queries}

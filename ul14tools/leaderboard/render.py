@@ -186,7 +186,7 @@ def _check_out(board: Path, out: Path, overwrite: bool) -> None:
     check_outputs([Output(out / "README.md", ours=written_by_render),
                    Output(out / "index.html", ours=written_by_render),
                    *(Output(f, folder=True) for f in folders)],
-                  inputs=[board / "board.json", board / "entries"], overwrite=overwrite)
+                  inputs=[board / "board.json", board / "entries"], overwrite=overwrite, own=[board])
     for folder in folders:
         if folder.exists() and not (folder / FOLDER_MARKER).exists():
             # --overwrite replaces files, never a whole folder of someone else's files.
