@@ -110,6 +110,7 @@ def test_fusion_weights_stay_normalised_while_training():
         opt.step()
         w = model.fusion_weights().detach()
         assert torch.all(w > 0) and float(w.sum()) == pytest.approx(1.0, abs=1e-6)
+    model.eval()  # no drop path: two passes see the same network
     with torch.no_grad():  # and the heatmap is exactly that weighted sum of A1..A3
         maps = model.correlation_maps(uav, sat)
         fused = sum(wi * m for wi, m in zip(model.fusion_weights(), maps))
@@ -162,7 +163,7 @@ def test_a_few_steps_lower_the_loss():
     uav, sat = torch.randn(4, 3, 32, 32), torch.randn(4, 3, 64, 64)
     rows, cols = [10, 20, 30, 50], [12, 40, 25, 5]
     target, weight = batch_targets(64, 64, rows, cols, center_r=9, negative_weight=15.0, hanning=True)
-    opt = torch.optim.AdamW(model.parameters(), lr=1e-3)
+    opt = torch.optim.AdamW(model.parameters(), lr=4e-4)  # the paper's lr
     losses = []
     for _ in range(6):
         loss = weighted_bce(model(uav, sat), target, weight)
@@ -203,12 +204,21 @@ def test_mac_counter_by_hand():
 
 
 def test_summary_beside_table_2():
-    fpi, wamf = summarize_model("fpi"), summarize_model("wamf-fpi")
-    assert abs(fpi["params_vs_paper"]) < 0.02 and abs(wamf["params_vs_paper"]) < 0.02
+    said = []
+    fpi, wamf = summarize_model("fpi", progress=said.append), summarize_model("wamf-fpi")
+    assert said and all(m.startswith("fpi: ") for m in said)
     assert fpi["output_shape"] == [1, 1, 26, 26] and wamf["output_shape"] == [1, 1, 400, 400]
-    assert fpi["gmacs"]["linear_conv"] == pytest.approx(14.88, rel=0.01)  # Table 2's convention
+    # as counted in the paper, the counts are Table 2's (rounded as it prints them)
+    assert round(fpi["params_m"]["as_counted_in_paper"], 2) == 44.48
+    assert round(wamf["params_m"]["as_counted_in_paper"], 2) == 48.50
+    assert round(fpi["gmacs"]["linear_conv_as_counted_in_paper"], 2) == 14.88
+    assert wamf["gmacs"]["linear_conv_as_counted_in_paper"] == pytest.approx(13.32, abs=0.015)
+    assert abs(fpi["params_vs_paper"]) < 1e-3 and abs(wamf["params_vs_paper"]) < 1e-3
+    assert fpi["gmacs"]["linear_conv"] == fpi["gmacs"]["linear_conv_as_counted_in_paper"]  # the same network
     assert fpi["gmacs"]["all"] > fpi["gmacs"]["linear_conv"] * 1.1  # attention adds a lot
-    assert wamf["params_m"]["used"] < wamf["params_m"]["as_in_paper"]  # the 4th stage never runs
+    # our WAMF-FPI runs neither PCPVT-S's fourth stage nor the two unread satellite neck convs
+    assert wamf["params_m"]["used"] < wamf["params_m"]["as_counted_in_paper"]
+    assert wamf["gmacs"]["linear_conv"] < wamf["gmacs"]["linear_conv_as_counted_in_paper"] - 1.5
 
 
 def test_unknown_model():
@@ -252,7 +262,9 @@ def test_center_r_scales_from_the_400_pixel_reference():
     wamf, fpi = _small(), _small("fpi")
     assert center_r_for(wamf, 400, cfg) == 33
     assert center_r_for(wamf, 160, cfg) == 13  # 33 * 160 / 400 = 13.2
-    assert center_r_for(wamf, 101, cfg) == 9   # 8.3, made odd
+    assert center_r_for(wamf, 101, cfg) == 9   # 8.3: the nearest odd side
+    assert center_r_for(wamf, 96, cfg) == 7    # 7.9: 7 is nearer than 9
+    assert center_r_for(wamf, 26, cfg) == 3    # 2.1
     assert center_r_for(fpi, 26, cfg) == 1
     assert center_r_for(wamf, 200, TrainConfig(model="wamf-fpi", data="", out="", center_r=21)) == 11
 

@@ -105,6 +105,13 @@ def test_predict_from_a_checkpoint_and_score(splits, tmp_path, capsys):
     out = tmp_path / "r.json"
     assert main(["score", "--data", str(test_dir), "--pred", str(pred), "--json", str(out)]) == 0
     assert json.loads(out.read_text())["overall"]["rds"] == pytest.approx(history[0]["val_rds"])
+    # validation also scored the authors' decoding, as predict --decode authors makes it
+    theirs = tmp_path / "theirs.csv"
+    assert main(["predict", "--checkpoint", str(tmp_path / "run" / "last.pt"), "--data", str(test_dir),
+                 "--out", str(theirs), "--decode", "authors", "--no-progress"]) == 0
+    assert theirs.read_text() == (tmp_path / "run" / "val-epoch1-authors.csv").read_text()
+    assert main(["score", "--data", str(test_dir), "--pred", str(theirs), "--json", str(out), "--overwrite"]) == 0
+    assert json.loads(out.read_text())["overall"]["rds"] == pytest.approx(history[0]["val_rds_authors"])
     # the same model in memory predicts the same file
     model, _ = load_model(tmp_path / "run" / "last.pt")
     patch_embed = model.sat_branch.model.patch_embed.proj.weight
@@ -138,7 +145,8 @@ def _ddp_worker(rank, world, port, cfg, batch, out_dir):
 
 
 def test_ddp_on_two_cpu_processes_equals_one_process(splits, tmp_path):
-    cfg = _cfg(splits, tmp_path)
+    # no drop path: each process draws its own masks, one process on the whole batch others
+    cfg = _cfg(splits, tmp_path, drop_path=0.0)
     ds = TrainDataset(splits[0], sat_size=64, uav_size=32, seed=0)
     items = [ds[i % len(ds)] for i in range(4)]
     batch = tuple(torch.stack([it[k] for it in items]) for k in range(3))

@@ -2,7 +2,10 @@
 
 No weights are ever downloaded: ``pretrained`` names a local checkpoint file (a timm/PyTorch
 state dict, optionally under "state_dict" or "model"), loaded with position embeddings resampled
-to the input size.
+to the input size. A distilled DeiT-S file (timm ``deit_small_distilled_patch16_224`` naming,
+the authors' initialisation of FPI) loads into a plain DeiT-S: its distillation token, that
+token's position embedding and both classifier heads are dropped, as the authors' loader drops
+them (Dmmm1997/FPI models/FSRA/backbones/vit_pytorch.py, ``load_param``).
 """
 from __future__ import annotations
 
@@ -14,24 +17,50 @@ from torch import nn
 
 from .checkpoints import safe_load
 
+#: keys of a distilled DeiT that a plain ViT has no place for (the position embedding of the
+#: distillation token is cut out of ``pos_embed`` separately)
+DISTILLED_ONLY = ("dist_token", "head_dist.weight", "head_dist.bias")
 
-def load_local_weights(model: nn.Module, path: str | Path) -> None:
-    """Load a local state dict into ``model``; refuse one that matches none of its weights."""
-    path = Path(path)
+
+def _state_dict_of(path: Path) -> dict:
     state = safe_load(path, what="pretrained weights")
     for key in ("state_dict", "model"):
         if isinstance(state, dict) and isinstance(state.get(key), dict):
             state = state[key]
     if not isinstance(state, dict):
         raise ValueError(f"{path}: not a state dict of tensors (it holds a {type(state).__name__})")
-    state = {k: v for k, v in state.items() if isinstance(v, torch.Tensor)}
+    return {k: v for k, v in state.items() if isinstance(v, torch.Tensor)}
+
+
+def _without_distillation(state: dict, own: dict, notes: list[str]) -> dict:
+    """A distilled ViT's weights for a plain one: the distillation token's position embedding
+    (prefix token 2 of ``pos_embed``) is cut out; its token and head are left to be dropped."""
+    if "dist_token" not in state or "dist_token" in own or "pos_embed" not in state:
+        return state
+    pos = state["pos_embed"]
+    state = {**state, "pos_embed": torch.cat([pos[:, :1], pos[:, 2:]], dim=1)}
+    notes.append("the distillation token's position embedding")
+    return state
+
+
+def load_local_weights(model: nn.Module, path: str | Path) -> list[str]:
+    """Load a local state dict into ``model``; refuse one that matches none of its weights or
+    leaves any of them unset. Returns what of the file was not used, in words (empty if all)."""
+    path = Path(path)
+    state = _state_dict_of(path)
     own = model.state_dict()
+    notes: list[str] = []
+    state = _without_distillation(state, own, notes)
     if "pos_embed" in state and "pos_embed" in own and state["pos_embed"].shape != own["pos_embed"].shape:
         from timm.layers import resample_abs_pos_embed
 
         grid = getattr(model, "patch_embed").grid_size
-        state["pos_embed"] = resample_abs_pos_embed(
-            state["pos_embed"], new_size=list(grid), num_prefix_tokens=getattr(model, "num_prefix_tokens", 1))
+        try:
+            state["pos_embed"] = resample_abs_pos_embed(
+                state["pos_embed"], new_size=list(grid), num_prefix_tokens=getattr(model, "num_prefix_tokens", 1))
+        except RuntimeError as exc:  # a token count that is no square grid plus the prefix
+            raise ValueError(f"{path}: its pos_embed {tuple(state['pos_embed'].shape)} cannot be resampled to "
+                             f"{type(model).__name__}'s ({exc})") from None
     usable = {k: v for k, v in state.items() if k in own and own[k].shape == v.shape}
     if not usable:
         raise ValueError(f"{path}: none of its {len(state)} tensors fit {type(model).__name__}")
@@ -41,6 +70,21 @@ def load_local_weights(model: nn.Module, path: str | Path) -> None:
                          f"are missing or of another shape (first: {', '.join(missing[:3])}); "
                          "is it a checkpoint of this backbone?")
     model.load_state_dict(usable, strict=False)
+    unused = [k for k in state if k not in usable]
+    return notes + unused
+
+
+def _create(name: str, drop_path: float, **kwargs) -> nn.Module:
+    """timm's model without its weights; the drop-path rate is passed only when it is not 0,
+    so that a backbone without stochastic depth still builds at the default."""
+    if drop_path:
+        kwargs["drop_path_rate"] = drop_path
+    try:
+        return timm.create_model(name, pretrained=False, **kwargs)
+    except TypeError as exc:
+        if drop_path and "drop_path_rate" in str(exc):
+            raise ValueError(f"backbone {name} has no stochastic depth; give --drop-path 0") from None
+        raise
 
 
 def pyramid_indices(feature_info, stages: int) -> tuple[int, ...]:
@@ -57,15 +101,22 @@ def pyramid_indices(feature_info, stages: int) -> tuple[int, ...]:
 
 class PyramidBackbone(nn.Module):
     """The stages of a pyramid backbone (default PCPVT-S, its first three) that give maps at
-    1/4, 1/8, 1/16 ... of the input; any timm model with ``forward_intermediates``."""
+    1/4, 1/8, 1/16 ... of the input; any timm model with ``forward_intermediates``.
 
-    def __init__(self, name: str = "twins_pcpvt_small", stages: int = 3, pretrained: str | None = None):
+    ``drop_path`` is timm's rate, spread linearly over all the model's blocks (PCPVT-S: 16,
+    so that the 13 blocks of stages 1-3 get 0 to 0.16 at 0.2), as in the authors' PCPVT-S."""
+
+    def __init__(self, name: str = "twins_pcpvt_small", stages: int = 3, pretrained: str | None = None,
+                 drop_path: float = 0.0):
         super().__init__()
-        self.model = timm.create_model(name, pretrained=False, num_classes=0)
-        if pretrained:
-            load_local_weights(self.model, pretrained)
+        self.model = _create(name, drop_path, num_classes=0)
+        self.unused_pretrained = load_local_weights(self.model, pretrained) if pretrained else []
         self.indices = pyramid_indices(self.model.feature_info, stages)
+        loaded = list(self.model.state_dict())
         self.model.prune_intermediate_layers(indices=self.indices, prune_head=True)
+        if pretrained:  # the later stages were loaded with the rest, then cut off
+            kept = set(self.model.state_dict())
+            self.unused_pretrained += [k for k in loaded if k not in kept]
         self.channels = [self.model.feature_info[i]["num_chs"] for i in self.indices]
 
     def forward(self, x: torch.Tensor) -> list[torch.Tensor]:
@@ -75,11 +126,11 @@ class PyramidBackbone(nn.Module):
 class VitBackbone(nn.Module):
     """A plain ViT (default DeiT-S) at a fixed input size; its patch tokens as one map."""
 
-    def __init__(self, name: str = "deit_small_patch16_224", img_size: int = 400, pretrained: str | None = None):
+    def __init__(self, name: str = "deit_small_patch16_224", img_size: int = 400, pretrained: str | None = None,
+                 drop_path: float = 0.0):
         super().__init__()
-        self.model = timm.create_model(name, pretrained=False, num_classes=0, img_size=img_size)
-        if pretrained:
-            load_local_weights(self.model, pretrained)
+        self.model = _create(name, drop_path, num_classes=0, img_size=img_size)
+        self.unused_pretrained = load_local_weights(self.model, pretrained) if pretrained else []
         self.channels = [self.model.num_features]
 
     def forward(self, x: torch.Tensor) -> list[torch.Tensor]:

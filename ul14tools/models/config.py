@@ -6,7 +6,7 @@ import types
 import typing
 from dataclasses import MISSING, asdict, dataclass, field, fields
 
-from . import create_model
+from . import DEFAULT_BACKBONES, UAV_INPUTS, XCORR_SCALE, create_model, default_drop_path
 
 
 @dataclass
@@ -21,13 +21,15 @@ class TrainConfig:
     head_lr_factor: float = 1.5
     milestones: tuple[int, ...] = (10, 14, 16)
     gamma: float = 0.2
-    weight_decay: float = 0.05
+    weight_decay: float = 5e-4  # the authors' (every make_optimizer.py of theirs)
+    drop_path: float | None = None  # backbones' stochastic depth; None: the authors' (0.2 / 0.1)
     center_r: int | None = None  # default: the model's, scaled to its output size
     negative_weight: float = 15.0
     hanning: bool = True
     sat_size: int = 400
     uav_size: int = 128
     augment: tuple[str, ...] = ()  # data.AUGMENTATIONS; none in the paper
+    uav_input: str = "square"  # UAV_INPUTS: the photo's centre square, or the whole frame squashed
     pretrained: str | None = None
     model_options: dict = field(default_factory=dict)
     seed: int = 0
@@ -35,9 +37,32 @@ class TrainConfig:
     amp: bool = True  # used only on a GPU
     max_steps: int | None = None  # stop early (smoke tests, benchmarks)
 
+    def __post_init__(self):
+        """Defaults that depend on the model are resolved here, so that a checkpoint records the
+        values the run used: drop path by backbone, the correlation scale by model."""
+        if self.drop_path is None:
+            self.drop_path = default_drop_path(self.model_options.get("backbone", DEFAULT_BACKBONES.get(self.model)))
+        if self.model in XCORR_SCALE and "xcorr_scale" not in self.model_options:
+            self.model_options = {**self.model_options, "xcorr_scale": XCORR_SCALE[self.model]}
+
     def model_kwargs(self) -> dict:
         return dict(sat_size=self.sat_size, uav_size=self.uav_size, pretrained=self.pretrained,
-                    **self.model_options)
+                    drop_path=self.drop_path, **self.model_options)
+
+
+def option_problems(cfg: TrainConfig) -> list[str]:
+    """Values no run can use, named by their ``ul14 train`` flags."""
+    problems = []
+    if not cfg.weight_decay >= 0:
+        problems.append(f"--weight-decay {cfg.weight_decay}: must be 0 or more")
+    if not 0 <= cfg.drop_path < 1:
+        problems.append(f"--drop-path {cfg.drop_path}: must be in [0, 1)")
+    if cfg.uav_input not in UAV_INPUTS:
+        problems.append(f"--uav-input {cfg.uav_input!r}: choose from {', '.join(UAV_INPUTS)}")
+    scale = cfg.model_options.get("xcorr_scale")
+    if isinstance(scale, (int, float)) and not scale > 0:
+        problems.append(f"--xcorr-scale {scale}: must be more than 0")
+    return problems
 
 
 def build_model(cfg: TrainConfig):
@@ -49,11 +74,13 @@ def build_model(cfg: TrainConfig):
 #: of them (lr, milestones, gamma). The rest (paths, epochs, workers, amp, max_steps,
 #: pretrained, which a checkpoint's weights replace) may change between the two.
 RESUME_MUST_MATCH = ("model", "model_options", "sat_size", "uav_size", "batch_size", "lr",
-                     "head_lr_factor", "milestones", "gamma", "weight_decay", "center_r",
-                     "negative_weight", "hanning", "augment", "seed")
+                     "head_lr_factor", "milestones", "gamma", "weight_decay", "drop_path", "center_r",
+                     "negative_weight", "hanning", "augment", "uav_input", "seed")
 
 #: Keys that checkpoints of older ul14tools lack, with the value those runs used.
-_ADDED_LATER = {"augment": ()}
+_ADDED_LATER = {"augment": (), "weight_decay": 0.05, "drop_path": 0.0, "uav_input": "square"}
+#: Model options that older configs lack (every run before the option existed used this value).
+_MODEL_OPTIONS_ADDED_LATER = {"xcorr_scale": 0.001}
 _HINTS = typing.get_type_hints(TrainConfig)
 
 
@@ -99,6 +126,7 @@ def config_problems(stored) -> list[str]:
 def config_from_stored(stored: dict) -> TrainConfig:
     """The TrainConfig of a stored config that passed :func:`config_problems`."""
     values = {**_ADDED_LATER, **stored}
+    values["model_options"] = {**_MODEL_OPTIONS_ADDED_LATER, **values["model_options"]}
     for f in fields(TrainConfig):
         if f.default is not MISSING and isinstance(f.default, tuple):
             values[f.name] = tuple(values[f.name])

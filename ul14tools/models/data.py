@@ -16,7 +16,7 @@ import torch
 from ..crop import crop_with_mean_padding, draw_view_box
 from ..errors import LayoutError
 from ..layout import LABELS_FILE, read_test_split, read_train_split
-from . import AUGMENTATIONS
+from . import AUGMENTATIONS, UAV_INPUTS
 
 IMAGENET_MEAN = np.array([0.485, 0.456, 0.406], np.float32)
 IMAGENET_STD = np.array([0.229, 0.224, 0.225], np.float32)
@@ -45,14 +45,23 @@ def rotate_about_centre(img: np.ndarray, degrees: float) -> np.ndarray:
     return cv2.warpAffine(img, m, (w, h), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REFLECT_101)
 
 
-def uav_tensor(path: Path, size: int, rotate_deg: float = 0.0) -> torch.Tensor:
-    """The centre square of the UAV photo at the model's input size (turned first, if asked)."""
+def centre_square(img: np.ndarray) -> np.ndarray:
+    h, w = img.shape[:2]
+    s = min(h, w)
+    return img[(h - s) // 2:(h - s) // 2 + s, (w - s) // 2:(w - s) // 2 + s]
+
+
+def uav_tensor(path: Path, size: int, rotate_deg: float = 0.0, uav_input: str = "square") -> torch.Tensor:
+    """The UAV photo at the model's input size (turned first, if asked): with ``uav_input``
+    "square" its centre square (the paper's text), with "squash" the whole frame resized to a
+    square, a 4:3 frame squeezed sideways (the authors' loaders). On a photo stored square, as
+    our builder stores it, both give the same tensor."""
+    if uav_input not in UAV_INPUTS:
+        raise ValueError(f"unknown UAV input {uav_input!r}; choose from {', '.join(UAV_INPUTS)}")
     img = load_rgb(path)
     if rotate_deg:
         img = rotate_about_centre(img, rotate_deg)
-    h, w = img.shape[:2]
-    s = min(h, w)
-    return to_tensor(img[(h - s) // 2:(h - s) // 2 + s, (w - s) // 2:(w - s) // 2 + s], size)
+    return to_tensor(centre_square(img) if uav_input == "square" else img, size)
 
 
 def dihedral(uav: torch.Tensor, sat: torch.Tensor, label: tuple[int, int], turns: int, transpose: bool):
@@ -106,15 +115,18 @@ class TrainDataset(torch.utils.data.Dataset):
     ``augment`` (none by default, as in the paper) may name "uav-rotation" (the UAV photo turned
     by a random angle about its centre, a new heading for the same position) and "dihedral"
     (both images flipped / turned by quarter turns together, the label moved with them).
+    ``uav_input``: see :func:`uav_tensor`.
     """
 
     def __init__(self, split_dir, sat_size: int = 400, uav_size: int = 128, cover_rate: float = 0.9,
                  map_size_range: tuple[int, int] = (512, 1000), window_reference: int = 1280, seed: int = 0,
-                 augment: tuple[str, ...] = ()):
+                 augment: tuple[str, ...] = (), uav_input: str = "square"):
         unknown = [a for a in augment if a not in AUGMENTATIONS]
         if unknown:
             raise ValueError(f"unknown augmentation {unknown[0]!r}; choose from {', '.join(AUGMENTATIONS)}")
-        self.augment = tuple(augment)
+        if uav_input not in UAV_INPUTS:
+            raise ValueError(f"unknown UAV input {uav_input!r}; choose from {', '.join(UAV_INPUTS)}")
+        self.augment, self.uav_input = tuple(augment), uav_input
         self.samples = train_samples(split_dir)
         if not self.samples:
             raise LayoutError([f"{split_dir}: no training pairs"])
@@ -145,7 +157,7 @@ class TrainDataset(torch.utils.data.Dataset):
                       for v, start in ((row, box.top), (col, box.left)))
         # drawn after the crop, so that the crops stay those of a run without augmentation
         angle = float(rng.uniform(0.0, 360.0)) if "uav-rotation" in self.augment else 0.0
-        uav, sat = uav_tensor(s.uav, self.uav_size, angle), to_tensor(crop, self.sat_size)
+        uav, sat = uav_tensor(s.uav, self.uav_size, angle, self.uav_input), to_tensor(crop, self.sat_size)
         if "dihedral" in self.augment:
             uav, sat, label = dihedral(uav, sat, label, int(rng.integers(4)), bool(rng.integers(2)))
         return uav, sat, torch.tensor(label)

@@ -2,23 +2,27 @@
 
 A 400 x 400 satellite image gives 25 x 25 tokens, a 128 x 128 UAV image 8 x 8; correlating with
 padding 8 // 2 = 4 gives a 26 x 26 heatmap (the size the WAMF-FPI paper's Table 3 lists for its
-no-pyramid variant), scaled by 0.001 as in the authors' code.
+no-pyramid variant), scaled by 0.001 as in the authors' FPI code. Drop path 0.1 by default,
+as the authors' DeiT-S.
 """
 from __future__ import annotations
 
 import torch
 from torch import nn
 
+from . import DEFAULT_BACKBONES, XCORR_SCALE, default_drop_path
 from .backbones import VitBackbone
 from .xcorr import cross_correlation
 
 
 class FPI(nn.Module):
-    def __init__(self, backbone: str = "deit_small_patch16_224", sat_size: int = 400, uav_size: int = 128,
-                 pretrained: str | None = None, xcorr_scale: float = 0.001):
+    def __init__(self, backbone: str = DEFAULT_BACKBONES["fpi"], sat_size: int = 400, uav_size: int = 128,
+                 pretrained: str | None = None, xcorr_scale: float = XCORR_SCALE["fpi"],
+                 drop_path: float | None = None):
         super().__init__()
-        self.sat_branch = VitBackbone(backbone, sat_size, pretrained)
-        self.uav_branch = VitBackbone(backbone, uav_size, pretrained)
+        drop_path = default_drop_path(backbone) if drop_path is None else drop_path
+        self.sat_branch = VitBackbone(backbone, sat_size, pretrained, drop_path)
+        self.uav_branch = VitBackbone(backbone, uav_size, pretrained, drop_path)
         self.sat_size, self.uav_size, self.xcorr_scale = sat_size, uav_size, xcorr_scale
         self.center_r = 1  # FPI's single positive
 

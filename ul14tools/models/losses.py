@@ -7,9 +7,21 @@ they sum to 1.
 """
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import torch
 import torch.nn.functional as F
+
+
+REFERENCE_SIZE = 400  # Center-R is given for a 400 x 400 heatmap, as in the paper
+
+
+def scaled_center_r(center_r: int, map_size: int) -> int:
+    """Center-R given for a 400-pixel map, scaled to a map of ``map_size`` cells, to the nearest
+    odd side (so that the square centres on the label cell; an even value goes up): 33 -> 33 at
+    400, 13 at 160, 9 at 101, 3 at 26; Table 3's 16 -> 5 at 101, 1 at 26."""
+    return math.floor(center_r * map_size / REFERENCE_SIZE / 2) * 2 + 1
 
 
 def hanning_window(center_r: int) -> np.ndarray:

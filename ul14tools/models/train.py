@@ -1,18 +1,20 @@
 """``ul14 train``: the paper's schedule on any device, one process or many under torchrun.
 
-AdamW, lr 4e-4 for the backbones and 1.5 x that after them, batch 16, 24 epochs, lr / 5 at
-epochs 10, 14 and 16; Hanning loss (Center-R 33, NG 15) or balance loss. Mixed precision on a
-GPU. Under ``torchrun`` the data are split with a DistributedSampler and gradients averaged by
-DistributedDataParallel (NCCL on GPUs, gloo on CPUs). A checkpoint after every epoch makes
+AdamW, lr 4e-4 for the backbones and 1.5 x that after them, weight decay 5e-4 (the authors'),
+batch 16, 24 epochs, lr / 5 at epochs 10, 14 and 16; Hanning loss (Center-R 33, NG 15) or balance
+loss. Mixed precision on a GPU. Under ``torchrun`` the data are split with a DistributedSampler
+and gradients averaged by DistributedDataParallel (NCCL on GPUs, gloo on CPUs). A checkpoint after every epoch makes
 ``--resume`` continue exactly where training stopped.
 """
 from __future__ import annotations
 
 import json
 import os
+import sys
 from dataclasses import asdict, replace
 from pathlib import Path
 
+import numpy as np
 import torch
 import torch.distributed as dist
 from tqdm import tqdm
@@ -23,23 +25,18 @@ from ..outputs import Output, OutputRefused, check_outputs
 from ..scoring.truth import GroundTruth
 from .checkpoints import (CHECKPOINT, FORMAT, build_checked, check_resumable, load_model, read_checkpoint,  # noqa: F401
                           restore_training_state)
-from .config import TrainConfig, build_model  # noqa: F401  (re-exported: the public names)
+from .config import TrainConfig, build_model, option_problems  # noqa: F401  (re-exported: the public names)
 from .data import TrainDataset
-from .losses import batch_targets, weighted_bce
+from .losses import REFERENCE_SIZE, batch_targets, scaled_center_r, weighted_bce  # noqa: F401
 from .xcorr import nearest_cell
 
 HISTORY = "history.json"
 
 
-REFERENCE_SIZE = 400  # Center-R is given for a 400 x 400 heatmap, as in the paper
-
-
 def center_r_for(model, map_size: int, cfg: TrainConfig) -> int:
     """Center-R (``--center-r`` or the model's: 33, FPI 1) given for a 400-pixel map, scaled to
-    the heatmap's size and made odd so that it centres on the label cell."""
-    r_ref = cfg.center_r if cfg.center_r is not None else model.center_r
-    r = max(1, round(r_ref * map_size / REFERENCE_SIZE))
-    return r if r % 2 else r + 1
+    the heatmap's size, to the nearest odd side so that it centres on the label cell."""
+    return scaled_center_r(cfg.center_r if cfg.center_r is not None else model.center_r, map_size)
 
 
 def labels_on_map(labels: torch.Tensor, map_size: int, sat_size: int) -> torch.Tensor:
@@ -123,16 +120,34 @@ def check_run_folder(cfg: TrainConfig, resume: bool, overwrite: bool) -> None:
                              "pass --resume to continue it or --overwrite to start a new run over it"])
 
 
+def epoch_seed(seed: int, epoch: int, rank: int) -> int:
+    """torch's seed for one epoch of one process: a function of the three only."""
+    return int(np.random.SeedSequence([seed, epoch, rank]).generate_state(1)[0])
+
+
+def report_unused_pretrained(model, path) -> None:
+    """Say which tensors of a pretrained file the model does not use (its classifier, a
+    distilled DeiT's distillation token and head, PCPVT-S's fourth stage): one line on stderr."""
+    unused = list(dict.fromkeys(getattr(model.sat_branch, "unused_pretrained", [])))
+    if unused:
+        shown = ", ".join(unused[:8]) + (f" and {len(unused) - 8} more" if len(unused) > 8 else "")
+        print(f"ul14 train: --pretrained {path}: not used by {type(model).__name__}: {shown}", file=sys.stderr)
+
+
 def check_inputs(cfg: TrainConfig) -> TrainDataset:
-    """Read every input before any work: the train split (its dataset is returned), the val
-    split and its ground truth, and the pretrained weights' presence (read when the model is
-    built, before the first step)."""
+    """Read every input before any work: the options, the train split (its dataset is
+    returned), the val split and its ground truth, and the pretrained weights' presence (read
+    when the model is built, before the first step)."""
+    problems = option_problems(cfg)
+    if problems:
+        raise ValueError("; ".join(problems))
     for folder, flag in ((cfg.data, "--data"), (cfg.val, "--val")):
         if folder is not None and not Path(folder).is_dir():
             raise FileNotFoundError(f"{folder}: no such split folder ({flag})")
     if cfg.pretrained is not None and not Path(cfg.pretrained).is_file():
         raise FileNotFoundError(f"{cfg.pretrained}: no such pretrained weights file (--pretrained)")
-    dataset = TrainDataset(cfg.data, cfg.sat_size, cfg.uav_size, seed=cfg.seed, augment=tuple(cfg.augment))
+    dataset = TrainDataset(cfg.data, cfg.sat_size, cfg.uav_size, seed=cfg.seed, augment=tuple(cfg.augment),
+                           uav_input=cfg.uav_input)
     if cfg.val:
         GroundTruth.from_split(read_test_split(cfg.val))
     return dataset
@@ -156,6 +171,8 @@ def train(cfg: TrainConfig, resume: bool = False, overwrite: bool = False, show_
     # resuming: the checkpoint's weights replace any pretrained ones, which are not read
     model = (build_checked(ckpt, replace(cfg, pretrained=None), state["model"]) if resume
              else build_model(cfg)).to(device)
+    if not resume and cfg.pretrained and rank == 0:
+        report_unused_pretrained(model, cfg.pretrained)
     opt = torch.optim.AdamW(param_groups(model, cfg), lr=cfg.lr, weight_decay=cfg.weight_decay)
     sched = torch.optim.lr_scheduler.MultiStepLR(opt, milestones=list(cfg.milestones), gamma=cfg.gamma)
     use_amp = cfg.amp and device.type == "cuda"
@@ -171,6 +188,9 @@ def train(cfg: TrainConfig, resume: bool = False, overwrite: bool = False, show_
     sampler = torch.utils.data.DistributedSampler(dataset, seed=cfg.seed) if world > 1 else None
     generator = torch.Generator().manual_seed(cfg.seed)
     for epoch in range(start_epoch, cfg.epochs):
+        # drop path draws from torch's generator: seeded per epoch (and process) so that a
+        # resumed run draws what the uninterrupted one would
+        torch.manual_seed(epoch_seed(cfg.seed, epoch, rank))
         dataset.set_epoch(epoch)
         if sampler is not None:
             sampler.set_epoch(epoch)
@@ -202,15 +222,20 @@ def train(cfg: TrainConfig, resume: bool = False, overwrite: bool = False, show_
         sched.step()
         record = {"epoch": epoch + 1, "step": step, "loss": total / max(count, 1)}
         if rank == 0 and cfg.val:
-            from .infer import predict_with_model
+            from .infer import decoded_outputs, predict_with_model
             from ..scoring.api import score_files
 
             pred = out / f"val-epoch{epoch + 1}.csv"
-            # the run folder is the run's own (checked above): an earlier try's file is replaced
-            predict_with_model(model, cfg.val, pred, device=device, show_progress=False, overwrite=True)
-            record["val_rds"] = score_files(cfg.val, pred, out=None).overall.rds
+            # the run folder is the run's own (checked above): an earlier try's file is replaced;
+            # both decodings from one pass (val-epochN.csv ours, val-epochN-authors.csv theirs)
+            predict_with_model(model, cfg.val, pred, device=device, show_progress=False, overwrite=True,
+                               decode="both", cfg=cfg)
+            for name, path in decoded_outputs(pred, "both").items():
+                key = "val_rds" if name == "ours" else f"val_rds_{name}"
+                record[key] = score_files(cfg.val, path, out=None).overall.rds
             if show_progress:
-                print(f"epoch {epoch + 1}: loss {record['loss']:.4f}, val RDS {100 * record['val_rds']:.2f}")
+                print(f"epoch {epoch + 1}: loss {record['loss']:.4f}, val RDS {100 * record['val_rds']:.2f} "
+                      f"(authors' decoding {100 * record['val_rds_authors']:.2f})")
         history.append(record)
         if rank == 0:
             save_checkpoint(ckpt, model, opt, sched, scaler, epoch + 1, step, cfg, history)

@@ -10,6 +10,9 @@ the paper's "adjacent point" interpolation) to the satellite size before the los
 Ablations (the paper's Tables 3-6): ``pyramid=False`` correlates the last stages only (26 x 26);
 ``branches`` picks a subset of A1..A3; ``fusion="equal"`` fixes equal weights; ``upsample=False``
 keeps the 101 x 101 map; the loss choice lives in the trainer (``hanning``).
+
+The correlations are scaled by ``xcorr_scale``, 0.01 by default as in the WAMF module of the
+authors' code (cjhing/OS-FPI models/model_neck_query.py); PCPVT-S uses drop path 0.2.
 """
 from __future__ import annotations
 
@@ -17,6 +20,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from . import DEFAULT_BACKBONES, XCORR_SCALE, default_drop_path
 from .backbones import PyramidBackbone
 from .xcorr import cross_correlation
 
@@ -49,17 +53,18 @@ class FeaturePyramid(nn.Module):
 
 
 class WAMFFPI(nn.Module):
-    def __init__(self, backbone: str = "twins_pcpvt_small", sat_size: int = 400, uav_size: int = 128,
+    def __init__(self, backbone: str = DEFAULT_BACKBONES["wamf-fpi"], sat_size: int = 400, uav_size: int = 128,
                  pretrained: str | None = None, channels: int = 64, pyramid: bool = True,
                  branches: tuple[str, ...] = BRANCHES, fusion: str = "learned", upsample: bool = True,
-                 xcorr_scale: float = 0.001):
+                 xcorr_scale: float = XCORR_SCALE["wamf-fpi"], drop_path: float | None = None):
         super().__init__()
         if not set(branches) <= set(BRANCHES) or not branches:
             raise ValueError(f"branches must be a subset of {BRANCHES}, got {branches}")
         if fusion not in ("learned", "equal"):
             raise ValueError("fusion must be 'learned' or 'equal'")
-        self.sat_branch = PyramidBackbone(backbone, 3, pretrained)
-        self.uav_branch = PyramidBackbone(backbone, 3, pretrained)
+        drop_path = default_drop_path(backbone) if drop_path is None else drop_path
+        self.sat_branch = PyramidBackbone(backbone, 3, pretrained, drop_path)
+        self.uav_branch = PyramidBackbone(backbone, 3, pretrained, drop_path)
         self.pyramid = pyramid
         chans = self.sat_branch.channels
         if pyramid:
