@@ -20,7 +20,7 @@ BUDGET_FLAGS = {"epochs": "--epochs", "batch_size": "--batch-size", "lr": "--lr"
                 "max_steps": "--max-steps", "augment": "--augment"}
 #: Variant options -> how each becomes ``ul14 train`` flags.
 OPTION_KEYS = ("backbone", "pretrained", "pyramid", "branches", "fusion", "upsample", "hanning",
-               "center_r", "negative_weight")
+               "center_r", "negative_weight", "weight_decay", "drop_path", "xcorr_scale", "uav_input")
 SYNTH_KEYS = {"seed": int, "places": int, "queries": int, "world_px": int}
 DATA_KEYS = ("train", "test", "synth", "train_places", "test_places", "build_seed", "train_format")
 PLAN_KEYS = ("name", "description", "baseline", "seeds", "resamples", "reported_source", "data",
@@ -58,6 +58,12 @@ class Variant:
             flags += ["--center-r", str(o["center_r"])]
         if "negative_weight" in o:
             flags += ["--negative-weight", repr(float(o["negative_weight"]))]
+        for key, flag in (("weight_decay", "--weight-decay"), ("drop_path", "--drop-path"),
+                          ("xcorr_scale", "--xcorr-scale")):
+            if key in o:
+                flags += [flag, repr(float(o[key]))]
+        if "uav_input" in o:
+            flags += ["--uav-input", o["uav_input"]]
         return flags
 
 
@@ -141,6 +147,15 @@ def _variant(raw, k: int, path: Path, problems: list[str]) -> Variant | None:
                        ("negative_weight", (int, float)), ("branches", (list,))):
         if key in options:
             _check_type(options[key], kinds, f"{where}.options.{key}", problems)
+    for key, allowed, text in (("weight_decay", lambda v: v >= 0, ">= 0"),
+                               ("drop_path", lambda v: 0 <= v < 1, "in [0, 1)"),
+                               ("xcorr_scale", lambda v: 0 < v < float("inf"), "> 0 and finite")):
+        value = options.get(key)
+        if value is not None and _check_type(value, (int, float), f"{where}.options.{key}", problems) \
+                and not allowed(value):
+            problems.append(f"{where}.options.{key}: must be {text}, got {value!r}")
+    if "uav_input" in options and options["uav_input"] not in ("square", "squash"):
+        problems.append(f"{where}.options.uav_input: 'square' or 'squash', got {options['uav_input']!r}")
     if "fusion" in options and options["fusion"] not in ("learned", "equal"):
         problems.append(f"{where}.options.fusion: 'learned' or 'equal', got {options['fusion']!r}")
     if isinstance(options.get("branches"), list) and (

@@ -25,6 +25,7 @@ from ..outputs import Output, check_outputs
 from .plan import Plan
 
 CELL_RECORD = "cell.json"
+STEPS = ("train", "predict", "score", "score-authors")
 PLAN_RECORD = "plan.json"
 LOCK = ".ul14-experiment.lock"
 
@@ -137,10 +138,15 @@ class Runner:
             train_argv.append("--resume")
         return [
             ("train", train_argv),
+            # both decodings from one pass: ours (the argmax of the map) and the authors'
             ("predict", ["predict", "--checkpoint", str(run / "last.pt"), "--data", str(test),
-                         "--out", str(folder / "predictions.csv"), "--no-progress", "--overwrite"]),
+                         "--out", str(folder / "predictions.csv"), "--decode", "both",
+                         "--no-progress", "--overwrite"]),
             ("score", ["score", "--data", str(test), "--pred", str(folder / "predictions.csv"),
                        "--json", str(folder / "score.json"), "--overwrite"]),
+            ("score-authors", ["score", "--data", str(test), "--pred",
+                               str(folder / "predictions-authors.csv"),
+                               "--json", str(folder / "score-authors.json"), "--overwrite"]),
         ]
 
     def finished(self, cell: Cell) -> bool:
@@ -148,7 +154,7 @@ class Runner:
         record = self.read_cell(cell)
         folder = self.cell_dir(cell)
         return bool(record and record.get("done")) and all(
-            _step_output_ok(step, folder) for step in ("train", "predict", "score"))
+            _step_output_ok(step, folder) for step in STEPS)
 
     def run_cell(self, cell: Cell, train: Path, test: Path, total: int) -> dict:
         folder = self.cell_dir(cell)
@@ -208,11 +214,11 @@ def _step_output_ok(step: str | None, folder: Path) -> bool:
         return (folder / "run" / "last.pt").is_file()
     if step == "predict":
         return (folder / "predictions.csv").is_file()
-    if step == "score":
+    if step in ("score", "score-authors"):
         from ..scoring.report import read_result
 
         try:
-            read_result(folder / "score.json")
+            read_result(folder / ("score.json" if step == "score" else "score-authors.json"))
         except ValueError:
             return False
         return True

@@ -31,6 +31,8 @@ def _cell_result(out: Path, record: dict) -> dict:
         result = to_dict(report)
         entry["overall"] = {"rds": result["overall"]["rds"], "ma": result["overall"]["ma"]}
         entry["by_map_size"] = {k: {"rds": v["rds"], "ma": v["ma"]} for k, v in result["by_map_size"].items()}
+        authors = to_dict(read_result(folder / "score-authors.json"))
+        entry["overall_authors_decode"] = {"rds": authors["overall"]["rds"], "ma": authors["overall"]["ma"]}
         entry["checkpoint"] = str(folder / "run" / "last.pt")
         entry["predictions"] = str(folder / "predictions.csv")
     return entry
@@ -51,6 +53,7 @@ def _variant_stats(plan: Plan, cells: list[dict]) -> dict:
         keys = list(done[0]["overall"]["ma"])
         stats[v.name] = {"seeds": [c["seed"] for c in done],
                          "rds": _mean_sd([c["overall"]["rds"] for c in done]),
+                         "rds_authors_decode": _mean_sd([c["overall_authors_decode"]["rds"] for c in done]),
                          "ma": {k: _mean_sd([c["overall"]["ma"][k] for c in done]) for k in keys},
                          "seconds": _mean_sd([c["seconds"] for c in done])}
     return stats
@@ -99,14 +102,15 @@ def to_markdown(plan: Plan, summary: dict, machine: str) -> str:
              f"(\"reported\", {plan.reported_source or 'no source given'}) was measured on UL14 at "
              "the paper's settings, not on this plan's data", "",
              "| variant | model | seeds | RDS | " + " | ".join(f"MA@{k}" for k in MA_SHOWN)
-             + " | s per cell | RDS reported |",
-             "|---|---|---|---|" + "---|" * len(MA_SHOWN) + "---|---|"]
+             + " | RDS, authors' decoding | s per cell | RDS reported |",
+             "|---|---|---|---|" + "---|" * len(MA_SHOWN) + "---|---|---|"]
     for v in plan.variants:
         s = stats[v.name]
         ma = [_fmt(s["ma"].get(k)) for k in MA_SHOWN]
         secs = f"{s['seconds']['mean']:.0f}" if s.get("seconds") else "-"
         lines.append(f"| {v.name} | {v.model} | {len(s['seeds'])} | {_fmt(s['rds'])} | "
-                     + " | ".join(ma) + f" | {secs} | {_reported(v, 'rds')} |")
+                     + " | ".join(ma) + f" | {_fmt(s.get('rds_authors_decode'))} | {secs} | "
+                     f"{_reported(v, 'rds')} |")
     base = next(v for v in plan.variants if v.name == plan.baseline)
     lines += ["", f"### Against `{plan.baseline}` (paired over queries, seeds pooled)", "",
               "| variant | seeds | delta RDS | 95 % CI | p | better % | delta reported |",
