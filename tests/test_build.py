@@ -85,10 +85,9 @@ def _reference_view(full: np.ndarray, box: Box, out: int) -> np.ndarray:
 
 def test_streamed_crops_equal_an_in_memory_reference(tiny_sources):
     src, info = tiny_sources
-    problems = []
-    orthos, items = discover(src, "exif", None, problems)
-    plans = plan_all(items, orthos, _opts(), problems)
-    assert not problems
+    found = discover(src, "exif", None)
+    plans = plan_all(found, _opts())
+    assert not (found.unusable or found.skipped)
     for plan in plans[:4]:
         for view in plan.views:
             band = Band(view.ortho, 2, view.box.left, view.box.right)
@@ -98,9 +97,7 @@ def test_streamed_crops_equal_an_in_memory_reference(tiny_sources):
 
 def test_views_cross_the_border_with_mean_padding(tiny_sources):
     src, info = tiny_sources
-    problems = []
-    orthos, _ = discover(src, "exif", None, problems)
-    ortho = next(o for o in orthos if o.place == "Alpha" and o.year == 2019)
+    ortho = next(o for o in discover(src, "exif", None).orthos if o.place == "Alpha" and o.year == 2019)
     full = info["orthos"][("Alpha", 2019)]
     from ul14tools.builder.plan import ViewPlan
     for box in (Box(-40, -30, 100), Box(400, 500, 100), Box(-10, 200, 600)):
@@ -119,9 +116,7 @@ def test_each_source_row_is_read_once_and_never_the_whole_image(tiny_sources, mo
         return original(self, r0, r1, c0, c1)
 
     monkeypatch.setattr(Orthophoto, "read_strip", spy)
-    problems = []
-    orthos, items = discover(src, "exif", None, problems)
-    plans = plan_all(items, orthos, _opts(), problems)
+    plans = plan_all(discover(src, "exif", None), _opts())
     sweep_module.sweep(plans, 2, lambda *a: None)
     assert reads
     for path in {p for p, *_ in reads}:
@@ -167,6 +162,25 @@ def test_byte_identical_across_workers_and_shards(tiny_sources, built_test, tmp_
     last = build_split(src, sharded, _opts(), shard=(2, 3), show_progress=False)
     assert last.complete
     assert _tree_bytes(sharded / "test") == expected
+
+
+def test_a_build_report_is_the_record_of_its_own_run(tiny_sources, tmp_path):
+    """Reports are never rewritten by a later run: each says whether the split was complete
+    after that run; the state of the split now is its manifest."""
+    src, _ = tiny_sources
+    for shard in ((1, 3), (3, 3), (2, 3)):
+        build_split(src, tmp_path, _opts(), shard=shard, show_progress=False)
+    reports = {s: json.loads(splitmeta.report_path(tmp_path / "test", (s, 3)).read_text())
+               for s in (1, 2, 3)}
+    assert [reports[s]["complete_after_this_run"] for s in (1, 2, 3)] == [False, True, False]
+    assert all("complete" not in r for r in reports.values())
+    assert reports[1]["pending_by_shard"] == {"2": 3, "3": 2} and reports[3]["pending_by_shard"] == {"2": 3}
+    assert reports[2]["on_disk"] == 8 and reports[2]["fingerprint"] == _manifest_fingerprint(tmp_path)
+    assert main(["validate", str(tmp_path / "test")]) == 0
+
+
+def _manifest_fingerprint(dest: Path) -> str:
+    return json.loads(splitmeta.manifest_path(dest / "test").read_text())["fingerprint"]
 
 
 def test_resume_after_a_crash(tiny_sources, built_test, tmp_path, monkeypatch):
@@ -223,38 +237,32 @@ def test_csv_positions(tiny_sources, tmp_path):
     assert result.complete and result.built == 8
 
 
-def _broken_sources(tiny_sources, tmp_path) -> Path:
-    src, _ = tiny_sources
-    broken = tmp_path / "src"
-    shutil.copytree(src, broken)
-    # A UAV image without GPS, one outside every orthophoto, an unreadable one, a bad PosInfo line.
+def test_an_item_that_lies_elsewhere_is_skipped_and_the_plan_is_unchanged(tiny_sources, built_test,
+                                                                           tmp_path, capsys):
+    """A UAV position read correctly but outside every orthophoto is not a defect to fix: the
+    item is reported and skipped, the split is complete and the same as without it."""
     from ul14tools.sources.exif import GpsFix, write_jpeg
-    img = np.zeros((40, 40, 3), np.uint8)
-    write_jpeg(broken / "uav" / "Alpha" / "80" / "7.JPG", img)
-    write_jpeg(broken / "uav" / "Alpha" / "80" / "8.JPG", img, GpsFix(10.0, 10.0, 80.0))
-    (broken / "uav" / "Alpha" / "90" / "9.JPG").write_bytes(b"garbage")
-    posinfo = broken / "satellite" / "2022" / "PosInfo.txt"
-    posinfo.write_text(posinfo.read_text() + "Charlie TN30.1 TEnot-a-number BN30.0 BE120.1\n")
-    return broken
 
-
-def test_bad_inputs_are_reported_and_skipped(tiny_sources, tmp_path, capsys):
-    broken = _broken_sources(tiny_sources, tmp_path)
-    dest = tmp_path / "out"
-    code = main(["build", "test", str(broken), str(dest), "--seed", "3", "--all-places",
-                 "--map-sizes", "100,160,240", "--out-size", "64", "--no-progress"])
-    err = capsys.readouterr().err
-    assert code == 1
-    assert "uav/Alpha/80/7.JPG: no GPS position in EXIF; skipped" in err
-    assert "uav/Alpha/80/8.JPG: position (10.0000000, 10.0000000) lies outside every orthophoto; skipped" in err
-    assert "uav/Alpha/90/9.JPG: unreadable image" in err
-    assert "satellite/2022/PosInfo.txt: line 3: cannot read 'TEnot-a-number'" in err
-    report = json.loads(splitmeta.report_path(dest / "test").read_text())
-    assert report["skipped"] == 4 and report["built"] == 8
-    assert main(["validate", str(dest / "test")]) == 0  # what was built is sound
-    dest2 = tmp_path / "out2"
-    assert main(["build", "test", str(broken), str(dest2), "--seed", "3", "--all-places", "--keep-going",
-                 "--map-sizes", "100,160,240", "--out-size", "64", "--no-progress"]) == 0
+    _, reference, _ = built_test
+    src, _ = tiny_sources
+    elsewhere = tmp_path / "src"
+    shutil.copytree(src, elsewhere)
+    write_jpeg(elsewhere / "uav" / "Alpha" / "80" / "8.JPG", np.zeros((40, 40, 3), np.uint8),
+               GpsFix(10.0, 10.0, 80.0))
+    args = ["build", "test", str(elsewhere), "", "--seed", "3", "--all-places",
+            "--map-sizes", "100,160,240", "--out-size", "64", "--train-window", "96", "--no-progress"]
+    args[3] = str(tmp_path / "out")
+    assert main(args) == 1
+    out, err = capsys.readouterr()
+    assert "uav/Alpha/80/8.JPG: position (10.0000000, 10.0000000) lies outside every orthophoto; " \
+           "skipped" in err
+    assert "complete: 8 queries" in out
+    report = json.loads(splitmeta.report_path(tmp_path / "out" / "test").read_text())
+    assert report["skipped"] == 1 and report["built"] == 8
+    assert main(["validate", str(tmp_path / "out" / "test")]) == 0
+    assert _tree_bytes(tmp_path / "out" / "test") == _tree_bytes(reference / "test")
+    args[3] = str(tmp_path / "out2")
+    assert main(args + ["--keep-going"]) == 0
 
 
 def test_places_must_be_named(tiny_sources, tmp_path, capsys):
@@ -328,8 +336,23 @@ def test_resume_after_sigkill(tmp_path):
     assert 0 < len(done) < 16
     for q in done:
         assert len(list((q / "Satellite").iterdir())) == 12 and (q / "labels.json").is_file()
+    _an_unfinished_build_gets_no_manifest(split_dir)
     subprocess.run(args[:6] + [str(killed)] + args[7:], check=True, capture_output=True)
     assert _tree_bytes(split_dir) == _tree_bytes(clean / "test")
+    assert main(["validate", str(split_dir)]) == 0
+
+
+def _an_unfinished_build_gets_no_manifest(split_dir: Path) -> None:
+    """``ul14 manifest`` refuses it, and one written anyway does not make it validate."""
+    from ul14tools import manifest
+
+    assert main(["validate", str(split_dir)]) == 1
+    assert main(["manifest", str(split_dir)]) == 2
+    assert splitmeta.existing(splitmeta.manifest_path(split_dir)) is None
+    with pytest.MonkeyPatch.context() as patch:  # a manifest written by hand
+        patch.setattr(manifest, "build_problems", lambda *a, **k: [])
+        manifest.write_manifest(read_test_split(split_dir))
+    assert main(["validate", str(split_dir)]) == 1  # the rerun below replaces it
 
 
 # --- sources the builder must cope with, and refusals -------------------------------------------

@@ -115,7 +115,7 @@ def test_a_write_error_is_blamed_on_the_output_and_nothing_is_called_complete(
     assert f"incomplete: {len(on_disk)} of 8 planned queries on disk" in out
     assert _manifest(split_dir) is None
     report = json.loads(splitmeta.report_path(split_dir).read_text())
-    assert report["built"] == len(on_disk) and not report["complete"]
+    assert report["built"] == len(on_disk) and not report["complete_after_this_run"]
     assert sorted(report["missing"]) == sorted(_queries_in(reference) - set(on_disk))
     monkeypatch.setattr(writer_module, "write_file", original)
     assert main(_cli(src, dest)) == 0  # space again: the rerun resumes
@@ -192,7 +192,7 @@ def test_an_only_orthophoto_that_is_damaged_names_its_cause(tiny_sources, tmp_pa
     tif.write_bytes(bytes(tif.stat().st_size))  # zeroed: not even a TIFF header
     assert main(_cli(src, tmp_path / "zeroed")) == 2
     err = capsys.readouterr().err
-    assert "Alpha.tif: cannot read orthophoto" in err and "nothing to build" in err
+    assert "Alpha.tif: cannot read orthophoto" in err and "nothing was written" in err
 
 
 def test_a_uav_image_that_does_not_decode_leaves_the_split_incomplete(src_copy, tmp_path, capsys):
@@ -207,6 +207,130 @@ def test_a_uav_image_that_does_not_decode_leaves_the_split_incomplete(src_copy, 
     uav.unlink()  # the user removes the bad image: the plan no longer holds that query
     assert main(_cli(src_copy, tmp_path)) == 0
     assert "built 0, kept 7" in (out := capsys.readouterr().out) and "complete: 7 queries" in out
+
+
+# --- the plan is a function of every source item that exists --------------------------------
+
+ADVICE = "fix each one, or move it out of"
+
+
+def _refused_before_any_work(src, dest, capsys, *extra) -> str:
+    """Exit 2 whatever --keep-going says, nothing written; stderr."""
+    assert main(_cli(src, dest, "--keep-going", *extra)) == 2
+    assert not dest.exists()
+    return capsys.readouterr().err
+
+
+def _restored_build_is_the_reference(src_copy, tiny_sources, reference, rel, dest):
+    src, _ = tiny_sources
+    shutil.copy(src / rel, src_copy / rel)  # the user fixes the source
+    assert main(_cli(src_copy, dest)) == 0
+    assert _tree_bytes(dest / "test") == reference
+
+
+def _cli_places(src, dest, places):
+    options = [o for o in CLI_OPTIONS if o != "--all-places"]
+    return ["build", "test", str(src), str(dest), *options, "--places", places]
+
+
+def test_a_zeroed_orthophoto_of_one_year_is_refused_before_any_work(tiny_sources, src_copy, reference,
+                                                                    tmp_path, capsys):
+    tif = src_copy / "satellite" / "2019" / "Alpha.tif"
+    tif.write_bytes(bytes(tif.stat().st_size))  # head -c $(stat -c %s F) /dev/zero > F
+    err = _refused_before_any_work(src_copy, tmp_path / "out", capsys)
+    assert f"{tif}: cannot read orthophoto" in err and ADVICE in err and "complete" not in err
+    _restored_build_is_the_reference(src_copy, tiny_sources, reference, "satellite/2019/Alpha.tif",
+                                     tmp_path / "out")
+
+
+def test_a_bad_posinfo_line_is_refused_before_any_work(tiny_sources, src_copy, reference, tmp_path,
+                                                        capsys):
+    posinfo = src_copy / "satellite" / "2022" / "PosInfo.txt"
+    lines = posinfo.read_text().splitlines(keepends=True)
+    assert lines[0].startswith("Alpha TN")
+    posinfo.write_text(re.sub(r"TN[^ ]+", "TN95", lines[0]) + "".join(lines[1:]))
+    err = _refused_before_any_work(src_copy, tmp_path / "out", capsys)
+    assert f"{posinfo}: line 1: latitudes (TN, BN) must lie in [-90, 90]" in err and ADVICE in err
+    _restored_build_is_the_reference(src_copy, tiny_sources, reference, "satellite/2022/PosInfo.txt",
+                                     tmp_path / "out")
+
+
+def test_a_uav_image_without_a_readable_position_is_refused_before_any_work(
+        tiny_sources, src_copy, reference, tmp_path, capsys):
+    import cv2
+
+    from ul14tools.sources.exif import write_jpeg
+
+    uav = src_copy / "uav" / "Bravo" / "90" / "1.JPG"
+    write_jpeg(uav, cv2.cvtColor(cv2.imread(str(uav)), cv2.COLOR_BGR2RGB))  # the same photo, no EXIF GPS
+    err = _refused_before_any_work(src_copy, tmp_path / "out", capsys)
+    assert f"{uav}: no GPS position in EXIF" in err and ADVICE in err
+    _restored_build_is_the_reference(src_copy, tiny_sources, reference, "uav/Bravo/90/1.JPG",
+                                     tmp_path / "out")
+
+
+def test_every_unusable_item_is_named_at_once(src_copy, tmp_path, capsys):
+    tif = src_copy / "satellite" / "2022" / "Bravo.tif"
+    tif.write_bytes(bytes(tif.stat().st_size))
+    (src_copy / "uav" / "Alpha" / "80" / "1.JPG").write_bytes(b"garbage")
+    shutil.copy(src_copy / "uav" / "Alpha" / "90" / "0.JPG", src_copy / "uav" / "Alpha" / "90" / "0.jpeg")
+    err = _refused_before_any_work(src_copy, tmp_path / "out", capsys)
+    assert "3 source item(s) of the places of this build exist but cannot be used" in err
+    assert f"{tif}: cannot read orthophoto" in err
+    assert f"{src_copy / 'uav' / 'Alpha' / '80' / '1.JPG'}: unreadable image" in err
+    assert "90/0.jpeg: would be query Alpha_90_0, which " in err
+
+
+def test_unusable_items_of_another_place_do_not_block(tiny_sources, reference, src_copy, tmp_path, capsys):
+    tif = src_copy / "satellite" / "2019" / "Bravo.tif"
+    tif.write_bytes(bytes(tif.stat().st_size))
+    posinfo = src_copy / "satellite" / "2022" / "PosInfo.txt"
+    lines = posinfo.read_text().splitlines(keepends=True)
+    posinfo.write_text(lines[0] + re.sub(r"TN[^ ]+", "TN95", lines[1]))  # Bravo 2022: no corners either
+    (src_copy / "uav" / "Bravo" / "80" / "0.JPG").write_bytes(b"garbage")
+    dest = tmp_path / "out"
+    assert main(_cli_places(src_copy, dest, "Alpha")) == 0
+    out = capsys.readouterr().out
+    assert "note: ignored 4 unusable source item(s) of places this build does not cover" in out
+    assert "complete: 4 queries" in out
+    alpha = {k: v for k, v in _tree_bytes(dest / "test").items() if k.startswith("Alpha_")}
+    assert alpha == {k: v for k, v in reference.items() if k.startswith("Alpha_")} and len(alpha) == 4 * 6
+    assert main(_cli_places(src_copy, tmp_path / "bravo", "Bravo")) == 2  # the place they are of
+    assert not (tmp_path / "bravo").exists()
+
+
+def test_a_bad_positions_csv_line_blocks_the_place_of_its_image_only(tiny_sources, src_copy, tmp_path,
+                                                                      capsys):
+    from conftest import write_rows
+
+    _, info = tiny_sources
+    rows = [[f"src/uav/{p}/{h}/{i}.JPG", repr(float(lat)), repr(float(lon)), str(h)]
+            for p, h, i, lat, lon in info["uav"]]
+    assert rows[0][0] == "src/uav/Alpha/80/0.JPG"
+    rows[0][1] = "north"  # line 2 of the file
+    positions = write_rows(tmp_path / "positions.csv", ["image", "lat", "lon", "altitude"], rows)
+    args = ["--uav-source", "csv", "--positions", str(positions)]
+    err = _refused_before_any_work(src_copy, tmp_path / "out", capsys, *args)
+    assert f"{positions}: line 2: expected image,lat,lon[,altitude]" in err and ADVICE in err
+    assert main(_cli_places(src_copy, tmp_path / "bravo", "Bravo") + args) == 0
+    assert "complete: 4 queries" in capsys.readouterr().out
+
+
+def test_a_frame_outside_the_fixes_is_skipped_and_a_log_without_fixes_is_refused(src_copy, tmp_path,
+                                                                                   capsys):
+    from ul14tools.sources.flightlog import read_flight, write_flight
+
+    log = src_copy / "flights" / "Alpha.mcap"
+    frames = read_flight(log, [])
+    fixes = [(f.time_ns, f.lat, f.lon, f.altitude_m) for f in frames]
+    write_flight(log, [(1, frames[0].jpeg)] + [(f.time_ns, f.jpeg) for f in frames], fixes)
+    assert main(_cli(src_copy, tmp_path / "out", "--uav-source", "mcap")) == 1  # a camera on early
+    out, err = capsys.readouterr()
+    assert f"{log}: frame at t=1 ns lies outside the GNSS fixes" in err and "complete: 8 queries" in out
+    bravo = src_copy / "flights" / "Bravo.mcap"
+    write_flight(bravo, [(1, frames[0].jpeg)], [])
+    err = _refused_before_any_work(src_copy, tmp_path / "again", capsys, "--uav-source", "mcap")
+    assert f"{bravo}: 1 frame(s) but no foxglove.LocationFix messages" in err and ADVICE in err
 
 
 # --- DEST checked before any work ---------------------------------------------------------
@@ -352,7 +476,7 @@ def test_shards_run_side_by_side_into_one_dest_give_the_bytes_of_one_run(tiny_so
     assert _manifest(split_dir)["queries"] == 8
     assert sorted(os.listdir(splitmeta.meta_dir(split_dir))) == \
         ["build-report-1of3.json", "build-report-2of3.json", "build-report-3of3.json",
-         "build.json", "locks", "manifest.json"]
+         "build.json", "locks", "manifest.json", "plan.json"]
     assert os.listdir(lock_dir(split_dir)) == []  # every lock released and removed
 
 
@@ -394,39 +518,76 @@ def _running(pid: int) -> bool:
     return state not in ("Z", "X")  # a zombie has stopped building
 
 
-@pytest.mark.skipif(not PROC, reason="finds the worker processes through /proc")
-def test_workers_exit_when_the_build_is_killed_and_a_rerun_resumes(tmp_path):
+@pytest.fixture(scope="module")
+def larger_build(tmp_path_factory):
+    """Sources of 16 queries, slow enough to be caught mid-build, and the bytes of a clean build."""
     from sourcegen import make_sources
 
-    src = tmp_path / "src"
+    root = tmp_path_factory.mktemp("larger")
+    src = root / "src"
     make_sources(src, seed=7, per_height=8, places=("Alpha",), years=(2019,), size=(1200, 1200))
-    base = [sys.executable, "-m", "ul14tools.cli", "build", "test", str(src)]
+    command = [sys.executable, "-m", "ul14tools.cli", "build", "test", str(src)]
     options = ["--seed", "2", "--all-places", "--no-progress", "--out-size", "128"]
-    clean = tmp_path / "clean"
-    subprocess.run(base + [str(clean)] + options, check=True, capture_output=True)
-    killed = tmp_path / "killed"
-    proc = subprocess.Popen(base + [str(killed)] + options + ["--workers", "2"],
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    split_dir = killed / "test"
+    subprocess.run(command + [str(root / "clean")] + options, check=True, capture_output=True)
+    return command, options, _tree_bytes(root / "clean" / "test")
+
+
+def _start_and_catch_mid_build(args, split_dir, **popen):
+    """Start a build with 2 workers; return (process, worker pids) once both workers run and
+    a first query folder is published."""
+    proc = subprocess.Popen(args, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, **popen)
     workers: list[int] = []
     deadline = time.time() + 120
     while time.time() < deadline and proc.poll() is None:
         workers = workers or (_workers_of(proc.pid) if len(_workers_of(proc.pid)) == 2 else [])
         if workers and _query_folders(split_dir):
-            os.kill(proc.pid, signal.SIGKILL)
-            break
+            return proc, workers
         time.sleep(0.005)
-    proc.wait()
-    assert proc.returncode == -signal.SIGKILL, "the build finished before it could be killed"
+    raise AssertionError("the build ended before it could be caught mid-build")
+
+
+def _assert_workers_gone(workers: list[int]) -> None:
     deadline = time.time() + 60  # generous: they are gone at once on Linux
     while time.time() < deadline and any(_running(w) for w in workers):
         time.sleep(0.05)
     assert not any(_running(w) for w in workers), "the workers outlived their build"
-    assert 0 < len(_query_folders(split_dir)) < 16  # they stopped building when the parent died
-    done = subprocess.run(base + [str(killed)] + options + ["--workers", "2"], capture_output=True,
-                          text=True)
+
+
+@pytest.mark.skipif(not PROC, reason="finds the worker processes through /proc")
+def test_workers_exit_when_the_build_is_killed_and_a_rerun_resumes(larger_build, tmp_path):
+    command, options, clean = larger_build
+    args = command + [str(tmp_path)] + options + ["--workers", "2"]
+    proc, workers = _start_and_catch_mid_build(args, tmp_path / "test")
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    _assert_workers_gone(workers)
+    assert 0 < len(_query_folders(tmp_path / "test")) < 16  # they stopped when the parent died
+    done = subprocess.run(args, capture_output=True, text=True)
     assert done.returncode == 0 and "complete: 16 queries" in done.stdout, done.stderr
-    assert _tree_bytes(split_dir) == _tree_bytes(clean / "test")
+    assert _tree_bytes(tmp_path / "test") == clean
+
+
+@pytest.mark.skipif(not PROC, reason="finds the worker processes through /proc")
+@pytest.mark.parametrize("group", [True, False], ids=["ctrl-c", "kill-int"])
+def test_sigint_stops_the_workers_at_once_and_a_rerun_resumes(larger_build, tmp_path, group):
+    """Ctrl-C in a terminal sends SIGINT to the whole process group (build and workers);
+    ``kill -INT`` to the build alone: either way the workers stop now, not after their groups."""
+    command, options, clean = larger_build
+    args = command + [str(tmp_path)] + options + ["--workers", "2"]
+    split_dir = tmp_path / "test"
+    proc, workers = _start_and_catch_mid_build(args, split_dir, start_new_session=True)
+    if group:
+        os.killpg(proc.pid, signal.SIGINT)
+    else:
+        os.kill(proc.pid, signal.SIGINT)
+    assert proc.wait(timeout=120) != 0, "the build finished before it could be interrupted"
+    assert not any(_running(w) for w in workers), "the build ended before its workers"
+    assert 0 < len(_query_folders(split_dir)) < 16  # stopped, not left to finish their groups
+    assert not any(staging_root(split_dir).glob("*/*"))  # half-built queries are not left behind
+    assert _manifest(split_dir) is None and main(["validate", str(split_dir)]) == 1
+    done = subprocess.run(args, capture_output=True, text=True)
+    assert done.returncode == 0 and "complete: 16 queries" in done.stdout, done.stderr
+    assert _tree_bytes(split_dir) == clean
 
 
 # --- the output guard ---------------------------------------------------------------------
@@ -458,7 +619,7 @@ def test_a_split_folder_holds_query_folders_only(tiny_sources, tmp_path):
     assert sorted(e for e in os.listdir(split_dir) if not e.startswith(".")) == \
         sorted(f"{p}_{h}_{i}" for p, h, i, *_ in info["uav"]) == _query_folders(split_dir)
     assert sorted(os.listdir(splitmeta.meta_dir(split_dir))) == \
-        ["build-report.json", "build.json", "locks", "manifest.json"]
+        ["build-report.json", "build.json", "locks", "manifest.json", "plan.json"]
     assert result.manifest == splitmeta.manifest_path(split_dir)
     assert result.report == splitmeta.report_path(split_dir)
     assert not staging_root(split_dir).exists()

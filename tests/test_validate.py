@@ -9,6 +9,7 @@ import pytest
 
 from ul14tools import splitmeta
 from ul14tools.cli import main
+from ul14tools.manifest import find_manifest, plan_path, write_plan
 from ul14tools.validate import decode_problem, validate_split
 
 VIEWS = (700, 800, 900)
@@ -41,6 +42,17 @@ def _record(root, place=splitmeta.build_record_path, views=VIEWS):
     path.parent.mkdir(exist_ok=True)
     path.write_text(json.dumps({"kind": "test", "map_sizes": list(views)}))
     return path
+
+
+def _queries(root) -> list[str]:
+    return sorted(p.name for p in root.iterdir() if p.is_dir() and not p.name.startswith("."))
+
+
+def _built(root, planned=()):
+    """``root`` as our builder leaves it: record and plan; ``planned``: more planned queries,
+    never built."""
+    _record(root)
+    write_plan(root, _queries(root) + list(planned))
 
 
 def _truncate(path, keep):
@@ -90,9 +102,79 @@ def test_unfinished_build_says_what_the_reports_planned(split):
 
 
 def test_complete_build_is_not_unfinished(split):
-    _record(split)
+    _built(split)
     report = validate_split(split)
     assert report.ok, report.summary()
+
+
+def test_a_manifest_over_an_unfinished_build_does_not_hide_it(split):
+    _built(split, planned=["Birch_90_7", "Cedar_80_3"])  # the manifest is there, as if by hand
+    msg = _messages(validate_split(split), "unfinished build")
+    assert f"{split}: 2 of the 8 queries planned in {plan_path(split)} are not on disk " \
+           "(Birch_90_7, Cedar_80_3): the build did not finish" in msg
+
+
+def test_a_query_folder_the_build_did_not_plan_is_named(split):
+    _built(split)
+    shutil.copytree(split / "Alder_90_0", split / "Alder_90_7")
+    assert f"{split / 'Alder_90_7'}: not a query of the build planned in {plan_path(split)}" \
+        in _messages(validate_split(split), "unfinished build")
+
+
+def test_an_earlier_versions_build_is_checked_against_its_newest_report(split):
+    _record(split, place=lambda root: splitmeta.legacy(splitmeta.build_record_path(root)))
+    old, new = splitmeta.report_path(split, (1, 2)), splitmeta.report_path(split, (2, 2))
+    old.write_text(json.dumps({"planned": 6, "built": 3}))
+    new.write_text(json.dumps({"planned": 9, "built": 3}))
+    os.utime(old, ns=(1, 1))  # the newest run planned 9
+    msg = _messages(validate_split(split), "unfinished build")
+    assert f"{split}: 6 query folders on disk, 9 planned ({new}): the build did not finish" in msg
+
+
+def test_a_build_record_that_says_nothing_of_its_plan_is_not_taken_for_finished(split):
+    _record(split)
+    assert "no plan.json or build report says what the build planned: cannot tell whether it " \
+           "finished" in _messages(validate_split(split), "unfinished build")
+
+
+def test_a_damaged_plan_record_is_named(split):
+    _built(split)
+    plan_path(split).write_text('{"format": "ul14tools-plan/1", "queries": "all"}')
+    assert f"{plan_path(split)}: not a ul14tools-plan/1 plan record" in \
+        _messages(validate_split(split), "unfinished build")
+
+
+# --- `ul14 manifest` writes none for an unfinished build -------------------------------------
+
+def test_manifest_command_refuses_an_unfinished_build(split, capsys):
+    _built(split, planned=["Birch_90_7"])
+    splitmeta.manifest_path(split).unlink()
+    assert main(["manifest", str(split)]) == 2
+    err = capsys.readouterr().err
+    assert f"refusing to write a manifest for {split}, an unfinished ul14 build" in err
+    assert "Birch_90_7" in err and "run the same `ul14 build` again" in err
+    assert find_manifest(split) is None
+
+
+def test_manifest_command_refuses_an_earlier_versions_unfinished_build(split, capsys):
+    legacy = _record(split, place=lambda root: splitmeta.legacy(splitmeta.build_record_path(root)))
+    splitmeta.manifest_path(split).unlink()
+    assert main(["manifest", str(split)]) == 2
+    assert f"build record {legacy}, but no plan.json or build report" in capsys.readouterr().err
+    assert find_manifest(split) is None
+
+
+def test_manifest_command_writes_the_manifest_of_a_finished_build(split):
+    _built(split)
+    before = splitmeta.manifest_path(split).read_bytes()
+    splitmeta.manifest_path(split).unlink()
+    assert main(["manifest", str(split)]) == 0
+    assert splitmeta.manifest_path(split).read_bytes() == before
+
+
+def test_manifest_command_writes_the_manifest_of_a_downloaded_split(downloaded):
+    assert main(["manifest", str(downloaded)]) == 0
+    assert validate_split(downloaded).ok and find_manifest(downloaded) is not None
 
 
 def test_manifest_names_a_missing_query_folder(split):

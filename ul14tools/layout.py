@@ -24,7 +24,7 @@ import numpy as np
 from . import atomic, splitmeta
 from .errors import LayoutError
 from .geo import Corners
-from .manifest import ImageSizes
+from .manifest import ImageSizes, build_problems
 
 LABELS_FILE = "labels.json"
 GPS_FILE = "GPS_info.json"
@@ -352,7 +352,12 @@ def read_finished_split(split_root: str | Path) -> TestSplit:
     why = splitmeta.unfinished_build(split_root)
     if why is not None:
         raise LayoutError([why])
-    return read_test_split(split_root)
+    split = read_test_split(split_root)
+    # a manifest written by hand over an unfinished build must not hide it either
+    problems = build_problems(split_root, {q.name for q in split.queries})
+    if problems:
+        raise LayoutError(problems)
+    return split
 
 
 def read_train_split(split_root: str | Path) -> list[TrainPair]:

@@ -5,17 +5,29 @@ Reading 28k image headers costs over a second, so a split may carry
 size and byte count.  An entry is trusted only while the file on disk still has the recorded byte
 count; any other image is read through OpenImageIO as usual.  Splits written before the metadata
 folder existed keep ``manifest.json`` in the split folder itself; it is read there too.
+
+A split our builder made carries its build record, and ``.ul14tools/plan.json``: the names of
+every query the build planned, written before any query is built. A manifest says a split is
+whole, so none is written for a build whose planned queries are not all on disk
+(:func:`build_problems`); the builder writes it itself once they are.
 """
 from __future__ import annotations
 
 import json
 import os
+from dataclasses import dataclass
 from pathlib import Path
 
 from . import atomic, splitmeta
+from .errors import ProblemsError
 
 MANIFEST_NAME = splitmeta.MANIFEST
 MANIFEST_FORMAT = "ul14tools-manifest/1"
+PLAN_NAME = splitmeta.PLAN
+PLAN_FORMAT = "ul14tools-plan/1"
+SHOWN_NAMES = 10  # missing queries named in one problem line
+RERUN = ("run the same `ul14 build` again (every shard, if it was sharded): it keeps what is on "
+         "disk, builds the rest and writes the manifest itself")
 
 
 class UnreadableImage(OSError):
@@ -99,10 +111,124 @@ class ImageSizes:
         return read_image_size(Path(path))
 
 
+# --- what a build planned, and whether it is on disk ---------------------------------------
+
+plan_path = splitmeta.plan_path  # where a build records the names of the queries it planned
+
+
+def write_plan(split_root: str | Path, names) -> Path:
+    """Record the names of every query a build plans (atomically; the same bytes for the same
+    plan, whichever shard writes it)."""
+    path = plan_path(split_root)
+    atomic.write_text(path, json.dumps({"format": PLAN_FORMAT, "queries": sorted(names)},
+                                       indent=0) + "\n")
+    return path
+
+
+def read_plan(path: Path) -> list[str]:
+    """The planned query names; ``ValueError`` (or ``OSError``) naming the file if it is not a
+    plan record."""
+    try:
+        data = json.loads(Path(path).read_text(encoding="utf-8"))
+    except (UnicodeDecodeError, ValueError) as exc:
+        raise ValueError(f"{path}: unreadable plan record: {exc}") from None
+    names = data.get("queries") if isinstance(data, dict) and data.get("format") == PLAN_FORMAT else None
+    if not isinstance(names, list) or not all(isinstance(n, str) for n in names):
+        raise ValueError(f"{path}: not a {PLAN_FORMAT} plan record")
+    return names
+
+
+@dataclass(frozen=True)
+class Planned:
+    """What a build planned: the names (from ``plan.json``) or only their count (from the
+    build report of an earlier version)."""
+
+    source: Path
+    count: int
+    names: frozenset[str] | None
+
+
+def _newest_report_plan(root: Path) -> Planned | None:
+    """The planned count of the newest build report (its run's view of the plan)."""
+    found = []
+    for folder in (splitmeta.meta_dir(root), root):
+        for path in folder.glob("build-report*.json"):
+            try:
+                n = json.loads(path.read_text(encoding="utf-8")).get("planned")
+                found.append((path.stat().st_mtime_ns, path.name, path, n))
+            except (OSError, ValueError, AttributeError):
+                continue  # a report that cannot be read says nothing
+    found = [entry for entry in found if type(entry[3]) is int]
+    if not found:
+        return None
+    *_, path, n = max(found)
+    return Planned(path, n, None)
+
+
+def planned(split_root: str | Path) -> Planned | None:
+    """What the build of ``split_root`` planned, from ``plan.json``, else from the newest build
+    report; None when neither says. ``ValueError`` naming a damaged ``plan.json``."""
+    root = Path(split_root)
+    path = plan_path(root)
+    if path.is_file():
+        names = read_plan(path)
+        return Planned(path, len(names), frozenset(names))
+    return _newest_report_plan(root)
+
+
+def _listed(names: list[str]) -> str:
+    more = len(names) - SHOWN_NAMES
+    return ", ".join(names[:SHOWN_NAMES]) + (f" and {more} more" if more > 0 else "")
+
+
+def build_problems(split_root: str | Path, present: set[str],
+                   unknown_is_problem: bool = True) -> list[str]:
+    """Why the query folders ``present`` are not the whole of what the ul14 build of
+    ``split_root`` planned; [] when they are, and for a split without a build record (a
+    downloaded one). A record whose plan nothing says is a problem unless
+    ``unknown_is_problem`` is false."""
+    root = Path(split_root)
+    record = splitmeta.existing(splitmeta.build_record_path(root))
+    if record is None:
+        return []
+    try:
+        plan = planned(root)
+    except (OSError, ValueError) as exc:
+        return [str(exc)]
+    if plan is None:
+        return [f"{root}: build record {record}, but no {PLAN_NAME} or build report says what "
+                "the build planned: cannot tell whether it finished"] if unknown_is_problem else []
+    if plan.names is None:
+        if plan.count == len(present):
+            return []
+        return [f"{root}: {len(present)} query folders on disk, {plan.count} planned "
+                f"({plan.source}): the build did not finish"]
+    missing = sorted(plan.names - present)
+    problems = [f"{root}: {len(missing)} of the {plan.count} queries planned in {plan.source} are "
+                f"not on disk ({_listed(missing)}): the build did not finish"] if missing else []
+    problems += [f"{root / name}: not a query of the build planned in {plan.source}"
+                 for name in sorted(present - plan.names)]
+    return problems
+
+
+class UnfinishedBuild(ProblemsError):
+    """A manifest was asked for a split whose ul14 build did not finish."""
+
+    def _format(self) -> str:
+        return f"{super()._format()}\n{RERUN}"
+
+
+# --- writing ------------------------------------------------------------------------------
+
 def write_manifest(split) -> Path:
     """Write ``<split>/.ul14tools/manifest.json`` for a :class:`~ul14tools.layout.TestSplit`
     (atomically), and drop an older manifest of ours at the legacy place, which the UL14
-    authors' loader would take for a query folder."""
+    authors' loader would take for a query folder. :class:`UnfinishedBuild` when the split is
+    a ul14 build whose planned queries are not all on disk: a manifest would call it whole."""
+    problems = build_problems(split.root, {q.name for q in split.queries})
+    if problems:
+        raise UnfinishedBuild(problems, what=f"refusing to write a manifest for {split.root}, an "
+                                             "unfinished ul14 build")
     images = {}
     for query in split.queries:
         for view in query.views:

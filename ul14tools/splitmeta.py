@@ -5,6 +5,7 @@ folder holds query folders only. Everything else lives in one dot-named folder i
 that glob skips::
 
     <split>/.ul14tools/build.json           the options of the build (resume must match)
+    <split>/.ul14tools/plan.json            the names of every query the build planned
     <split>/.ul14tools/build-report*.json   what each run (or shard) built and skipped
     <split>/.ul14tools/manifest.json        image sizes and fingerprint (written when complete)
 
@@ -18,6 +19,7 @@ from pathlib import Path
 META_DIR = ".ul14tools"
 BUILD_RECORD = "build.json"
 MANIFEST = "manifest.json"
+PLAN = "plan.json"
 
 
 def meta_dir(split: str | Path) -> Path:
@@ -30,6 +32,10 @@ def build_record_path(split: str | Path) -> Path:
 
 def manifest_path(split: str | Path) -> Path:
     return meta_dir(split) / MANIFEST
+
+
+def plan_path(split: str | Path) -> Path:
+    return meta_dir(split) / PLAN
 
 
 def report_path(split: str | Path, shard: tuple[int, int] = (1, 1)) -> Path:

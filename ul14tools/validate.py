@@ -5,8 +5,10 @@ Checks, each reported as problems of a named kind:
   ``<Place>_<Height>_<Index>`` with valid UTF-8 names (the UL14 authors' loader takes every
   entry of ``glob(<split>/*)`` for a query folder), and each query folder is readable;
 - the state of our own build, from the metadata in ``<split>/.ul14tools/`` (or its legacy
-  place): a build record without a manifest is an unfinished build, and the manifest must
-  still describe what is on disk. A downloaded split has no build metadata and is taken as is;
+  place): a build record without a manifest is an unfinished build, the query folders must be
+  those the build planned (``plan.json``, else the newest build report's count), manifest or
+  not, and the manifest must still describe what is on disk. A downloaded split has no build
+  metadata and is taken as is;
 - every image decodes completely, with no decoder warning, at the size the split declares;
 - views per query, and that every label lands on the UAV's GPS.
 """
@@ -22,7 +24,8 @@ from . import splitmeta
 from .errors import LayoutError
 from .layout import (IMAGE_SUFFIXES, LABELS_FILE, TestSplit, parse_query_name, printable,
                      query_dirs, read_query, read_train_pair, undecodable_name)
-from .manifest import ImageSizes, UnreadableImage, find_manifest, manifest_images, read_manifest
+from .manifest import (ImageSizes, UnreadableImage, build_problems, find_manifest, manifest_images,
+                       planned, read_manifest)
 from .scoring.truth import DEFAULT_TOLERANCE_PX, GroundTruth
 
 SHOWN_PER_KIND = 5
@@ -93,16 +96,22 @@ def _entry_kind(path: Path) -> str:
 # --- our own build's metadata --------------------------------------------------------------
 
 def _check_build_state(root: Path, folders: list[Path], report: Validation) -> dict | None:
-    """An unfinished build, or a manifest that no longer describes the disk, is a problem.
-    Returns the manifest's body where there is a readable one."""
+    """An unfinished build, or a manifest that no longer describes the disk, is a problem. The
+    query folders are checked against what the build planned whether or not there is a
+    manifest: one written by hand over an unfinished build does not finish it. Returns the
+    manifest's body where there is a readable one."""
     record = splitmeta.existing(splitmeta.build_record_path(root))
     manifest = find_manifest(root)
-    if manifest is None:
-        if record is not None:
+    if record is not None:
+        if manifest is None:
             report.add("unfinished build",
                        f"{root}: build record {record} but no manifest: the build did not "
                        f"complete{_planned_vs_present(root, folders)}; run the same build again "
                        "(every shard) to finish it")
+        for problem in build_problems(root, {f.name for f in folders},
+                                      unknown_is_problem=manifest is not None):
+            report.add("unfinished build", problem)
+    if manifest is None:
         return None
     try:
         data = read_manifest(manifest)
@@ -114,8 +123,15 @@ def _check_build_state(root: Path, folders: list[Path], report: Validation) -> d
 
 
 def _planned_vs_present(root: Path, folders: list[Path]) -> str:
-    """' (build-report.json: 54 queries planned; 32 query folders present)', from the reports."""
-    planned: dict[int, list[str]] = {}
+    """' (plan.json: 54 queries planned; 32 query folders present)', from the plan record,
+    else from every build report (an earlier version's build has only those)."""
+    try:
+        plan = planned(root)
+    except (OSError, ValueError):
+        plan = None  # reported on its own by build_problems
+    if plan is not None and plan.names is not None:
+        return f" ({plan.source.name}: {plan.count} queries planned; {len(folders)} query folders present)"
+    counts: dict[int, list[str]] = {}
     for folder in (splitmeta.meta_dir(root), root):
         for path in sorted(folder.glob("build-report*.json")):
             try:
@@ -123,10 +139,10 @@ def _planned_vs_present(root: Path, folders: list[Path]) -> str:
             except (OSError, ValueError, AttributeError):
                 continue  # a report that cannot be read adds nothing to the message
             if type(n) is int:
-                planned.setdefault(n, []).append(path.name)
-    if not planned:
+                counts.setdefault(n, []).append(path.name)
+    if not counts:
         return f" ({len(folders)} query folders present)"
-    said = "; ".join(f"{', '.join(names)}: {n} queries planned" for n, names in sorted(planned.items()))
+    said = "; ".join(f"{', '.join(names)}: {n} queries planned" for n, names in sorted(counts.items()))
     return f" ({said}; {len(folders)} query folders present)"
 
 

@@ -65,6 +65,11 @@ class BuildOptions:
         if self.train_format not in ("tif", "jpg"):
             raise ValueError("train format must be tif or jpg")
 
+    def covers(self, place: str | None) -> bool:
+        """Whether ``place`` goes to this split (None: a place that cannot be told, which any
+        split may hold)."""
+        return place is None or self.places == ("*",) or place in self.places
+
     def record(self) -> dict:
         """What must match for a resumed build to continue the same data set."""
         data = asdict(self)

@@ -14,7 +14,7 @@ from ..crop import Box, box_at_centre, draw_view_box
 from ..geo import Corners
 from ..sources.orthophoto import Orthophoto
 from .options import BuildOptions
-from .sources import UavItem
+from .sources import Discovery, SourceProblem, UavItem, place_of
 
 
 @dataclass(frozen=True)
@@ -81,29 +81,31 @@ def plan_query(item: UavItem, place: str, orthos: list[Orthophoto], opts: BuildO
     return QueryPlan(name, place, item.height, item.index, item, tuple(views))
 
 
-def plan_all(items: list[UavItem], orthos: list[Orthophoto], opts: BuildOptions,
-             problems: list[str]) -> list[QueryPlan]:
-    """Plan every UAV item that lies on an orthophoto of one of this split's places."""
-    wanted = None if opts.places == ("*",) else set(opts.places)
+def plan_all(found: Discovery, opts: BuildOptions) -> list[QueryPlan]:
+    """Plan every UAV item that lies on an orthophoto of one of this split's places. Items
+    that lie elsewhere are skipped (``found.skipped``); two items that would make one query
+    are unusable (``found.unusable``)."""
     plans: dict[str, QueryPlan] = {}
-    for item in items:
-        hits = [o for o in orthos if o.contains(item.gps.lat, item.gps.lon)]
+    for item in found.items:
+        hits = [o for o in found.orthos if o.contains(item.gps.lat, item.gps.lon)]
         if not hits:
-            problems.append(f"{item.origin}: position ({item.gps.lat:.7f}, {item.gps.lon:.7f}) lies "
-                            "outside every orthophoto; skipped")
+            hint = item.place_hint if item.place_hint in found.places else None
+            found.skipped.append(SourceProblem(hint, f"{item.origin}: position ({item.gps.lat:.7f}, "
+                                 f"{item.gps.lon:.7f}) lies outside every orthophoto; skipped"))
             continue
-        places = sorted({o.place for o in hits})
-        place = item.place_hint if item.place_hint in places else places[0]
-        if wanted is not None and place not in wanted:
+        place = place_of(item.place_hint, item.gps, hits)
+        if not opts.covers(place):
             continue
         mine = sorted((o for o in hits if o.place == place), key=lambda o: o.year)
         if opts.year is not None and all(o.year != opts.year for o in mine):
-            problems.append(f"{item.origin}: no {opts.year} orthophoto of {place} covers it; skipped")
+            found.skipped.append(SourceProblem(place, f"{item.origin}: no {opts.year} orthophoto "
+                                               f"of {place} covers it; skipped"))
             continue
         plan = plan_query(item, place, mine, opts)
         if plan.name in plans:
-            problems.append(f"{item.origin}: query {plan.name} already comes from "
-                            f"{plans[plan.name].item.origin}; skipped")
+            found.unusable.append(SourceProblem(place, f"{item.origin}: would be query "
+                                                f"{plan.name}, which {plans[plan.name].item.origin} "
+                                                "already is"))
             continue
         plans[plan.name] = plan
     return sorted(plans.values(), key=lambda p: p.name)

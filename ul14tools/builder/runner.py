@@ -1,12 +1,14 @@
 """Orchestration of a build: check, lock, plan, resume, shard, spread over workers, settle, report.
 
-Before any work: the output guard, the record of an earlier build (same options or refuse) and
-every entry of the split folder (see :mod:`.splitstate`). Then the shard's lock (a second run of
-the same shard is refused, naming the holder; other shards run side by side, on one machine or
-many), the build itself, and the settle step: under a lock of the whole split, every planned
-query is verified on disk; only when all are there is the split "complete" and the manifest
-written. Whichever shard settles last therefore writes it, and a settle that finds the split
-incomplete removes a manifest that would claim otherwise.
+Before any work: the output guard, the sources (a source item of this build's places that
+exists but cannot be used is refused, see :mod:`.sources`), the record of an earlier build
+(same options or refuse) and every entry of the split folder (see :mod:`.splitstate`). Then the
+shard's lock (a second run of the same shard is refused, naming the holder; other shards run
+side by side, on one machine or many), the plan recorded, the build itself, and the settle
+step: under a lock of the whole split, every planned query is verified on disk; only when all
+are there is the split "complete" and the manifest written. Whichever shard settles last
+therefore writes it, and a settle that finds the split incomplete removes a manifest that would
+claim otherwise. Each run's report records that run only.
 """
 from __future__ import annotations
 
@@ -28,21 +30,40 @@ from pathlib import Path
 from tqdm import tqdm
 
 from .. import atomic, splitmeta
-from ..errors import LayoutError
+from ..errors import LayoutError, ProblemsError
 from ..layout import fingerprint, read_test_split
-from ..manifest import write_manifest
+from ..manifest import write_manifest, write_plan
 from ..outputs import Output, check_outputs
 from . import splitstate
 from .locks import FileLock, held
 from .options import BuildOptions, lock_dir, shard_tag, staging_dir, staging_root
 from .plan import QueryPlan, plan_all
-from .sources import discover
+from .sources import Discovery, discover
 from .writer import planned_query
 
 EXIT_OK = 0
 EXIT_FAILED = 1  # some planned queries of this run's shard are not on disk, or items were skipped
 EXIT_REFUSED = 2  # refused before any work (raised as ProblemsError / OSError; see ul14tools.cli)
 SHOWN = 20  # missing queries listed in the summary; the report lists all
+SHOWN_IGNORED = 3  # unusable items of other places named in the note about them
+
+
+class UnusableSources(ProblemsError):
+    """Source items of this build's places exist but cannot be used: refused before any work,
+    every item named (the plan would silently differ from the one the full sources give)."""
+
+    def __init__(self, problems: list[str], src: Path):
+        self.src = src
+        super().__init__(problems, what="refusing to build")
+
+    def _format(self) -> str:
+        lines = [f"{self.what}: {len(self.problems)} source item(s) of the places of this build "
+                 "exist but cannot be used (a build is planned from every source item, so "
+                 "building without them would silently make another data set):"]
+        lines += [f"  {p}" for p in self.problems]
+        lines.append(f"fix each one, or move it out of {self.src} to build without it (which is "
+                     "then another data set); nothing was written")
+        return "\n".join(lines)
 
 
 @dataclass
@@ -193,6 +214,8 @@ def _watch_parent(parent_pid: int) -> None:
 def _init_worker(events, parent_pid: int) -> None:
     global _EVENTS
     _EVENTS = events
+    # Ctrl-C reaches the whole process group: the build decides, and stops its workers itself.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     _exit_with_parent(parent_pid)
 
 
@@ -211,36 +234,64 @@ def _chunks(plans: list[QueryPlan], n: int) -> list[list[QueryPlan]]:
 
 
 def _build_in_workers(todo, split_dir, staging, opts, workers, bar) -> tuple[list[str], dict[str, str]]:
-    problems: list[str] = []
-    failed: dict[str, str] = {}
     ctx = mp.get_context("spawn")
     events = ctx.Queue()
-    with ProcessPoolExecutor(workers, mp_context=ctx, initializer=_init_worker,
-                             initargs=(events, os.getpid())) as pool:
+    pool = ProcessPoolExecutor(workers, mp_context=ctx, initializer=_init_worker,
+                               initargs=(events, os.getpid()))
+    try:
         futures = {pool.submit(_worker, chunk, split_dir, staging, opts): chunk
                    for chunk in _chunks(todo, workers)}
-        running = len(futures)
-        while running:
-            try:
-                finished = events.get(timeout=0.5)  # queries done, or 0 when a chunk ends
-            except queue.Empty:  # a worker that died leaves a failed future, read below
-                if any(f.done() and f.exception() for f in futures):
-                    break
-                continue
-            if finished:
-                bar.update(finished)
-            else:
-                running -= 1
-        for future, chunk in futures.items():
-            try:
-                more, gave_up = future.result()
-            except BrokenProcessPool as exc:  # killed from outside (out of memory, a signal)
-                more = [f"a worker process ended abruptly ({exc}); queries of its group not "
-                        f"built: {', '.join(p.name for p in chunk)}"]
-                gave_up = {p.name: "not built: its worker process ended abruptly" for p in chunk}
-            problems += more
-            failed.update(gave_up)
+        _follow(futures, events, bar)
+        return _collect(futures)
+    except BaseException:  # Ctrl-C, or an error here: the workers stop now, not after their work
+        _stop_workers(pool)
+        raise
+    finally:
+        pool.shutdown(wait=True, cancel_futures=True)
+
+
+def _follow(futures, events, bar) -> None:
+    """Advance the bar until every chunk has ended (or a worker died)."""
+    running = len(futures)
+    while running:
+        try:
+            finished = events.get(timeout=0.5)  # queries done, or 0 when a chunk ends
+        except queue.Empty:  # a worker that died leaves a failed future, read below
+            if any(f.done() and f.exception() for f in futures):
+                return
+            continue
+        if finished:
+            bar.update(finished)
+        else:
+            running -= 1
+
+
+def _collect(futures) -> tuple[list[str], dict[str, str]]:
+    problems: list[str] = []
+    failed: dict[str, str] = {}
+    for future, chunk in futures.items():
+        try:
+            more, gave_up = future.result()
+        except BrokenProcessPool as exc:  # killed from outside (out of memory, a signal)
+            more = [f"a worker process ended abruptly ({exc}); queries of its group not "
+                    f"built: {', '.join(p.name for p in chunk)}"]
+            gave_up = {p.name: "not built: its worker process ended abruptly" for p in chunk}
+        problems += more
+        failed.update(gave_up)
     return problems, failed
+
+
+def _stop_workers(pool: ProcessPoolExecutor) -> None:
+    """Kill the pool's worker processes and wait for them (shutting the executor down waits
+    until their work is done). A worker killed mid-query leaves it in staging, unpublished."""
+    if hasattr(pool, "kill_workers"):  # Python 3.14
+        pool.kill_workers()
+        return
+    processes = list((getattr(pool, "_processes", None) or {}).values())  # no public way before
+    for process in processes:
+        process.kill()
+    for process in processes:
+        process.join()
 
 
 def _build(todo, split_dir, staging, opts, workers, show_progress) -> tuple[list[str], dict[str, str]]:
@@ -264,13 +315,16 @@ def _split_lock(split_dir: Path):
     return held(lock_dir(split_dir) / "split.lock", f"{split_dir}", wait=True)
 
 
-def _prepare(split_dir: Path, opts: BuildOptions, shard) -> tuple[Path, list[str]]:
+def _prepare(split_dir: Path, opts: BuildOptions, shard, plans) -> tuple[Path, list[str]]:
     """Under the split lock: record (checked again: a build with other options may have
-    started meanwhile), legacy metadata moved, a fresh staging folder for this shard."""
+    started meanwhile), legacy metadata moved, the plan recorded before the record (a split
+    with our record always says what its build planned, for ``ul14 validate`` and ``ul14
+    manifest``), a fresh staging folder for this shard."""
     with _split_lock(split_dir):
         splitstate.check_places(split_dir, opts)
         splitstate.check_record(split_dir, opts)
         notes = splitstate.migrate_legacy(split_dir)
+        write_plan(split_dir, [p.name for p in plans])
         splitstate.write_record(split_dir, opts)
         staging = staging_dir(split_dir, shard)
         shutil.rmtree(staging, ignore_errors=True)  # an interrupted run of this shard; ours
@@ -361,10 +415,13 @@ def _write_manifest(result: BuildResult, plans: list[QueryPlan]) -> None:
 
 
 def _write_report(result: BuildResult) -> None:
+    """The record of this run, never updated by a later one: ``complete_after_this_run`` says
+    whether this run's settle found the whole split on disk; the split's state now is its
+    manifest (and ``ul14 validate``)."""
     path = splitmeta.report_path(result.split_dir, result.shard)
     body = {"shard": list(result.shard), "planned": result.planned,
             "shard_queries": result.shard_queries, "built": result.built, "kept": result.kept,
-            "on_disk": result.on_disk, "complete": result.complete,
+            "on_disk": result.on_disk, "complete_after_this_run": result.complete,
             "fingerprint": result.fingerprint, "skipped": len(result.problems),
             "problems": result.problems, "missing": result.missing,
             "damaged_of_other_shards": result.others_damaged,
@@ -379,14 +436,29 @@ def _write_report(result: BuildResult) -> None:
 
 # --- the build ----------------------------------------------------------------------------
 
+def _check_sources(found: Discovery, opts: BuildOptions, src) -> list[str]:
+    """Refuse unusable items of this build's places; notes on those of other places."""
+    mine = found.of_places(found.unusable, opts)
+    if mine:
+        raise UnusableSources(mine, Path(src))
+    others = [p.message for p in found.unusable if not opts.covers(p.place)]
+    if not others:
+        return []
+    shown = "; ".join(others[:SHOWN_IGNORED]) + (f"; and {len(others) - SHOWN_IGNORED} more"
+                                                 if len(others) > SHOWN_IGNORED else "")
+    return [f"ignored {len(others)} unusable source item(s) of places this build does not "
+            f"cover: {shown}"]
+
+
 def build_split(src, dest, opts: BuildOptions, workers: int = 1, shard: tuple[int, int] = (1, 1),
                 show_progress: bool = True) -> BuildResult:
     split_dir = Path(dest) / opts.kind
     check_outputs([Output(split_dir, flag="DEST", folder=True, may_be_tree=True)],
                   inputs=[src, opts.positions_csv])
-    problems: list[str] = []
-    orthos, items = discover(Path(src), opts.uav_source, opts.positions_csv, problems)
-    plans = plan_all(items, orthos, opts, problems)
+    found = discover(Path(src), opts.uav_source, opts.positions_csv)
+    plans = plan_all(found, opts)
+    ignored = _check_sources(found, opts, src)
+    problems = found.of_places(found.skipped, opts)
     if not plans:
         raise LayoutError(problems + [f"{src}: nothing to build for places {', '.join(opts.places)}"])
     by_name = {p.name: p for p in plans}
@@ -397,18 +469,20 @@ def build_split(src, dest, opts: BuildOptions, workers: int = 1, shard: tuple[in
     i, n = shard
     mine = [p for k, p in enumerate(plans) if _shard_of(k, n) == i]
     with held(_shard_lock(split_dir, shard), f"shard {i}/{n} of {split_dir}"):
-        staging, notes = _prepare(split_dir, opts, shard)
-        # Queries another run published since the check above are taken as they are now.
-        todo = [p for p in mine if p.name not in kept
-                and splitstate.verify_query(split_dir / p.name, p) is not None]
-        result = BuildResult(split_dir, shard, len(plans), len(mine), kept=len(mine) - len(todo),
-                             problems=problems, notes=notes)
-        if todo:
-            with _split_lock(split_dir):
-                _drop_manifest(split_dir)
-        more, failed = _build(todo, split_dir, staging, opts, workers, show_progress)
+        staging, notes = _prepare(split_dir, opts, shard, plans)
+        try:
+            # Queries another run published since the check above are taken as they are now.
+            todo = [p for p in mine if p.name not in kept
+                    and splitstate.verify_query(split_dir / p.name, p) is not None]
+            result = BuildResult(split_dir, shard, len(plans), len(mine), kept=len(mine) - len(todo),
+                                 problems=problems, notes=ignored + notes)
+            if todo:
+                with _split_lock(split_dir):
+                    _drop_manifest(split_dir)
+            more, failed = _build(todo, split_dir, staging, opts, workers, show_progress)
+        finally:  # also when interrupted (Ctrl-C): what is published stays, the rest goes
+            shutil.rmtree(staging, ignore_errors=True)
         problems += more
-        shutil.rmtree(staging, ignore_errors=True)
         _settle(result, plans, failed, {p.name for p in todo})
         _write_report(result)
     return result
