@@ -9,9 +9,13 @@ from pathlib import Path
 
 import pytest
 
+from ul14tools import __version__
 from ul14tools.cli import main
 from ul14tools.fixtures import write_predictions_csv
 from ul14tools.layout import read_test_split
+from ul14tools.leaderboard.board import load_entries
+from ul14tools.scoring import PROTOCOLS
+from ul14tools.scoring.report import read_result
 
 
 @pytest.fixture
@@ -60,6 +64,14 @@ def test_add_stores_the_result_unchanged(board_with_two, results):
     good = next(e for e in entries if e["method"] == "Good")
     assert len(entries) == 2 and good["result"] == json.loads(results["good"][0].read_text())
     assert next(e for e in entries if e["method"] == "Poor")["url"] == "http://x"
+
+
+def test_entries_are_read_by_the_one_reader_of_result_files(board_with_two, results):
+    by_method = {e.method: e for e in load_entries(board_with_two)}
+    good = by_method["Good"]
+    assert good.report == read_result(results["good"][0])  # the typed report, MA keyed by K
+    assert good.protocol == "ul14" and good.report.protocol is PROTOCOLS["ul14"]
+    assert good.scored_by == f"ul14tools {__version__}"
 
 
 def test_add_refuses_a_second_result_of_the_same_method(board_with_two, results, capsys):

@@ -22,11 +22,13 @@ from .leaderboard.overlay import render_overlay
 from .leaderboard.render import render
 from .scoring import api
 from .scoring.report import to_dict
+from .scoring.summary import RDS, ma
 from .synth.tree import SynthSpec, write_synth_sources
 
 DEMO_SYNTH = SynthSpec(places=3, queries=3)
 TEST_PLACES = ("Alder", "Birch")  # the third synthetic place, Cedar, is for training
 MODEL_EPOCHS = 3
+SUMMARY_THRESHOLDS = (3, 5, 10, 20, 50)  # the MA@K columns of summary.md
 MARKER = ".ul14-demo"  # only a folder carrying this marker is ever replaced by the demo
 # What the demo writes at the top of its folder (checked when an interrupted run left no list).
 DEMO_ENTRIES = {"sources", "data", "models", "predictions", "results", "leaderboard", "summary.md",
@@ -101,6 +103,18 @@ def _train_models(out: Path, data: Path, seed: int, workers: int, epochs: int) -
     return preds
 
 
+def _summary_table(reports: dict, model_epochs: int) -> str:
+    """The demo's Markdown table: RDS and MA@K of every method, overall."""
+    columns = [RDS, *(ma(k) for k in SUMMARY_THRESHOLDS)]
+    table = ["| method | " + " | ".join(m.label for m in columns) + " | what |",
+             "|---" * (len(columns) + 2) + "|"]
+    for method, report in reports.items():
+        cells = [m.text(m.shown(report.overall)) for m in columns]
+        what = DESCRIPTIONS.get(method, f"pipeline check: trained {model_epochs} epochs on the CPU, not a result")
+        table.append(f"| {method} | " + " | ".join(cells) + f" | {what} |")
+    return "\n".join(table) + "\n"
+
+
 def run_demo(out: Path, seed: int = 0, stream=None, synth: SynthSpec = DEMO_SYNTH,
              workers: int | None = None, models: bool | None = None, model_epochs: int = MODEL_EPOCHS) -> dict:
     out = Path(out)
@@ -125,7 +139,7 @@ def run_demo(out: Path, seed: int = 0, stream=None, synth: SynthSpec = DEMO_SYNT
                        workers=workers, show_progress=True).split_dir
     split = read_test_split(data)
     board = out / "leaderboard"
-    results = {}
+    reports = {}
     trained = {}
     if models:
         stage("train FPI and WAMF-FPI")
@@ -152,23 +166,17 @@ def run_demo(out: Path, seed: int = 0, stream=None, synth: SynthSpec = DEMO_SYNT
         # A few epochs only show that training works: the board lists such rows apart, unranked.
         add_entry(board, result_json, method, notes=notes, example=example, pairs=pairs,
                   pipeline_check=method in trained, new_dataset="synthetic demo world")
-        results[method] = to_dict(report)
+        reports[method] = report
     stage("leaderboard and MCAP")
     readme, index = render(board)
-    best = max((m for m in results if m not in trained), key=lambda m: results[m]["overall"]["rds"])
+    best = max((m for m in reports if m not in trained), key=lambda m: reports[m].overall.rds)
     replay = export_mcap(data, out / "predictions" / f"{best}.csv", out / f"replay-{best}.mcap")
-    table = ["| method | RDS | MA@3 | MA@5 | MA@10 | MA@20 | MA@50 | what |",
-             "|---|---|---|---|---|---|---|---|"]
-    for method, res in results.items():
-        o = res["overall"]
-        ma = [f"{100 * o['ma'][k]:.2f}" for k in ("3", "5", "10", "20", "50")]
-        what = DESCRIPTIONS.get(method, f"pipeline check: trained {model_epochs} epochs on the CPU, not a result")
-        table.append(f"| {method} | {100 * o['rds']:.2f} | " + " | ".join(ma) + f" | {what} |")
-    summary = "\n".join(table) + "\n"
+    summary = _summary_table(reports, model_epochs)
+    results = {method: to_dict(report) for method, report in reports.items()}
     atomic.write_text(out / "summary.md", summary)
     atomic.write_text(out / "summary.json", json.dumps(results, indent=2) + "\n")
     print(f"data set: {data} ({len(split.queries)} queries, {split.n_views} views, "
-          f"{results[best]['dataset']['fingerprint']})", file=stream)
+          f"{reports[best].fingerprint})", file=stream)
     print(summary, file=stream)
     print(f"tables:  {out / 'summary.md'}; per method {out / 'results'}/<method>.json and .csv", file=stream)
     print(f"page:    {index} (and {readme})", file=stream)

@@ -4,6 +4,7 @@
     <board>/entries/*.json    one entry each: who, where from, and the result JSON itself
     <board>/entries/*.png     an entry's example image, re-encoded from what the user gave
     <board>/entries/*.pairs.csv  an entry's per-pair table (``ul14 score --pairs``), re-written
+    <board>/experiments/*.json   one experiment per plan (experiments.py)
     <board>/.board.lock       flock()ed by every ``add`` around its read-modify-write
 """
 from __future__ import annotations
@@ -26,20 +27,19 @@ from .. import atomic
 from ..errors import ProblemsError
 from ..outputs import Output, check_outputs
 from ..scoring.pairs import PAIR_COLUMNS, PairTable, to_pairs_csv
-from ..scoring.protocol import PROTOCOLS
-from ..scoring.report import RESULT_FORMAT
+from ..scoring.protocol import threshold_key
+from ..scoring.report import FINGERPRINT, ResultError, parse_json, read_result
+from ..scoring.summary import Report
 
 BOARD_FORMAT = "ul14tools-board/1"
 ENTRY_FORMAT = "ul14tools-leaderboard-entry/1"
 LOCK_NAME = ".board.lock"
-_FINGERPRINT = re.compile(r"^sha256:[0-9a-f]{64}$")
 # What an entry may name as its example: a file beside it, never a path out of entries/.
 _EXAMPLE_NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]*$")
 _PAIRS_SUFFIX = ".pairs.csv"
 # The per-pair table must reproduce the result's overall RDS and MA@K: the same pairs, scored
 # the same way (floats are stored exactly, only the order of the summation may differ).
 _PAIRS_TOLERANCE = 1e-9
-GROUPS = ("by_map_size", "by_place", "by_height")
 _READABLE_CHARS = 40  # of the method name kept in an entry's file name
 
 
@@ -56,17 +56,18 @@ class Entry:
     notes: str | None
     added: str
     example: str | None  # file name of an example image beside the entry
-    result: dict
+    report: Report  # the entry's result file, read by the one reader of result files
     pairs: str | None = None  # file name of the per-pair table beside the entry
     pipeline_check: bool = False  # a run that only checks the pipeline (a few epochs): not ranked
+    scored_by: str | None = None  # the tool and version that wrote the result, as it recorded them
 
     @property
     def fingerprint(self) -> str:
-        return self.result["dataset"]["fingerprint"]
+        return self.report.fingerprint
 
     @property
     def protocol(self) -> str:
-        return self.result["protocol"]
+        return self.report.protocol.name
 
     @property
     def id(self) -> str:
@@ -90,106 +91,21 @@ def entry_stem(fingerprint: str, protocol: str, method: str) -> str:
 
 # --- validation --------------------------------------------------------------------------
 
-def _is_number(v) -> bool:
-    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
-
-
-def _is_fraction(v) -> bool:
-    return _is_number(v) and 0 <= v <= 1
-
-
-def _is_count(v) -> bool:
-    return isinstance(v, int) and not isinstance(v, bool) and v >= 0
-
-
-def _is_positive_number_key(k: str) -> bool:
+def read_report(result, source: str, problems: list[str]) -> Report | None:
+    """The typed report of a parsed result (``scoring.report.read_result``, the one reader of
+    result files); its problems, each naming ``source``, go to ``problems``."""
     try:
-        value = float(k)
-    except ValueError:
-        return False
-    return math.isfinite(value) and value > 0
+        return read_result(result, source)
+    except ResultError as exc:
+        problems += exc.problems
+        return None
 
 
-def _check_ma(ma, where: str, problems: list[str]) -> None:
-    if not isinstance(ma, dict) or not ma:
-        problems.append(f"{where}: expected an object of threshold -> fraction")
-        return
-    for k, v in ma.items():
-        if not _is_positive_number_key(k):
-            problems.append(f"{where}: key {k!r} is not a threshold in metres (a positive number)")
-        if not _is_fraction(v):
-            problems.append(f"{where}.{k}: must be a fraction in [0, 1], got {v!r}")
-
-
-def _check_summary(summary, where: str, problems: list[str]) -> None:
-    if not isinstance(summary, dict):
-        problems.append(f"{where}: expected an object")
-        return
-    for key in ("count", "rds", "ma"):
-        if key not in summary:
-            problems.append(f"{where}: missing {key!r}")
-    if "count" in summary and not _is_count(summary["count"]):
-        problems.append(f"{where}.count: must be a whole number >= 0, got {summary['count']!r}")
-    if "covered" in summary:
-        covered, count = summary["covered"], summary.get("count")
-        if not _is_count(covered) or (_is_count(count) and covered > count):
-            problems.append(f"{where}.covered: must be a whole number in [0, count], got {covered!r}")
-    for key in ("rds", "coverage"):
-        if key in summary and not _is_fraction(summary[key]):
-            problems.append(f"{where}.{key}: must be a fraction in [0, 1], got {summary[key]!r}")
-    covered, count, coverage = summary.get("covered"), summary.get("count"), summary.get("coverage")
-    if _is_count(covered) and _is_count(count) and count > 0 and _is_fraction(coverage) \
-            and covered <= count and abs(coverage - covered / count) > 1e-9:
-        problems.append(f"{where}.coverage: {coverage!r} disagrees with covered / count = "
-                        f"{covered} / {count}")
-    if "ma" in summary:
-        _check_ma(summary["ma"], f"{where}.ma", problems)
-    median = summary.get("median_error_m")
-    if median is not None and not (_is_number(median) and median >= 0):
-        problems.append(f"{where}.median_error_m: must be a number >= 0 or null, got {median!r}")
-    if "side_m" in summary and not (_is_number(summary["side_m"]) and summary["side_m"] > 0):
-        problems.append(f"{where}.side_m: must be a number > 0, got {summary['side_m']!r}")
-
-
-def _check_dataset(dataset, source: str, problems: list[str]) -> None:
-    if not isinstance(dataset, dict) or not isinstance(dataset.get("fingerprint"), str) \
-            or not _FINGERPRINT.match(dataset["fingerprint"]):
-        problems.append(f"{source}: dataset.fingerprint must be 'sha256:' and 64 hex digits")
-        return
-    for key in ("pairs", "queries", "inconsistent_views"):
-        if key in dataset and not _is_count(dataset[key]):
-            problems.append(f"{source}: dataset.{key}: must be a whole number >= 0, got {dataset[key]!r}")
-
-
-def validate_result(result, source: str) -> list[str]:
-    """Problems of a result JSON (from ``ul14 score --json``); empty when it is sound."""
-    problems: list[str] = []
-    if not isinstance(result, dict):
-        return [f"{source}: expected a result object"]
-    if result.get("format") != RESULT_FORMAT:
-        problems.append(f"{source}: format must be {RESULT_FORMAT!r}, got {result.get('format')!r}")
-    protocol = result.get("protocol")
-    if not isinstance(protocol, str) or protocol not in PROTOCOLS:
-        problems.append(f"{source}: protocol must be one of {', '.join(PROTOCOLS)}, got {protocol!r}")
-    details = result.get("protocol_details")
-    if details is not None and not (isinstance(details, dict) and details.get("name") == protocol):
-        problems.append(f"{source}: protocol_details must be an object naming protocol {protocol!r}")
-    _check_dataset(result.get("dataset"), source, problems)
-    thresholds = result.get("thresholds_m")
-    if thresholds is not None and not (isinstance(thresholds, list)
-                                       and all(_is_number(t) and t > 0 for t in thresholds)):
-        problems.append(f"{source}: thresholds_m must be a list of numbers > 0, got {thresholds!r}")
-    _check_summary(result.get("overall"), f"{source}: overall", problems)
-    for group in GROUPS:
-        rows = result.get(group)
-        if not isinstance(rows, dict):
-            problems.append(f"{source}: missing {group!r}")
-            continue
-        for name, summary in rows.items():
-            if group == "by_map_size" and not _is_positive_number_key(name):
-                problems.append(f"{source}: {group}: key {name!r} is not a map size (a positive number)")
-            _check_summary(summary, f"{source}: {group}.{name}", problems)
-    return problems
+def _scored_by(result: dict) -> str | None:
+    tool = result.get("tool")
+    if isinstance(tool, dict) and tool.get("version"):
+        return f"{tool.get('name', 'ul14tools')} {tool['version']}"
+    return None
 
 
 def _optional_text(data: dict, key: str, where: str, problems: list[str]) -> None:
@@ -198,7 +114,7 @@ def _optional_text(data: dict, key: str, where: str, problems: list[str]) -> Non
 
 
 def validate_entry(data, path: Path) -> list[str]:
-    """Problems of an entry file's contents; empty when it is sound."""
+    """Problems of an entry file's own fields (its result is read by :func:`read_report`)."""
     where = str(path)
     if not isinstance(data, dict):
         return [f"{where}: expected an entry object"]
@@ -222,28 +138,14 @@ def validate_entry(data, path: Path) -> list[str]:
                         f"got {pairs!r}")
     if not isinstance(data.get("pipeline_check", False), bool):
         problems.append(f"{where}: pipeline_check must be true or false, got {data['pipeline_check']!r}")
-    return problems + validate_result(data.get("result"), f"{where}: result")
+    return problems
 
 
 # --- reading -----------------------------------------------------------------------------
 
-def _unique_keys(pairs):
-    obj = {}
-    for key, value in pairs:
-        if key in obj:
-            raise ValueError(f"duplicate key {key!r}")
-        obj[key] = value
-    return obj
-
-
-def _no_constants(name: str):
-    raise ValueError(f"{name} is not a number JSON allows")
-
-
-def _load_json(path: Path, what: str):
+def load_json(path: Path, what: str):
     try:
-        return json.loads(Path(path).read_text(encoding="utf-8"), object_pairs_hook=_unique_keys,
-                          parse_constant=_no_constants)
+        return parse_json(Path(path).read_text(encoding="utf-8"))
     except FileNotFoundError:
         raise LeaderboardError([f"{path}: no such {what}"]) from None
     except (OSError, ValueError) as exc:  # UnicodeDecodeError and JSONDecodeError included
@@ -254,13 +156,13 @@ def load_board(board: Path) -> dict:
     path = Path(board) / "board.json"
     if not path.is_file():
         return {"format": BOARD_FORMAT, "datasets": {}}
-    data = _load_json(path, "board file")
+    data = load_json(path, "board file")
     if not isinstance(data, dict) or data.get("format") != BOARD_FORMAT \
             or not isinstance(data.get("datasets"), dict):
         raise LeaderboardError([f"{path}: not a {BOARD_FORMAT} file"])
     problems = [f"{path}: datasets.{k}: expected a 'sha256:...' fingerprint -> {{\"name\": text}}"
                 for k, v in data["datasets"].items()
-                if not _FINGERPRINT.match(k) or not isinstance(v, dict) or not isinstance(v.get("name"), str)]
+                if not FINGERPRINT.match(k) or not isinstance(v, dict) or not isinstance(v.get("name"), str)]
     if problems:
         raise LeaderboardError(problems)
     return data
@@ -271,13 +173,16 @@ def load_entries(board: Path) -> list[Entry]:
     entries = []
     folder = Path(board) / "entries"
     for path in sorted(folder.glob("*.json")) if folder.is_dir() else []:
-        data = _load_json(path, "entry")
+        data = load_json(path, "entry")
         problems = validate_entry(data, path)
+        is_entry = isinstance(data, dict) and data.get("format") == ENTRY_FORMAT
+        report = read_report(data.get("result"), f"{path}: result", problems) if is_entry else None
         if problems:
             raise LeaderboardError(problems)
         entries.append(Entry(path, data["method"], data.get("url"), data.get("paper"),
                              data.get("notes"), data.get("added", ""), data.get("example"),
-                             data["result"], data.get("pairs"), data.get("pipeline_check", False)))
+                             report, data.get("pairs"), data.get("pipeline_check", False),
+                             _scored_by(data["result"])))
     return entries
 
 
@@ -315,31 +220,30 @@ def _pair_table(rows: list[tuple]) -> PairTable:
     return PairTable(*(np.array(c, dtype=k) for c, k in zip(columns, kinds)))
 
 
-def _check_pairs_match(pairs: PairTable, result: dict, source: str, problems: list[str]) -> None:
+def _check_pairs_match(pairs: PairTable, report: Report, source: str, problems: list[str]) -> None:
     """The table must hold the result's pairs: their count, overall RDS and MA@K."""
     import numpy as np
 
-    expected = result["overall"]["count"]
-    if len(pairs) != expected:
-        problems.append(f"{source}: {len(pairs)} pair rows, but the result scored {expected} pairs")
+    overall = report.overall
+    if len(pairs) != overall.count:
+        problems.append(f"{source}: {len(pairs)} pair rows, but the result scored {overall.count} pairs")
         return
     if not len(pairs):
         return
     rds = float(np.mean(pairs.rds))
-    if abs(rds - result["overall"]["rds"]) > _PAIRS_TOLERANCE:
+    if abs(rds - overall.rds) > _PAIRS_TOLERANCE:
         problems.append(f"{source}: the mean rds of the rows is {rds!r}, the result's overall RDS is "
-                        f"{result['overall']['rds']!r}: not this result's pairs")
-    protocol = PROTOCOLS[result["protocol"]]
-    errors = pairs.error_m
-    for key, fraction in result["overall"]["ma"].items():
-        share = float(np.mean(protocol.hits(errors, float(key))))
+                        f"{overall.rds!r}: not this result's pairs")
+    for k, fraction in overall.ma.items():
+        share = float(np.mean(report.protocol.hits(pairs.error_m, k)))
         if abs(share - fraction) > _PAIRS_TOLERANCE:
+            key = threshold_key(k)
             problems.append(f"{source}: {100 * share:.2f} % of the rows are within {key} m, the result's "
                             f"MA@{key} is {100 * fraction:.2f} %: not this result's pairs")
 
 
-def read_pairs(path: Path, result: dict, owner: str) -> PairTable:
-    """The per-pair CSV at ``path`` (``ul14 score --pairs``), checked against ``result``;
+def read_pairs(path: Path, report: Report, owner: str) -> PairTable:
+    """The per-pair CSV at ``path`` (``ul14 score --pairs``), checked against ``report``;
     ``owner`` names who gave it (a flag or an entry) in the refusal."""
     source = f"{path} ({owner})"
     try:
@@ -355,7 +259,7 @@ def read_pairs(path: Path, result: dict, owner: str) -> PairTable:
                                 f"(as 'ul14 score --pairs' writes it), got {header!r}"])
     problems: list[str] = []
     rows = []
-    limit = result["overall"]["count"]
+    limit = report.overall.count
     for number, fields in enumerate(lines, start=2):
         if len(rows) > limit:  # more rows than the result has pairs: no need to read on
             break
@@ -368,7 +272,7 @@ def read_pairs(path: Path, result: dict, owner: str) -> PairTable:
     if problems:
         raise LeaderboardError(problems)
     pairs = _pair_table(rows)
-    _check_pairs_match(pairs, result, source, problems)
+    _check_pairs_match(pairs, report, source, problems)
     if problems:
         raise LeaderboardError(problems)
     return pairs
@@ -378,7 +282,7 @@ def entry_pairs(entry: Entry) -> PairTable | None:
     """The entry's stored per-pair table, checked again; None when it has none."""
     if entry.pairs is None:
         return None
-    return read_pairs(entry.path.parent / entry.pairs, entry.result, f"per-pair table of {entry.path}")
+    return read_pairs(entry.path.parent / entry.pairs, entry.report, f"per-pair table of {entry.path}")
 
 
 def example_png(path: Path, owner: str) -> bytes:
@@ -481,15 +385,16 @@ def add_entry(board: Path, result_path: Path, method: str, url: str | None = Non
     board = Path(board)
     check_outputs([Output(board, flag="--board", folder=True)],
                   inputs=[result_path, example, pairs], own=[board])
-    result = _load_json(result_path, "result file")
-    problems = validate_result(result, str(result_path))
+    result = load_json(result_path, "result file")
+    problems: list[str] = []
+    report = read_report(result, str(result_path), problems)
     if not method.strip():
         problems.append("--method must name the method")
     if problems:
         raise LeaderboardError(problems)
     png = example_png(example, "--example") if example is not None else None
-    pairs_csv = to_pairs_csv(read_pairs(pairs, result, "--pairs")) if pairs is not None else None
-    fingerprint, protocol = result["dataset"]["fingerprint"], result["protocol"]
+    pairs_csv = to_pairs_csv(read_pairs(pairs, report, "--pairs")) if pairs is not None else None
+    fingerprint, protocol = report.fingerprint, report.protocol.name
     stem = entry_stem(fingerprint, protocol, method)
     body = {"format": ENTRY_FORMAT, "method": method, "url": url, "paper": paper, "notes": notes,
             "added": today or datetime.date.today().isoformat(),

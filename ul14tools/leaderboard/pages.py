@@ -6,9 +6,11 @@ from __future__ import annotations
 import html
 from urllib.parse import quote
 
+from . import experiments
 from .board import Entry
+from .experiments import Experiment
 from .tables import (METRICS, MISSING, Column, ProtocolTable, Section, best_rows, group_keys,
-                     ma_keys_of, metric_columns, page_id, protocol_note, safe_url)
+                     metric_columns, page_id, protocol_note, safe_url, thresholds_of)
 
 ASSETS = "assets"
 PAGES = "pages"
@@ -165,7 +167,7 @@ def _entry_link(e: Entry, prefix: str = "") -> str:
 def board_table(entries: list[Entry], ranks: list[int] | None, cls: str, protocol: str) -> str:
     """Results (``ranks`` given: a rank column, best values marked) or pipeline checks. The
     paper and code columns are left out where no row of the table has one."""
-    values = [[c.value(e.result["overall"]) for e in entries] for c in METRICS]
+    values = [[c.value(e.report.overall) for e in entries] for c in METRICS]
     best = [best_rows(c, v) if ranks is not None else set() for c, v in zip(METRICS, values)]
     links = [(label, field) for label, field in (("paper", "paper"), ("code", "url"))
              if any(getattr(e, field) for e in entries)]
@@ -189,8 +191,8 @@ def board_table(entries: list[Entry], ranks: list[int] | None, cls: str, protoco
 def scales_table(t: ProtocolTable) -> str:
     """RDS per map size of the ranked results, the best of each size marked."""
     rds = METRICS[0]
-    scales = group_keys(t.results[0].result, "by_map_size")
-    values = [[rds.value(e.result["by_map_size"][s]) if s in e.result["by_map_size"] else None
+    scales = group_keys(t.results[0].report, "by_map_size")
+    values = [[rds.value(e.report.by_map_size[s]) if s in e.report.by_map_size else None
                for e in t.results] for s in scales]
     best = [best_rows(rds, v) for v in values]
     head = [_th("#", True), _th("method", False)] + [_th(s, True, "descending", f"RDS x 100 at map size {s}")
@@ -206,15 +208,15 @@ def scales_table(t: ProtocolTable) -> str:
 
 def group_table(e: Entry, group: str, label: str) -> str:
     """One entry's figures per group (map size, place or height), sortable."""
-    columns = metric_columns(ma_keys_of(e.result))
+    columns = metric_columns(thresholds_of(e.report))
     numeric_key = group != "by_place"
     head = [_th(label, numeric_key), _th("pairs", True, "descending")] + [_metric_th(c) for c in columns]
     rows = []
-    for i, key in enumerate(group_keys(e.result, group)):
-        summary = e.result[group][key]
+    for i, key in enumerate(group_keys(e.report, group)):
+        summary = getattr(e.report, group)[key]
         first = (f'<td class="num" data-sort="{esc(key)}">{esc(key)}</td>' if numeric_key
                  else _text_td(key, "method"))
-        cells = [first, f'<td class="num" data-sort="{summary["count"]}">{summary["count"]}</td>']
+        cells = [first, f'<td class="num" data-sort="{summary.count}">{summary.count}</td>']
         cells += [_num_td(c, c.value(summary), False) for c in columns]
         rows.append(f'<tr data-order="{i}">' + "".join(cells) + "</tr>")
     return (f'<div class="scroll"><table class="group" data-group="{esc(group)}"><thead><tr>' + "".join(head)
@@ -249,8 +251,8 @@ def section_html(s: Section, plots: dict, examples: dict) -> list[str]:
     """One data set: per protocol its results, pipeline checks, RDS per map size, MA curves
     and example views. ``plots``: {(protocol, kind): asset name}; ``examples``: {entry id:
     asset name}."""
-    dataset = s.entries[0].result["dataset"] if s.entries else {}
-    size = f" · {dataset['queries']} queries, {dataset['pairs']} pairs" if {"queries", "pairs"} <= set(dataset) else ""
+    report = s.entries[0].report if s.entries else None
+    size = f" · {report.queries} queries, {report.pairs} pairs" if report is not None else ""
     parts = [f'<h2 id="set{s.number}">{esc(s.name)}</h2>',
              f'<p class="meta">data set <code>{esc(s.fingerprint)}</code>{esc(size)}</p>']
     if not s.tables:
@@ -292,17 +294,58 @@ def section_html(s: Section, plots: dict, examples: dict) -> list[str]:
     return parts
 
 
+def _cells_table(head: list[str], rows: list[tuple[bool, list]], cls: str, plan: str) -> str:
+    """A sortable table of experiment cells ((text, sort number or None)); a row flagged True
+    holds the paper's reported figures."""
+    numeric = [any(cells[i][1] is not None for _, cells in rows) for i in range(len(head))]
+    ths = [_th(h, n, "descending" if n else "ascending") for h, n in zip(head, numeric)]
+    body = []
+    for i, (reported, cells) in enumerate(rows):
+        muted = ["na"] if reported else []  # the paper's figures: muted, in italics
+        tds = [f'<td class="{" ".join(["num", *muted])}" data-sort="{"" if sort is None else repr(float(sort))}">'
+               f'{esc(text)}</td>' if numeric[n] else _text_td(text, " ".join((["method"] if n == 0 else []) + muted))
+               for n, (text, sort) in enumerate(cells)]
+        klass = ' class="reported"' if reported else ""
+        body.append(f'<tr{klass} data-order="{i}">' + "".join(tds) + "</tr>")
+    return (f'<div class="scroll"><table class="{cls}" data-plan="{esc(plan)}"><thead><tr>' + "".join(ths)
+            + "</tr></thead><tbody>" + "".join(body) + "</tbody></table></div>")
+
+
+def experiments_html(found: list[Experiment]) -> list[str]:
+    """The board's Experiments section: per plan its facts, variants (mean ± sd, the paper's
+    figures marked "reported") and each variant against the baseline."""
+    if not found:
+        return []
+    parts = ['<h2 id="experiments">Experiments</h2>', f"<p class='meta'>{esc(experiments.INTRO)}</p>"]
+    for exp in found:
+        parts.append(f"<h3>{esc(exp.name)}</h3>")
+        if exp.description.strip():
+            parts.append(f"<p>{esc(exp.description)}</p>")
+        parts.append("<dl class='facts'>" + "".join(f"<dt>{esc(k)}</dt><dd>{esc(v)}</dd>"
+                                                    for k, v in experiments.facts(exp)) + "</dl>")
+        parts.append(_cells_table(experiments.variant_head(exp), experiments.variant_rows(exp),
+                                  "experiment", exp.name))
+        if exp.comparisons:
+            parts.append(f"<h4>Against the baseline {esc(exp.baseline)}</h4>")
+            parts.append(_cells_table(experiments.COMPARISON_HEAD,
+                                      [(False, cells) for cells in experiments.comparison_rows(exp)],
+                                      "experiment-comparisons", exp.name))
+    return parts
+
+
 def board_html(sections: list[Section], plots: dict, examples: dict, rep: dict, reported_png: str,
-               marker: str) -> str:
+               marker: str, found: list[Experiment] = ()) -> str:
     body = ["<h1>UAV localisation leaderboard</h1>",
             "<p class='lead'>Finding the UAV's position in a satellite view. Every row is a validated "
             "<code>ul14 score</code> result; click a method for its page (tables per map size, place "
             "and height, error distribution, example views).</p>", LEGEND]
-    if len(sections) > 1:
-        body.append("<nav class='toc'>" + "".join(f'<a href="#set{s.number}">{esc(s.name)}</a>' for s in sections)
-                    + "</nav>")
+    if len(sections) > 1 or (sections and found):
+        links = [f'<a href="#set{s.number}">{esc(s.name)}</a>' for s in sections]
+        links += ['<a href="#experiments">Experiments</a>'] if found else []
+        body.append("<nav class='toc'>" + "".join(links) + "</nav>")
     for s in sections:
         body += section_html(s, plots.get(s.number, {}), examples)
+    body += experiments_html(list(found))
     body += ["<section class='reported'><h2>Reported on UL14 (not reproduced here)</h2>",
              f"<p class='meta'>{esc(rep['source'])}; {esc(rep['dataset'])}. Quoted figures, not measured by "
              "this toolkit and not comparable with the rows above (another data set).</p>",
@@ -322,7 +365,7 @@ def entry_html(e: Entry, s: Section, rank: tuple[int, int] | None, assets: dict,
     """The page of one entry. ``rank``: (rank, of how many), None for a pipeline check;
     ``assets``: {"example", "curves", "errors"} -> asset name or None."""
     up = "../"
-    o = e.result["overall"]
+    o = e.report.overall
     badges = [f"<span class='badge'>{esc(e.protocol)}</span>"]
     badges.append("<span class='badge check'>pipeline check: not ranked</span>" if rank is None
                   else f"<span class='badge rank'>rank {rank[0]} of {rank[1]}</span>")
@@ -334,17 +377,15 @@ def entry_html(e: Entry, s: Section, rank: tuple[int, int] | None, assets: dict,
     if rank is None:
         body.append("<p class='box'>A pipeline check: trained only a few epochs to show that the pipeline "
                     "works end to end. Its figures are not a result of the method.</p>")
-    dataset = e.result["dataset"]
-    tool = e.result.get("tool") or {}
     facts = [("data set", f"{esc(s.name)} <code>{esc(e.fingerprint)}</code>"),
-             ("pairs", esc(f"{dataset.get('pairs', o['count'])} pairs of {dataset.get('queries', '?')} queries")),
+             ("pairs", esc(f"{e.report.pairs} pairs of {e.report.queries} queries")),
              ("protocol", esc(protocol_note(e.protocol))), ("added", esc(e.added or MISSING))]
     if e.paper:
         facts.append(("paper", link_or_text(e.paper)))
     if e.url:
         facts.append(("code", link_or_text(e.url)))
-    if isinstance(tool, dict) and tool.get("version"):
-        facts.append(("scored by", esc(f"{tool.get('name', 'ul14tools')} {tool['version']}")))
+    if e.scored_by:
+        facts.append(("scored by", esc(e.scored_by)))
     body.append("<dl class='facts'>" + "".join(f"<dt>{k}</dt><dd>{v}</dd>" for k, v in facts) + "</dl>")
     cards = [_card(c.text(c.value(o)), c.heading, c.hint) for c in METRICS
              if c.heading in ("RDS", "MA@5", "MA@10", "MA@20", "median m", "coverage")]

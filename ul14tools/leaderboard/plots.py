@@ -65,15 +65,15 @@ def plot_curves(path: Path, series, title: str) -> None:
 
 def plot_scales(path: Path, rows: list[Entry], title: str) -> None:
     """Small multiples: one panel per map size, one MA curve per method."""
-    scales = group_keys(rows[0].result, "by_map_size")
+    scales = group_keys(rows[0].report, "by_map_size")
     cols = 6
     nrows = -(-len(scales) // cols)
     with _figure(nrows, cols, figsize=(13, 2.1 * nrows + 0.8), dpi=90, squeeze=False,
                  sharex=True, sharey=True) as (fig, axes):
         for ax, scale in zip(axes.flat, scales):
             for e in rows:
-                _curve(ax, e.result["by_map_size"].get(scale, {}).get("ma", {}), marker=".", lw=1.5,
-                       label=e.method)
+                summary = e.report.by_map_size.get(scale)
+                _curve(ax, summary.ma if summary is not None else {}, marker=".", lw=1.5, label=e.method)
             ax.set_title(f"map size {scale}", fontsize=9)
             _ma_axes(ax)
         for ax in list(axes.flat)[len(scales):]:
@@ -94,11 +94,11 @@ def plot_entry_curves(path: Path, e: Entry) -> None:
     groups = list(GROUP_TITLES)
     with _figure(1, len(groups), figsize=(13, 4.3), dpi=90, sharey=True) as (fig, axes):
         for ax, group in zip(axes, groups):
-            keys = group_keys(e.result, group)
+            keys = group_keys(e.report, group)
             colours = matplotlib.colormaps["viridis"](np.linspace(0, 0.9, max(1, len(keys))))
             for key, colour in zip(keys, colours):
-                _curve(ax, e.result[group][key]["ma"], color=colour, lw=1.4, marker=".", label=key)
-            _curve(ax, e.result["overall"]["ma"], color="black", lw=2, ls="--", label="overall")
+                _curve(ax, getattr(e.report, group)[key].ma, color=colour, lw=1.4, marker=".", label=key)
+            _curve(ax, e.report.overall.ma, color="black", lw=2, ls="--", label="overall")
             _ma_axes(ax)
             ax.set_title(GROUP_TITLES[group], loc="left")
             ax.set_xlabel("threshold K (m)")

@@ -16,10 +16,11 @@ from pathlib import Path
 
 from .. import atomic
 from ..outputs import Output, check_outputs
-from . import pages, plots
+from . import experiments, pages, plots
 from .board import Entry, LeaderboardError, board_lock, entry_pairs, example_png, reported_rows
+from .experiments import Cell, Experiment
 from .tables import (MA_KEYS, METRICS, ProtocolTable, Section, best_rows, group_keys,
-                     page_id, percent, safe_url, sections)
+                     page_id, percent, safe_url, sections, thresholds_of)
 
 #: The first line of README.md, index.html and every entry page: how a re-render knows the
 #: files are its own.
@@ -77,7 +78,7 @@ def _md_separator(numeric: list[bool]) -> str:
 
 def _md_table(entries: list[Entry], ranks: list[int] | None, examples: dict[str, str]) -> list[str]:
     head = HEAD if ranks is not None else HEAD[1:]
-    values = [[c.value(e.result["overall"]) for e in entries] for c in METRICS]
+    values = [[c.value(e.report.overall) for e in entries] for c in METRICS]
     best = [best_rows(c, v) if ranks is not None else set() for c, v in zip(METRICS, values)]
     lines = [_md_row(head), _md_separator([h == "#" or h in {c.heading for c in METRICS} for h in head])]
     for i, e in enumerate(entries):
@@ -93,8 +94,8 @@ def _md_table(entries: list[Entry], ranks: list[int] | None, examples: dict[str,
 
 def _md_scales(t: ProtocolTable) -> list[str]:
     rds = METRICS[0]
-    scales = group_keys(t.results[0].result, "by_map_size")
-    values = [[rds.value(e.result["by_map_size"][s]) if s in e.result["by_map_size"] else None
+    scales = group_keys(t.results[0].report, "by_map_size")
+    values = [[rds.value(e.report.by_map_size[s]) if s in e.report.by_map_size else None
                for e in t.results] for s in scales]
     best = [best_rows(rds, v) for v in values]
     lines = [_md_row(["#", "method"] + scales), _md_separator([True, False] + [True] * len(scales))]
@@ -122,7 +123,34 @@ def _md_section(s: Section, examples: dict[str, str]) -> list[str]:
     return lines
 
 
-def _markdown(board_sections: list[Section], examples: dict[str, str]) -> str:
+def _md_cells_table(head: list[str], rows: list[list[Cell]]) -> list[str]:
+    numeric = [any(row[i][1] is not None for row in rows) for i in range(len(head))]
+    return [_md_row(md_text(h) for h in head), _md_separator(numeric)] + \
+        [_md_row(md_text(text) for text, _ in row) for row in rows]
+
+
+def _md_experiment(exp: Experiment) -> list[str]:
+    lines = [f"### {md_text(exp.name)}", ""]
+    if exp.description.strip():
+        lines += [md_text(exp.description), ""]
+    lines += [f"- {label}: {md_text(text)}" for label, text in experiments.facts(exp)] + [""]
+    lines += _md_cells_table(experiments.variant_head(exp), [cells for _, cells in experiments.variant_rows(exp)])
+    if exp.comparisons:
+        lines += ["", f"#### Against the baseline {md_text(exp.baseline)}", ""]
+        lines += _md_cells_table(experiments.COMPARISON_HEAD, experiments.comparison_rows(exp))
+    return lines + [""]
+
+
+def _md_experiments(found: list[Experiment]) -> list[str]:
+    if not found:
+        return []
+    lines = ["## Experiments", "", md_text(experiments.INTRO), ""]
+    for exp in found:
+        lines += _md_experiment(exp)
+    return lines
+
+
+def _markdown(board_sections: list[Section], examples: dict[str, str], found: list[Experiment] = ()) -> str:
     lines = [MARKER, "# Leaderboard", "",
              "RDS x 100, MA@K in % (share of pairs within K metres), median error in metres, coverage "
              "in % of pairs predicted. `#` is the rank by RDS; **bold** marks the best value of each "
@@ -133,6 +161,7 @@ def _markdown(board_sections: list[Section], examples: dict[str, str]) -> str:
              "page per entry.", ""]
     for s in board_sections:
         lines += _md_section(s, examples)
+    lines += _md_experiments(list(found))
     rep = reported_rows()
     lines += ["## Reported on UL14 (not reproduced here)", "", f"{md_text(rep['source'])}; {md_text(rep['dataset'])}.",
               "These figures are quoted, not measured by this toolkit, and are kept apart from the "
@@ -147,7 +176,7 @@ def _markdown(board_sections: list[Section], examples: dict[str, str]) -> str:
 def to_markdown(board: Path) -> str:
     """The board as Markdown tables."""
     board_sections = sections(Path(board))
-    return _markdown(board_sections, _example_names(board_sections))
+    return _markdown(board_sections, _example_names(board_sections), experiments.load_experiments(Path(board)))
 
 
 # --- assets ------------------------------------------------------------------------------
@@ -186,7 +215,8 @@ def _check_out(board: Path, out: Path, overwrite: bool) -> None:
     check_outputs([Output(out / "README.md", ours=written_by_render),
                    Output(out / "index.html", ours=written_by_render),
                    *(Output(f, folder=True) for f in folders)],
-                  inputs=[board / "board.json", board / "entries"], overwrite=overwrite, own=[board])
+                  inputs=[board / "board.json", board / "entries", board / experiments.FOLDER],
+                  overwrite=overwrite, own=[board])
     for folder in folders:
         if folder.exists() and not (folder / FOLDER_MARKER).exists():
             # --overwrite replaces files, never a whole folder of someone else's files.
@@ -206,13 +236,14 @@ def render(board: Path, out: Path | None = None, overwrite: bool = False) -> tup
     _check_out(board, out, overwrite)
     with board_lock(board, shared=True, create=False):  # a snapshot between two adds
         board_sections = sections(board)
+        found = experiments.load_experiments(board)
         examples = _examples(board_sections)
         pair_tables = _pair_tables(board_sections)
     out.mkdir(parents=True, exist_ok=True)
     staging = Path(tempfile.mkdtemp(prefix=".render-", dir=out))
     try:
-        index_html = _render_into(board_sections, examples, pair_tables, staging)
-        readme_md = _markdown(board_sections, _example_names(board_sections))
+        index_html = _render_into(board_sections, examples, pair_tables, staging, found)
+        readme_md = _markdown(board_sections, _example_names(board_sections), found)
         for name in (ASSETS, PAGES):
             (staging / name / FOLDER_MARKER).write_text("rendered by ul14 leaderboard render\n")
             if (out / name).exists():
@@ -232,7 +263,7 @@ def _section_plots(s: Section, assets: Path) -> dict:
         if not t.results:
             continue
         curves = f"section{s.number}-{t.protocol}-ma.png"
-        plots.plot_curves(assets / curves, [(e.method, e.result["overall"]["ma"]) for e in t.results],
+        plots.plot_curves(assets / curves, [(e.method, e.report.overall.ma) for e in t.results],
                           f"MA versus threshold: {s.name}, protocol {t.protocol}")
         per_scale = f"section{s.number}-{t.protocol}-ma-per-scale.png"
         plots.plot_scales(assets / per_scale, t.results, f"MA versus threshold per map size: {s.name}, "
@@ -251,7 +282,7 @@ def _entry_pages(s: Section, examples: dict[str, str], pair_tables: dict, assets
             errors = None
             if e.id in pair_tables:
                 errors = f"entry-{pid}-errors.png"
-                thresholds = sorted(float(k) for k in e.result["overall"]["ma"])
+                thresholds = thresholds_of(e.report)
                 plots.plot_errors(assets / errors, pair_tables[e.id].error_m, thresholds,
                                   f"{e.method}: metre errors of {len(pair_tables[e.id])} pairs ({e.protocol})")
             rank = (ranked[e.id], len(t.results)) if e.id in ranked else None
@@ -260,7 +291,8 @@ def _entry_pages(s: Section, examples: dict[str, str], pair_tables: dict, assets
             atomic.write_text(pages_dir / f"{pid}.html", body)
 
 
-def _render_into(board_sections, examples: dict[str, bytes], pair_tables: dict, staging: Path) -> str:
+def _render_into(board_sections, examples: dict[str, bytes], pair_tables: dict, staging: Path,
+                 found: list[Experiment] = ()) -> str:
     """The index.html text; figures, examples and entry pages are written under ``staging``."""
     assets, pages_dir = staging / ASSETS, staging / PAGES
     assets.mkdir(parents=True)
@@ -276,7 +308,7 @@ def _render_into(board_sections, examples: dict[str, bytes], pair_tables: dict, 
     reported_png = "reported-ma.png"
     plots.plot_curves(assets / reported_png, [(r["method"], r["ma"]) for r in rep["rows"] if len(r["ma"]) > 2],
                       "Reported MA versus threshold (UL14, WAMF-FPI paper)")
-    return pages.board_html(board_sections, section_plots, names, rep, reported_png, MARKER)
+    return pages.board_html(board_sections, section_plots, names, rep, reported_png, MARKER, list(found))
 
 
 __all__ = ["MARKER", "HEAD", "md_text", "render", "to_markdown", "written_by_render"]

@@ -1,52 +1,60 @@
-"""What the board's tables hold: sections per data set and protocol, ranks, columns, the best
-value of each column and which links are safe. The Markdown (render.py) and the HTML pages
-(pages.py) both read this module, so that the two always show the same thing."""
+"""What the board's tables hold: sections per data set and protocol, ranks, columns (metrics of
+the metric table in ``scoring.summary``), the best value of each column and which links are
+safe. The Markdown (render.py) and the HTML pages (pages.py) both read this module, so that the
+two always show the same thing."""
 from __future__ import annotations
 
 import math
 import re
 from dataclasses import dataclass
-from typing import Callable
 from urllib.parse import quote, urlsplit
 
 from .board import Entry, load_board, load_entries, readable_slug
-from ..scoring.protocol import PROTOCOLS
+from ..scoring.protocol import DEFAULT_THRESHOLDS_M, PROTOCOLS, threshold_key
+from ..scoring.summary import COVERAGE, MEDIAN_ERROR, RDS, Metric, Report, Summary, ma
+from ..scoring.summary import MISSING  # noqa: F401  (re-exported: how a cell without a value reads)
 
 #: The MA thresholds the board's tables show (the defaults of ``ul14 score``).
-MA_KEYS = ("3", "5", "10", "20", "30", "40", "50")
-MISSING = "-"
+MA_THRESHOLDS = DEFAULT_THRESHOLDS_M
+MA_KEYS = tuple(threshold_key(k) for k in MA_THRESHOLDS)  # "3", "5", ...: keys of reported figures
 
 
 def percent(x) -> float | None:
-    return None if x is None else 100 * x
+    """A reported fraction as the board prints it (the reported figures are not summaries)."""
+    return None if x is None else RDS.scale * x
 
 
 @dataclass(frozen=True)
 class Column:
-    """A numeric column of a result summary (an entry's overall figures, or one group's)."""
+    """A numeric column of the board: one metric of the metric table, printed to ``digits``."""
 
-    heading: str
-    value: Callable[[dict], float | None]  # of a summary dict of the result JSON
-    better: str  # "high" or "low": which end is best
-    digits: int = 2
-    hint: str = ""
+    metric: Metric
+    digits: int
+
+    @property
+    def heading(self) -> str:
+        return self.metric.short
+
+    @property
+    def better(self) -> str:
+        return self.metric.better
+
+    @property
+    def hint(self) -> str:
+        return self.metric.hint
+
+    def value(self, summary: Summary) -> float | None:
+        """The value shown (x 100, %, metres); None where the summary has none."""
+        return self.metric.shown(summary)
 
     def text(self, value: float | None) -> str:
-        return MISSING if value is None else f"{value:.{self.digits}f}"
+        return self.metric.text(value, self.digits)
 
 
-def ma_column(key: str) -> Column:
-    return Column(f"MA@{key}", lambda s: percent(s["ma"].get(key)), "high",
-                  hint=f"% of pairs localised within {key} m")
-
-
-def metric_columns(ma_keys=MA_KEYS) -> list[Column]:
-    return [Column("RDS", lambda s: percent(s["rds"]), "high", hint="relative distance score x 100"),
-            *(ma_column(k) for k in ma_keys),
-            Column("median m", lambda s: s.get("median_error_m"), "low", digits=1,
-                   hint="median error in metres"),
-            Column("coverage", lambda s: percent(s.get("coverage", 1.0)), "high", digits=1,
-                   hint="% of pairs predicted")]
+def metric_columns(thresholds=MA_THRESHOLDS) -> list[Column]:
+    """RDS, MA@K at each threshold, median error and coverage, as the board prints them."""
+    return [Column(RDS, 2), *(Column(ma(k), 2) for k in thresholds), Column(MEDIAN_ERROR, 1),
+            Column(COVERAGE, 1)]
 
 
 METRICS = metric_columns()
@@ -67,7 +75,7 @@ def ranks(entries: list[Entry]) -> list[int]:
     """Competition ranks by overall RDS (1, 2, 2, 4) of entries sorted best first."""
     out = []
     for i, e in enumerate(entries):
-        tied = i and e.result["overall"]["rds"] == entries[i - 1].result["overall"]["rds"]
+        tied = i and e.report.overall.rds == entries[i - 1].report.overall.rds
         out.append(out[-1] if tied else i + 1)
     return out
 
@@ -121,7 +129,7 @@ class Section:
 
 
 def _best_first(entries) -> list[Entry]:
-    return sorted(entries, key=lambda e: (-e.result["overall"]["rds"], e.method, e.id))
+    return sorted(entries, key=lambda e: (-e.report.overall.rds, e.method, e.id))
 
 
 def sections(board) -> list[Section]:
@@ -153,9 +161,9 @@ def page_id(e: Entry) -> str:
     return f"{readable_slug(e.id) or 'entry'}-{digest}"
 
 
-def group_keys(result: dict, group: str) -> list[str]:
-    """A result's groups in reading order: map sizes and heights numerically, places by name."""
-    keys = list(result[group])
+def group_keys(report: Report, group: str) -> list[str]:
+    """A report's groups in reading order: map sizes and heights numerically, places by name."""
+    keys = list(getattr(report, group))
     if group in ("by_map_size", "by_height"):
         return sorted(keys, key=lambda k: float(k) if _is_number(k) else math.inf)
     return sorted(keys)
@@ -169,6 +177,6 @@ def _is_number(text: str) -> bool:
     return True
 
 
-def ma_keys_of(result: dict) -> list[str]:
-    """Every threshold of a result, numerically."""
-    return sorted(result["overall"]["ma"], key=float)
+def thresholds_of(report: Report) -> list[float]:
+    """Every threshold of a report's overall MA, numerically."""
+    return sorted(report.overall.ma)

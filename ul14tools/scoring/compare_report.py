@@ -7,7 +7,7 @@ import json
 
 from .. import __version__
 from .compare import GROUP_KINDS, CompareResult, GroupComparison
-from .summary import threshold_key
+from .summary import RDS, Metric, ma
 
 COMPARE_FORMAT = "ul14tools-compare/1"
 GROUP_LABELS = {"by_map_size": "map size", "by_place": "place", "by_height": "UAV height (m)"}
@@ -36,36 +36,44 @@ def to_json(result: CompareResult) -> str:
     return json.dumps(to_dict(result), indent=2, allow_nan=False) + "\n"
 
 
-def _signed(x: float) -> str:
-    return f"{100 * x:+.2f}"
+def _interval(m: Metric, ci) -> str:
+    return f"[{m.signed(ci[0])}, {m.signed(ci[1])}]"
 
 
-def _interval(ci) -> str:
-    return f"[{_signed(ci[0])}, {_signed(ci[1])}]"
-
-
-def _p(p: float) -> str:
+def p_value_text(p: float) -> str:
+    """A p-value as the tables print it: four decimals, or two digits and the exponent."""
     return f"{p:.4f}" if p >= 1e-4 else f"{p:.1e}"
 
 
+def compared_metrics(thresholds) -> list[Metric]:
+    """The metrics a comparison tests: RDS and every MA@K."""
+    return [RDS, *(ma(k) for k in thresholds)]
+
+
+def _stats(g: GroupComparison, m: Metric) -> tuple[float, tuple[float, float], float]:
+    """(delta, 95 % interval, p) of metric ``m`` in one group's comparison."""
+    if m.threshold is None:
+        return g.delta_rds, g.ci95_rds, g.p_rds
+    k = m.threshold
+    return g.delta_ma[k], g.ci95_ma[k], g.p_ma[k]
+
+
 def _overall_table(result: CompareResult, c) -> list[str]:
-    keys = list(result.thresholds)
     base, mine, g = result.baseline_report.overall, c.report.overall, c.overall
     lines = [f"| metric | {c.method} | {result.baseline} | delta | 95 % CI | p |",
-             "|---|---|---|---|---|---|",
-             f"| RDS | {100 * mine.rds:.2f} | {100 * base.rds:.2f} | {_signed(g.delta_rds)} | "
-             f"{_interval(g.ci95_rds)} | {_p(g.p_rds)} |"]
-    for k in keys:
-        lines.append(f"| MA@{threshold_key(k)} | {100 * mine.ma[k]:.2f} | {100 * base.ma[k]:.2f} | "
-                     f"{_signed(g.delta_ma[k])} | {_interval(g.ci95_ma[k])} | {_p(g.p_ma[k])} |")
+             "|---|---|---|---|---|---|"]
+    for m in compared_metrics(result.thresholds):
+        delta, ci, p = _stats(g, m)
+        lines.append(f"| {m.label} | {m.text(m.shown(mine))} | {m.text(m.shown(base))} | "
+                     f"{m.signed(delta)} | {_interval(m, ci)} | {p_value_text(p)} |")
     return lines
 
 
 def _group_rows(label: str, groups: dict[str, GroupComparison]) -> list[str]:
     lines = [f"| {label} | queries | delta RDS | 95 % CI | p | better % |", "|---|---|---|---|---|---|"]
     for name, g in groups.items():
-        lines.append(f"| {name} | {g.queries} | {_signed(g.delta_rds)} | {_interval(g.ci95_rds)} | "
-                     f"{_p(g.p_rds)} | {100 * g.better_share:.1f} |")
+        lines.append(f"| {name} | {g.queries} | {RDS.signed(g.delta_rds)} | {_interval(RDS, g.ci95_rds)} | "
+                     f"{p_value_text(g.p_rds)} | {100 * g.better_share:.1f} |")
     return lines
 
 
@@ -92,16 +100,15 @@ def to_csv(result: CompareResult) -> str:
     writer = csv.writer(out, lineterminator="\n")
     writer.writerow(["protocol", "fingerprint", "baseline", "method", "group_by", "group", "metric",
                      "delta", "ci95_low", "ci95_high", "p_value", "better_share", "queries", "pairs"])
-    keys = list(result.thresholds)
+    metrics = compared_metrics(result.thresholds)
     for c in result.comparisons:
         rows = [("overall", "all", c.overall)]
         rows += [(kind[3:], name, g) for kind in GROUP_KINDS for name, g in getattr(c, kind).items()]
         for group_by, name, g in rows:
-            metrics = [("rds", g.delta_rds, g.ci95_rds, g.p_rds)]
-            metrics += [(f"ma@{threshold_key(k)}", g.delta_ma[k], g.ci95_ma[k], g.p_ma[k]) for k in keys]
-            for metric, delta, ci, pv in metrics:
+            for m in metrics:
+                delta, ci, pv = _stats(g, m)
                 writer.writerow([result.protocol.name, result.fingerprint, result.baseline,
-                                 c.method, group_by, name, metric, repr(delta), repr(ci[0]),
+                                 c.method, group_by, name, m.name, repr(delta), repr(ci[0]),
                                  repr(ci[1]), repr(pv), repr(g.better_share), g.queries, g.pairs])
     return out.getvalue()
 
@@ -121,9 +128,9 @@ def forest_png(result: CompareResult) -> bytes:
     for m, c in enumerate(result.comparisons):
         groups = [c.overall] + [c.by_map_size[s] for s in sizes]
         ys = [len(labels) - 1 - i + (m - (n - 1) / 2) * 0.8 / max(n, 1) for i in range(len(labels))]
-        xs = [100 * g.delta_rds for g in groups]
-        lo = [100 * (g.delta_rds - g.ci95_rds[0]) for g in groups]
-        hi = [100 * (g.ci95_rds[1] - g.delta_rds) for g in groups]
+        xs = [RDS.scale * g.delta_rds for g in groups]
+        lo = [RDS.scale * (g.delta_rds - g.ci95_rds[0]) for g in groups]
+        hi = [RDS.scale * (g.ci95_rds[1] - g.delta_rds) for g in groups]
         ax.errorbar(xs, ys, xerr=[lo, hi], fmt="o", color=cmap(m % 10), capsize=3, ms=4,
                     label=c.method)
     ax.axvline(0, color="black", lw=1)

@@ -4,13 +4,16 @@ from __future__ import annotations
 import csv
 import io
 import json
+import math
+import re
 
 import numpy as np
 
 from .. import __version__
+from ..errors import ProblemsError
 from .evaluate import PairResults
-from .protocol import protocol_from_dict
-from .summary import Report, Summary, threshold_key
+from .protocol import PROTOCOLS, get_protocol, protocol_from_dict
+from .summary import COVERAGE, MEDIAN_ERROR, RDS, SIDE, Metric, Report, Summary, is_number, ma
 
 RESULT_FORMAT = "ul14tools-result/1"
 GROUPS = (("by_map_size", "map size"), ("by_place", "place"), ("by_height", "UAV height (m)"))
@@ -41,20 +44,24 @@ def to_json(report: Report, submission: str | None = None) -> str:
     return json.dumps(to_dict(report, submission), indent=2, allow_nan=False) + "\n"
 
 
-def _pct(x: float) -> str:
-    return f"{100 * x:.2f}"
+def markdown_metrics(thresholds) -> list[Metric]:
+    """The metric columns of a Markdown table of ``ul14 score``, in their order."""
+    return [COVERAGE, SIDE, RDS, *(ma(k) for k in thresholds), MEDIAN_ERROR]
+
+
+def csv_metrics(thresholds) -> list[Metric]:
+    """The metric columns of the CSV of ``ul14 score`` (after count and covered)."""
+    return [RDS, *(ma(k) for k in thresholds), MEDIAN_ERROR, SIDE]
 
 
 def _table(title: str, label: str, rows: dict[str, Summary], thresholds) -> list[str]:
-    keys = [float(k) for k in thresholds]
-    head = [label, "pairs", "coverage %", "side (m)", "RDS"] + [f"MA@{threshold_key(k)}" for k in keys] \
-        + ["median error (m)"]
+    columns = markdown_metrics(thresholds)
+    head = [label, "pairs"] + [m.label for m in columns]
     lines = [f"### {title}", "", "| " + " | ".join(head) + " |",
              "|" + "---|" * len(head)]
     for name, s in rows.items():
-        median = f"{s.median_error_m:.2f}" if np.isfinite(s.median_error_m) else "inf"
-        cells = [name, str(s.count), _pct(s.coverage), f"{s.side_m:.1f}", _pct(s.rds)] \
-            + [_pct(s.ma[k]) for k in keys] + [median]
+        # an infinite median (more than half the pairs unpredicted) prints as such
+        cells = [name, str(s.count)] + [m.text(m.shown(s), missing="inf") for m in columns]
         lines.append("| " + " | ".join(cells) + " |")
     return lines + [""]
 
@@ -87,18 +94,17 @@ def to_markdown(report: Report) -> str:
 
 def to_csv(report: Report) -> str:
     """One row per group; rds and ma as fractions."""
-    keys = [float(k) for k in report.thresholds]
+    columns = csv_metrics(report.thresholds)
     out = io.StringIO()
     writer = csv.writer(out, lineterminator="\n")
-    writer.writerow(["protocol", "fingerprint", "group_by", "group", "count", "covered", "rds"]
-                    + [f"ma@{threshold_key(k)}" for k in keys] + ["median_error_m", "side_m"])
+    writer.writerow(["protocol", "fingerprint", "group_by", "group", "count", "covered"]
+                    + [m.name for m in columns])
     rows = [("overall", "all", report.overall)]
     for attr, _ in GROUPS:
         rows += [(attr[3:], name, s) for name, s in getattr(report, attr).items()]
     for group_by, name, s in rows:
         writer.writerow([report.protocol.name, report.fingerprint, group_by, name, s.count,
-                         s.covered, repr(s.rds)] + [repr(s.ma[k]) for k in keys]
-                        + [repr(s.median_error_m), repr(s.side_m)])
+                         s.covered] + [repr(m.read(s)) for m in columns])
     return out.getvalue()
 
 
@@ -136,45 +142,184 @@ def plot_png(results: PairResults, report: Report) -> bytes:
     return buf.getvalue()
 
 
-def _summary_from(data, where: str) -> Summary:
+# --- the one reader of result files ------------------------------------------------------
+
+FINGERPRINT = re.compile(r"^sha256:[0-9a-f]{64}$")
+#: What a summary of a result file must hold (``coverage`` is derived, checked when present).
+SUMMARY_KEYS = ("count", "covered", RDS.name, "ma", MEDIAN_ERROR.name, SIDE.name)
+DATASET_COUNTS = ("pairs", "queries", "inconsistent_views")
+
+
+class ResultError(ProblemsError):
+    what = "not a sound result file"
+
+
+def _unique_keys(pairs):
+    obj = {}
+    for key, value in pairs:
+        if key in obj:
+            raise ValueError(f"duplicate key {key!r}")
+        obj[key] = value
+    return obj
+
+
+def _no_constants(name: str):
+    raise ValueError(f"{name} is not a number JSON allows")
+
+
+def parse_json(text: str):
+    """JSON as result files hold it: a repeated key or NaN / Infinity is an error."""
+    return json.loads(text, object_pairs_hook=_unique_keys, parse_constant=_no_constants)
+
+
+def _is_count(v) -> bool:
+    return isinstance(v, int) and not isinstance(v, bool) and v >= 0
+
+
+def _positive_number(key: str) -> float | None:
+    """``key`` as a threshold or map size: a finite number > 0, else None."""
     try:
-        median = data["median_error_m"]
-        return Summary(count=int(data["count"]), covered=int(data["covered"]), rds=float(data["rds"]),
-                       ma={float(k): float(v) for k, v in data["ma"].items()},
-                       median_error_m=float("inf") if median is None else float(median),
-                       side_m=float(data["side_m"]))
-    except (KeyError, TypeError, ValueError, AttributeError) as exc:
-        raise ValueError(f"{where}: not a summary of a result file ({exc!r})") from None
+        value = float(key)
+    except ValueError:
+        return None
+    return value if math.isfinite(value) and value > 0 else None
 
 
-def read_result(source) -> Report:
+def _ma_problems(data, where: str) -> list[str]:
+    if not isinstance(data, dict) or not data:
+        return [f"{where}: expected an object of threshold -> fraction"]
+    problems, seen = [], {}
+    for key, value in data.items():
+        k = _positive_number(key)
+        if k is None:
+            problems.append(f"{where}: key {key!r} is not a threshold in metres (a positive number)")
+        elif k in seen:
+            problems.append(f"{where}: key {key!r} is the threshold of key {seen[k]!r} again")
+        else:
+            seen[k] = key
+            why = ma(k).problem(value)
+            if why:
+                problems.append(f"{where}.{key}: {why}")
+    return problems
+
+
+def _summary_problems(data, where: str) -> list[str]:
+    if not isinstance(data, dict):
+        return [f"{where}: expected an object"]
+    problems = [f"{where}: missing {key!r}" for key in SUMMARY_KEYS if key not in data]
+    count, covered = data.get("count"), data.get("covered")
+    if "count" in data and not _is_count(count):
+        problems.append(f"{where}.count: must be a whole number >= 0, got {count!r}")
+    if "covered" in data and not (_is_count(covered) and (not _is_count(count) or covered <= count)):
+        problems.append(f"{where}.covered: must be a whole number in [0, count], got {covered!r}")
+    for m in (COVERAGE, RDS, MEDIAN_ERROR, SIDE):
+        why = m.problem(data[m.name]) if m.name in data else None
+        if why:
+            problems.append(f"{where}.{m.name}: {why}")
+    coverage = data.get(COVERAGE.name)
+    counts_sound = _is_count(count) and _is_count(covered) and 0 < count and covered <= count
+    if counts_sound and coverage is not None and is_number(coverage) and 0 <= coverage <= 1 \
+            and abs(coverage - covered / count) > 1e-9:
+        problems.append(f"{where}.coverage: {coverage!r} disagrees with covered / count = "
+                        f"{covered} / {count}")
+    if "ma" in data:
+        problems += _ma_problems(data["ma"], f"{where}.ma")
+    return problems
+
+
+def _protocol_problems(data: dict, where: str) -> list[str]:
+    name, details = data.get("protocol"), data.get("protocol_details")
+    if not isinstance(name, str) or name not in PROTOCOLS:
+        return [f"{where}: protocol must be one of {', '.join(PROTOCOLS)}, got {name!r}"]
+    if not (isinstance(details, dict) and details.get("name") == name):
+        return [f"{where}: protocol_details must be an object naming protocol {name!r}"]
+    try:
+        protocol_from_dict(details)
+    except ValueError as exc:
+        return [f"{where}: {exc}"]
+    return []
+
+
+def _dataset_problems(dataset, where: str) -> list[str]:
+    if not isinstance(dataset, dict) or not isinstance(dataset.get("fingerprint"), str) \
+            or not FINGERPRINT.match(dataset["fingerprint"]):
+        return [f"{where}: dataset.fingerprint must be 'sha256:' and 64 hex digits"]
+    problems = []
+    for key in DATASET_COUNTS:
+        if key not in dataset:
+            problems.append(f"{where}: missing 'dataset.{key}'")
+        elif not _is_count(dataset[key]):
+            problems.append(f"{where}: dataset.{key}: must be a whole number >= 0, got {dataset[key]!r}")
+    tolerance = dataset.get("inconsistency_tolerance_px")
+    if not (is_number(tolerance) and tolerance >= 0):
+        problems.append(f"{where}: dataset.inconsistency_tolerance_px: must be a number >= 0, got {tolerance!r}")
+    return problems
+
+
+def _group_problems(data: dict, where: str) -> list[str]:
+    problems = []
+    for attr, _ in GROUPS:
+        rows = data.get(attr)
+        if not isinstance(rows, dict):
+            problems.append(f"{where}: missing {attr!r}" if rows is None
+                            else f"{where}: {attr}: expected an object of group -> summary")
+            continue
+        for name, summary in rows.items():
+            if attr == "by_map_size" and _positive_number(name) is None:
+                problems.append(f"{where}: {attr}: key {name!r} is not a map size (a positive number)")
+            problems += _summary_problems(summary, f"{where}: {attr}.{name}")
+    return problems
+
+
+def result_problems(data, where: str) -> list[str]:
+    """Every problem of a parsed result file, each naming ``where`` and the field; empty when
+    :func:`read_result` can read it."""
+    if not isinstance(data, dict):
+        return [f"{where}: expected a result object"]
+    if data.get("format") != RESULT_FORMAT:
+        return [f"{where}: not a ul14tools result file: format must be {RESULT_FORMAT!r}, "
+                f"got {data.get('format')!r}"]
+    problems = _protocol_problems(data, where) + _dataset_problems(data.get("dataset"), where)
+    thresholds = data.get("thresholds_m")
+    if not (isinstance(thresholds, list) and all(is_number(t) and t > 0 for t in thresholds)):
+        problems.append(f"{where}: thresholds_m must be a list of numbers > 0, got {thresholds!r}")
+    if "overall" not in data:
+        problems.append(f"{where}: missing 'overall'")
+    else:
+        problems += _summary_problems(data["overall"], f"{where}: overall")
+    return problems + _group_problems(data, where)
+
+
+def _summary_from(data: dict) -> Summary:
+    median = data[MEDIAN_ERROR.name]
+    return Summary(count=data["count"], covered=data["covered"], rds=float(data[RDS.name]),
+                   ma={float(k): float(v) for k, v in data["ma"].items()},
+                   median_error_m=float("inf") if median is None else float(median),
+                   side_m=float(data[SIDE.name]))
+
+
+def read_result(source, where: str | None = None) -> Report:
     """A :class:`Report` from a result file written by ``ul14 score --json`` (a path), or from
-    its parsed dict; the inverse of :func:`to_dict` (without the per-pair table, which the file
-    does not hold)."""
-    where = "result"
+    its parsed dict (``where`` names it in refusals); the inverse of :func:`to_dict` (without
+    the per-pair table, which the file does not hold). A file that is not sound is refused
+    with every problem, each naming the file and the field (:class:`ResultError`)."""
     if not isinstance(source, dict):
-        where = str(source)
+        where = where or str(source)
         try:
             with open(source, encoding="utf-8") as f:
-                source = json.load(f)
+                source = parse_json(f.read())
         except (OSError, ValueError) as exc:
-            raise ValueError(f"{where}: unreadable result file: {exc}") from None
-    if not isinstance(source, dict) or source.get("format") != RESULT_FORMAT:
-        raise ValueError(f"{where}: not a ul14tools result file (format {RESULT_FORMAT})")
-    try:
-        try:
-            protocol = protocol_from_dict(source["protocol_details"])
-        except ValueError as exc:
-            raise ValueError(f"{where}: {exc}") from None
-        dataset = source["dataset"]
-        return Report(
-            protocol=protocol, fingerprint=dataset["fingerprint"], pairs=int(dataset["pairs"]),
-            queries=int(dataset["queries"]),
-            thresholds=tuple(float(k) for k in source["thresholds_m"]),
-            overall=_summary_from(source["overall"], f"{where}: overall"),
-            **{attr: {k: _summary_from(v, f"{where}: {attr}.{k}") for k, v in source[attr].items()}
-               for attr, _ in GROUPS},
-            tolerance_px=float(dataset["inconsistency_tolerance_px"]),
-            inconsistent_count=int(dataset["inconsistent_views"]))
-    except (KeyError, TypeError, AttributeError) as exc:
-        raise ValueError(f"{where}: incomplete result file (missing {exc})") from None
+            raise ResultError([f"{where}: unreadable result file: {exc}"]) from None
+    where = where or "result"
+    problems = result_problems(source, where)
+    if problems:
+        raise ResultError(problems)
+    dataset = source["dataset"]
+    return Report(
+        protocol=get_protocol(source["protocol"]), fingerprint=dataset["fingerprint"],
+        pairs=dataset["pairs"], queries=dataset["queries"],
+        thresholds=tuple(float(k) for k in source["thresholds_m"]),
+        overall=_summary_from(source["overall"]),
+        **{attr: {k: _summary_from(v) for k, v in source[attr].items()} for attr, _ in GROUPS},
+        tolerance_px=float(dataset["inconsistency_tolerance_px"]),
+        inconsistent_count=dataset["inconsistent_views"])
