@@ -22,8 +22,10 @@ What it does (all in one run):
    (default map sizes 700..1800 stride 100 = 12 views per query, output 400 x 400,
    half-resolution area downsampling);
 3. runs a naive builder as its own process (``bench_build.py --naive-only SRC DEST``), written
-   from the description of the authors' generator in UL14-FACTS.md: ``cv2.imread`` of the whole
-   orthophoto, ``cv2.resize`` by 1/2 with INTER_AREA, then per UAV image (EXIF GPS via
+   the way the authors' generator works (their FPI repository's
+   ``tool/dataset/generate_Siamuav_test_final.py``; the crop protocol it shares with ours is in
+   docs/building.md, "How the crops are drawn"): ``cv2.imread`` of the whole orthophoto,
+   ``cv2.resize`` by 1/2 with INTER_AREA, then per UAV image (EXIF GPS via
    ``ul14tools.sources.exif.read_gps``) and per map size a crop centre drawn within
    +-0.45 * map_size of the UAV, the crop cut with mean padding, resized to 400 x 400
    (INTER_AREA) and written as JPEG quality 95, plus the UAV image (centre square, 512 x 512,

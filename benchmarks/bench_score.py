@@ -10,10 +10,12 @@ What it does (all in one run):
 3. times ``python -m ul14tools.cli score --data DIR --pred preds.csv --json out.json`` as a
    whole process, (a) with the split's ``manifest.json`` and (b) with it moved away, so every
    image header is read;
-4. times, also as a whole process, a naive per-pair loop written from the formulas in
-   UL14-FACTS.md ("Evaluation as the authors run it"): per prediction row it re-reads the
-   query's ``labels.json`` and ``GPS_info.json`` and decodes the satellite image with
-   ``cv2.imread`` to get its size, the way the authors' evaluation script works;
+4. times, also as a whole process, a naive per-pair loop written from the formulas of the
+   ``ul14`` protocol in docs/metrics.md (the authors' newest script: "From a pixel to a
+   position", "Metre error", "Relative distance score (RDS)", "Metre-level accuracy (MA@K)"):
+   per prediction row it re-reads the query's ``labels.json`` and ``GPS_info.json`` and
+   decodes the satellite image with ``cv2.imread`` to get its size, the way the authors'
+   evaluation script works;
 5. checks that the naive RDS and MA values equal the harness's (RDS to 1e-9 relative, MA
    exactly) and exits 1 with a FAILED line otherwise;
 6. prints a Markdown table (and writes it to ``--out-md``) with machine information.

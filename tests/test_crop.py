@@ -1,7 +1,8 @@
 import numpy as np
 import pytest
 
-from ul14tools.crop import Box, box_at_centre, crop_with_mean_padding, draw_view_box
+from ul14tools.crop import (Box, box_at_centre, centre_square, crop_with_mean_padding, draw_view_box,
+                            label_in_box, nearest_label)
 
 
 @pytest.fixture
@@ -65,3 +66,40 @@ def test_drawn_views_keep_the_uav_in_the_cover_rate():
             assert abs(b.left + size / 2 - 3000.75) <= 0.45 * size + 0.5
     offsets = [draw_view_box(rng, 0, 0, 1000, 0.9).top + 500 for _ in range(2000)]
     assert min(offsets) < -400 and max(offsets) > 400  # the whole range is used
+
+
+# --- labels of a crop ------------------------------------------------------------------------
+
+@pytest.mark.parametrize("position, label", [(2.5, 2), (3.5, 4), (2.49, 2), (-0.6, 0), (63.7, 63), (1e9, 63)])
+def test_nearest_label_rounds_half_to_even_and_stays_inside(position, label):
+    assert nearest_label(position, 64) == label
+
+
+def test_label_in_box_scales_from_the_box_to_the_stored_image():
+    # 350 px into an 800 px box stored at 400 px: pixel 175
+    assert label_in_box(1350.0, 1000, 800, 400) == 175
+    # 0.625 px into a 2 px box stored at 1 px is 0.3125 px: pixel 0; past the far edge: the last
+    assert label_in_box(10.625, 10, 2, 1) == 0
+    assert label_in_box(1900.0, 1000, 800, 400) == 399
+
+
+def test_label_in_box_is_the_builders_formula():
+    rng = np.random.default_rng(5)
+    uavs, tops, sizes = rng.uniform(0, 5000, 500), rng.integers(0, 4000, 500), rng.integers(8, 1800, 500)
+    for uav, top, size in zip(uavs, tops, sizes):
+        expected = int(min(max(round((uav - top) * (400 / size)), 0), 399))
+        assert label_in_box(float(uav), int(top), int(size), 400) == expected
+
+
+# --- the UAV photo's centre square -------------------------------------------------------------
+
+@pytest.mark.parametrize("shape, top, left", [((6, 10), 0, 2), ((7, 4), 1, 0), ((5, 5), 0, 0),
+                                               ((4, 7), 0, 1)])
+def test_centre_square_takes_the_middle_and_leaves_an_odd_pixel_at_the_far_side(shape, top, left):
+    img = np.arange(shape[0] * shape[1]).reshape(shape)
+    side = min(shape)
+    np.testing.assert_array_equal(centre_square(img), img[top:top + side, left:left + side])
+
+
+def test_centre_square_keeps_the_channels():
+    assert centre_square(np.zeros((30, 40, 3), np.uint8)).shape == (30, 30, 3)

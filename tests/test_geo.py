@@ -57,3 +57,31 @@ def test_view_side_lengths():
     deg = math.pi * 6378137.0 / 180
     assert ns == pytest.approx(deg, rel=1e-12)
     assert ew == pytest.approx(deg * math.cos(math.radians(1.0)), rel=1e-6)
+
+
+def test_corners_in_the_order_the_mappings_take():
+    c = geo.Corners(tl_lon=120.0, tl_lat=30.01, br_lon=120.02, br_lat=30.0)
+    assert c.lat_lon() == (30.01, 120.0, 30.0, 120.02)
+    assert geo.pixel_to_latlon(400, 800, *c.lat_lon(), 400, 800) == (30.0, 120.02)
+
+
+# --- labels against the UAV's GPS ------------------------------------------------------------
+
+def test_label_residual_is_the_pixel_distance_to_the_mapped_gps():
+    corners = (30.01, 120.0, 30.0, 120.02)  # 400 x 800 px
+    lat, lon = geo.pixel_to_latlon(103.0, 204.0, *corners, 400, 800)
+    assert geo.label_residual_px(100, 200, lat, lon, *corners, 400, 800) == pytest.approx(5.0, abs=1e-8)
+    got = geo.label_residual_px(np.array([103, 100]), np.array([204, 200]), lat, lon, *corners, 400, 800)
+    np.testing.assert_allclose(got, [0.0, 5.0], atol=1e-8)
+
+
+def test_beyond_tolerance_counts_nan_as_inconsistent():
+    got = geo.beyond_tolerance(np.array([0.0, 1.5, 1.5000001, np.nan, np.inf]), 1.5)
+    assert got.tolist() == [False, False, True, True, True]
+    assert bool(geo.beyond_tolerance(float("nan"))) and not geo.beyond_tolerance(0.7)
+
+
+def test_overflowing_corners_give_a_nan_residual_that_is_inconsistent():
+    # absurd but finite corners: br_E - tl_E overflows to inf, (lon - tl_E) too: inf / inf
+    residual = geo.label_residual_px(0, 0, 0.0, 1e308, 1.0, -1e308, 0.0, 1e308, 10, 10)
+    assert np.isnan(residual) and geo.beyond_tolerance(residual)

@@ -331,3 +331,32 @@ def test_a_name_and_the_same_name_with_a_number_compare():
 
     names = ["Foo10", "Foo", "Foo2", "10.jpg", "Foo_80_1", "Foo_80_10", "Foo_80_9"]
     assert sorted(names, key=natural_key) == ["10.jpg", "Foo", "Foo2", "Foo10", "Foo_80_1", "Foo_80_9", "Foo_80_10"]
+
+
+# --- labelled (test-style) or released train split ---------------------------------------------
+
+def test_a_test_split_has_labels(small_split_dir):
+    assert layout.has_labels(small_split_dir)
+
+
+def test_a_released_train_split_has_no_labels(tmp_path):
+    (tmp_path / "Alder_80_0" / "Satellite").mkdir(parents=True)
+    assert not layout.has_labels(tmp_path)
+
+
+def test_labels_in_a_dot_named_folder_do_not_count(tmp_path):
+    (tmp_path / "Alder_80_0").mkdir()
+    (tmp_path / ".ul14tools").mkdir()
+    (tmp_path / ".ul14tools" / layout.LABELS_FILE).write_text("{}")
+    assert not layout.has_labels(tmp_path)
+
+
+def test_one_labelled_query_makes_a_labelled_split(tmp_path):
+    for name in ("Alder_80_0", "Alder_80_1"):
+        (tmp_path / name).mkdir()
+    (tmp_path / "Alder_80_1" / layout.LABELS_FILE).write_text("{}")
+    assert layout.has_labels(tmp_path)
+
+
+def test_a_missing_folder_has_no_labels(tmp_path):
+    assert not layout.has_labels(tmp_path / "nothing")

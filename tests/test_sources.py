@@ -90,6 +90,20 @@ def test_windowed_reads_match_the_image(tmp_path):
         np.testing.assert_array_equal(o.read_strip(r0, r1, c0, c1), img[r0:r1, c0:c1])
 
 
+def test_orthophoto_maps_degrees_and_source_pixels_as_geo_does(tmp_path):
+    from ul14tools import geo
+
+    write_tiled_tiff(tmp_path / "t.tif", np.zeros((60, 80, 3), np.uint8), tile=16)
+    c = Corners(tl_lon=120.0, tl_lat=30.01, br_lon=120.02, br_lat=30.0)
+    o = open_orthophoto(tmp_path / "t.tif", "t", 2020, c)
+    assert o.source_px_to_latlon(0, 0) == (30.01, 120.0)
+    lat, lon = o.source_px_to_latlon(15, 40)
+    assert (lat, lon) == tuple(float(x) for x in geo.pixel_to_latlon(15, 40, *c.lat_lon(), 60, 80))
+    assert type(lat) is float and type(lon) is float  # they go into JSON and f-strings
+    row, col = o.latlon_to_source_px(lat, lon)
+    assert type(row) is float and (row, col) == pytest.approx((15, 40), abs=1e-9)
+
+
 @pytest.mark.parametrize("lat, lon", [(30.2650123456, 120.1210987654), (-33.45, -70.66), (0.0, 0.0)])
 def test_exif_gps_round_trip(tmp_path, lat, lon):
     path = tmp_path / "u.jpg"

@@ -531,3 +531,48 @@ def test_a_few_rows_too_many_are_each_named_with_the_true_pair_count(small_split
     assert main(["score", "--data", str(small_split_dir), "--pred", str(pred)]) == 2
     err = capsys.readouterr().err
     assert f"more predictions than the data set's {n} pairs" in err and "duplicate pair: 1000" in err
+
+
+# --- writing a pixel CSV ------------------------------------------------------------------------
+
+def test_written_csv_reads_back_the_same_floats(small_truth, tmp_path):
+    from ul14tools.scoring.submission import write_predictions_csv
+
+    rng = np.random.default_rng(8)
+    rows, cols = rng.uniform(0, 64, (2, len(small_truth)))
+    path = tmp_path / "p.csv"
+    write_predictions_csv(path, [(q, s, r, c) for (q, s), r, c in zip(small_truth.keys, rows, cols)])
+    raw = read_predictions(path)
+    assert raw.kind == "pixel" and raw.keys == list(small_truth.keys)
+    assert raw.a.tolist() == rows.tolist() and raw.b.tolist() == cols.tolist()
+
+
+def test_written_csv_holds_repr_by_default_and_the_format_asked_for(tmp_path):
+    from ul14tools.scoring.submission import write_predictions_csv
+
+    rows = [("A_80_0", "0.jpg", np.float64(0.1), 2), ("A_80_0", "1.jpg", 1 / 3, np.float32(0.5))]
+    write_predictions_csv(tmp_path / "repr.csv", rows)
+    write_predictions_csv(tmp_path / "2f.csv", rows, float_format=".2f")
+    assert (tmp_path / "repr.csv").read_text() == \
+        "query,satellite,row,col\nA_80_0,0.jpg,0.1,2.0\nA_80_0,1.jpg,0.3333333333333333,0.5\n"
+    assert (tmp_path / "2f.csv").read_text() == \
+        "query,satellite,row,col\nA_80_0,0.jpg,0.10,2.00\nA_80_0,1.jpg,0.33,0.50\n"
+
+
+def test_a_name_with_a_comma_is_quoted_and_reads_back(tmp_path):
+    from ul14tools.scoring.submission import write_predictions_csv
+
+    path = tmp_path / "p.csv"
+    write_predictions_csv(path, [('Ash,"Oak"_80_0', "0.jpg", 1.5, 2.5)])
+    assert path.read_text().splitlines()[1] == '"Ash,""Oak""_80_0",0.jpg,1.5,2.5'
+    assert read_predictions(path).keys == [('Ash,"Oak"_80_0', "0.jpg")]
+
+
+def test_fixture_predictions_of_the_wrong_length_write_nothing(small_split_dir, tmp_path):
+    from ul14tools.fixtures import write_predictions_csv
+    from ul14tools.layout import read_test_split
+
+    path = tmp_path / "p.csv"
+    with pytest.raises(ValueError):
+        write_predictions_csv(path, read_test_split(small_split_dir), [1.0, 2.0], [1.0, 2.0])
+    assert not path.exists()

@@ -2,6 +2,8 @@
 import json
 import os
 import shutil
+import subprocess
+import sys
 
 import cv2
 import numpy as np
@@ -9,7 +11,9 @@ import pytest
 
 from ul14tools import splitmeta
 from ul14tools.cli import main
+from ul14tools.layout import read_test_split
 from ul14tools.manifest import find_manifest, plan_path, write_plan
+from ul14tools.scoring.truth import GroundTruth
 from ul14tools.validate import decode_problem, validate_split
 
 VIEWS = (700, 800, 900)
@@ -342,6 +346,51 @@ def test_non_utf8_file_in_the_split_folder_is_named(split):
     open(os.path.join(os.fsencode(split), b"x\xff.txt"), "wb").close()
     msg = _messages(validate_split(split), "structure")
     assert "entry b'x\\xff.txt': name is not valid UTF-8; and it is a file" in msg
+
+
+# --- labels against the UAV's GPS ------------------------------------------------------------
+
+def _misses(report) -> list[str]:
+    return [m for k, m in report.problems if k == "label misses the UAV's GPS"]
+
+
+def test_swapped_corner_offsets_are_named_view_by_view_as_scoring_counts_them(make_split):
+    split = make_split(seed=2, queries_per_group=1, map_sizes=VIEWS, swap_offsets=True)
+    misses = _misses(validate_split(split.root))
+    bad = GroundTruth.from_split(read_test_split(split.root)).inconsistent()
+    assert len(misses) == int(bad.sum()) > 0
+    q, v = GroundTruth.from_split(split).keys[int(np.flatnonzero(bad)[0])]
+    assert any(m.startswith(f"{split.root / q}/Satellite/{v}: label lies ") and
+               "px from the UAV's GPS mapped through the corners (tolerance 1.5 px)" in m for m in misses)
+
+
+def test_a_wide_enough_tolerance_accepts_swapped_corner_offsets(make_split):
+    split = make_split(seed=2, queries_per_group=1, map_sizes=VIEWS, swap_offsets=True)
+    assert not _misses(validate_split(split.root, tolerance_px=1e6))
+
+
+def test_a_gps_the_corners_map_to_no_position_is_inconsistent(downloaded):
+    # Finite but absurd numbers: (UAV.E - tl_E) / (br_E - tl_E) is inf / inf, NaN, in view 0.
+    query = sorted(p for p in downloaded.iterdir() if p.is_dir())[0]
+    gps_file = query / "GPS_info.json"
+    gps = json.loads(gps_file.read_text())
+    gps["UAV"]["E"] = 1e308
+    gps["Satellite"]["0.jpg"].update(tl_E=-1e308, br_E=1e308)
+    gps_file.write_text(json.dumps(gps))
+    misses = _misses(validate_split(downloaded))
+    assert f"{query}/Satellite/0.jpg: label cannot be compared with the UAV's GPS mapped through " \
+           "the corners (tolerance 1.5 px)" in misses
+    assert len(misses) == len(VIEWS)  # the query's other views: inf px
+    truth = GroundTruth.from_split(read_test_split(downloaded))
+    assert int(truth.inconsistent().sum()) == len(VIEWS)
+
+
+
+def test_validating_imports_nothing_of_scoring():
+    # the data-set stage stands on its own: scoring depends on it, never the reverse
+    code = "import sys, ul14tools.validate; print(sorted(m for m in sys.modules if '.scoring' in m))"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert out.strip() == "[]"
 
 
 # --- train splits (no labels.json anywhere) --------------------------------------------------

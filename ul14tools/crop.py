@@ -1,8 +1,9 @@
-"""Crop with mean padding: the one function shared by the test builder and training.
+"""Crops and their labels: the one definition shared by the builder, the fixtures and training.
 
 A crop box may leave the image; the part outside is filled with the per-channel mean of the part
 inside (the grey borders of UL14's test views). Both the builder and the training-time random
-crop call :func:`crop_with_mean_padding`, so the two can never drift apart.
+crop call :func:`crop_with_mean_padding` and label the UAV with :func:`label_in_box`, and the
+builder and the models take the UAV photo's :func:`centre_square`, so they can never drift apart.
 """
 from __future__ import annotations
 
@@ -42,6 +43,27 @@ def draw_view_box(rng: np.random.Generator, uav_row: float, uav_col: float, size
     half = cover_rate / 2 * size
     d_row, d_col = rng.uniform(-half, half, size=2)
     return box_at_centre(uav_row + d_row, uav_col + d_col, size)
+
+
+def nearest_label(position: float, size: int) -> int:
+    """The integer label of a position given in pixels of an image of side ``size``: rounded
+    half to even (Python's ``round``), then kept inside [0, size - 1]."""
+    return int(min(max(round(position), 0), size - 1))
+
+
+def label_in_box(position: float, start: float, box_size: float, out_size: int) -> int:
+    """The label, along one axis, of a position inside the crop [start, start + box_size)
+    stored at ``out_size`` pixels (all but ``out_size`` in the cropped image's pixels)."""
+    return nearest_label((position - start) * (out_size / box_size), out_size)
+
+
+def centre_square(image: np.ndarray) -> np.ndarray:
+    """The largest centred square of an image (a view, not a copy); an odd margin leaves its
+    extra pixel at the bottom or right."""
+    h, w = image.shape[:2]
+    side = min(h, w)
+    top, left = (h - side) // 2, (w - side) // 2
+    return image[top:top + side, left:left + side]
 
 
 def crop_with_mean_padding(image: np.ndarray, top: int, left: int, height: int, width: int) -> np.ndarray:

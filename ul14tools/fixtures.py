@@ -16,14 +16,14 @@ import cv2
 import numpy as np
 
 from . import atomic, geo
+from .constants import SYNTH_PLACES, UL14_HEIGHTS, UL14_MAP_SIZES
+from .crop import nearest_label
 from .layout import Query, SatelliteView, TestSplit, write_query_json
 from .manifest import write_manifest
 from .outputs import Output, check_outputs
 
-UL14_MAP_SIZES = tuple(range(700, 1900, 100))
-#: Places at real latitudes; the names are ours.
-DEFAULT_PLACES = (("Alder", 30.2650, 120.1210), ("Birch", 31.0240, 121.4330),
-                  ("Cedar", 22.5400, 113.9360), ("Dogwood", 39.9990, 116.3260))
+#: The places of a fixture: the first four synthetic places (a UL14-sized fixture uses all four).
+DEFAULT_PLACES = SYNTH_PLACES[:4]
 METRES_PER_SOURCE_PX = 0.26  # UL14 orthophotos at half resolution
 _DEG_PER_M_LAT = 180.0 / (math.pi * geo.UL14_EARTH_RADIUS_M)
 
@@ -32,7 +32,7 @@ _DEG_PER_M_LAT = 180.0 / (math.pi * geo.UL14_EARTH_RADIUS_M)
 class FixtureSpec:
     queries_per_group: int = 2  # per place and UAV height
     places: tuple = DEFAULT_PLACES[:2]
-    heights: tuple = (80, 90, 100)
+    heights: tuple = UL14_HEIGHTS
     map_sizes: tuple = UL14_MAP_SIZES
     image_size: int = 64
     cover_rate: float = 0.9
@@ -60,8 +60,8 @@ def _view(rng, name, query_dir, uav_lat, uav_lon, map_size, spec) -> SatelliteVi
     half = spec.cover_rate / 2 * map_size
     d_row, d_col = rng.uniform(-half, half, size=2)  # crop centre minus UAV, source px
     scale = map_size / s  # source px per output px
-    label_row = int(np.clip(round((map_size / 2 - d_row) / scale - spec.label_offset), 0, s - 1))
-    label_col = int(np.clip(round((map_size / 2 - d_col) / scale - spec.label_offset), 0, s - 1))
+    label_row = nearest_label((map_size / 2 - d_row) / scale - spec.label_offset, s)
+    label_col = nearest_label((map_size / 2 - d_col) / scale - spec.label_offset, s)
     # UAV position inside the crop, in source px from the crop's top-left corner.
     uav_row_src = (label_row + spec.label_offset) * scale
     uav_col_src = (label_col + spec.label_offset) * scale
@@ -125,9 +125,10 @@ def _write_queries(tmp: Path, dest: Path, rng, spec: FixtureSpec, sat_bytes, uav
 
 
 def write_predictions_csv(path: str | Path, split: TestSplit, rows, cols) -> None:
-    """Write a pixel submission in ground-truth order (one value per view)."""
-    lines = ["query,satellite,row,col"]
+    """Write a pixel submission of one (row, col) per view of ``split``, in its order (through
+    :func:`ul14tools.scoring.submission.write_predictions_csv`)."""
+    # imported here: making splits is the data-set stage and needs nothing of scoring
+    from .scoring.submission import write_predictions_csv as write_rows
+
     keys = [(q.name, v.name) for q in split.queries for v in q.views]
-    for (q, s), r, c in zip(keys, rows, cols, strict=True):
-        lines.append(f"{q},{s},{float(r)!r},{float(c)!r}")
-    atomic.write_text(path, "\n".join(lines) + "\n")
+    write_rows(path, ((q, s, r, c) for (q, s), r, c in zip(keys, rows, cols, strict=True)))

@@ -13,6 +13,8 @@ from geographiclib.geodesic import Geodesic
 
 #: Earth radius used by the UL14 authors' metre-error script (the WGS84 equatorial radius).
 UL14_EARTH_RADIUS_M = 6378137.0
+#: A label farther than this from the UAV's GPS mapped into its view is inconsistent.
+LABEL_TOLERANCE_PX = 1.5
 
 
 @dataclass(frozen=True)
@@ -23,6 +25,10 @@ class Corners:
     tl_lat: float
     br_lon: float
     br_lat: float
+
+    def lat_lon(self) -> tuple[float, float, float, float]:
+        """(tl_lat, tl_lon, br_lat, br_lon): the order the functions below take."""
+        return self.tl_lat, self.tl_lon, self.br_lat, self.br_lon
 
 
 def pixel_to_latlon(row, col, tl_lat, tl_lon, br_lat, br_lon, height, width, offset=0.0):
@@ -45,6 +51,22 @@ def latlon_to_pixel(lat, lon, tl_lat, tl_lon, br_lat, br_lon, height, width, off
     row = (np.asarray(tl_lat) - lat) / (np.asarray(tl_lat) - br_lat) * height - offset
     col = (lon - tl_lon) / (np.asarray(br_lon) - tl_lon) * width - offset
     return row, col
+
+
+def label_residual_px(label_row, label_col, lat, lon, tl_lat, tl_lon, br_lat, br_lon, height, width):
+    """Pixel distance between a label and the position (lat, lon) mapped into its view through
+    the corners (pixel-index mapping). A correctly built view is off by at most the rounding of
+    the label (about 0.7 px), or 1.2 px if the builder used pixel centres. Corners so far apart
+    that their differences overflow give NaN, without a warning (:func:`beyond_tolerance`)."""
+    with np.errstate(over="ignore", invalid="ignore"):
+        row, col = latlon_to_pixel(lat, lon, tl_lat, tl_lon, br_lat, br_lon, height, width)
+        return np.hypot(row - label_row, col - label_col)
+
+
+def beyond_tolerance(residual_px, tolerance_px: float = LABEL_TOLERANCE_PX):
+    """Where a label is inconsistent with its GPS: farther than ``tolerance_px``, or NaN (the
+    corners map the GPS to no position, so nothing vouches for the label)."""
+    return ~(np.asarray(residual_px) <= tolerance_px)
 
 
 def haversine_m(lat1, lon1, lat2, lon2, radius=UL14_EARTH_RADIUS_M):

@@ -153,6 +153,17 @@ def query_dirs(split_root: Path) -> list[Path]:
     return dirs
 
 
+def has_labels(split_root: str | Path) -> bool:
+    """Whether a split is labelled: a test or val split, or our builder's train split (labels.json
+    per query); not the released train split (the UAV at each window's centre), nor a missing
+    folder."""
+    root = Path(split_root)
+    if not root.is_dir():
+        return False
+    return any((d / LABELS_FILE).is_file() for d in root.iterdir()
+               if d.is_dir() and not d.name.startswith("."))
+
+
 def _load_json(path: Path, problems: list[str]):
     try:
         return json.loads(path.read_text(encoding="utf-8"))

@@ -20,13 +20,14 @@ from collections import Counter
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from . import splitmeta
+import numpy as np
+
+from . import geo, splitmeta
 from .errors import LayoutError
-from .layout import (IMAGE_SUFFIXES, LABELS_FILE, TestSplit, parse_query_name, printable,
-                     query_dirs, read_query, read_train_pair, undecodable_name)
+from .layout import (IMAGE_SUFFIXES, TestSplit, has_labels, parse_query_name, printable, query_dirs,
+                     read_query, read_train_pair, undecodable_name)
 from .manifest import (ImageSizes, UnreadableImage, build_problems, find_manifest, manifest_images,
                        planned, read_manifest)
-from .scoring.truth import DEFAULT_TOLERANCE_PX, GroundTruth
 
 SHOWN_PER_KIND = 5
 #: Files that ul14tools wrote directly into the split folder before ``.ul14tools/`` existed.
@@ -308,17 +309,27 @@ def _validate_test(root: Path, folders: list[Path], manifest: dict | None, views
             _decodes(v.path, (v.height, v.width), report)
     if manifest is not None and not problems:  # a partial read has another fingerprint anyway
         _check_fingerprint(split, manifest, report)
-    truth = GroundTruth.from_split(split)
-    residual = truth.label_residual_px()
-    for j in (residual > tolerance_px).nonzero()[0]:
-        q, s = truth.keys[j]
+    _check_labels(split, tolerance_px, report)
+
+
+def _check_labels(split: TestSplit, tolerance_px: float, report: Validation) -> None:
+    """Every label must lie within ``tolerance_px`` of the UAV's GPS mapped through its view's
+    corners, by the rule scoring counts inconsistent views with (:func:`geo.beyond_tolerance`)."""
+    pairs = [(q, v) for q in split.queries for v in q.views]
+    columns = np.array([(v.label_row, v.label_col, q.lat, q.lon, *v.corners.lat_lon(), v.height, v.width)
+                        for q, v in pairs], dtype=np.float64).reshape(-1, 10).T
+    residual = geo.label_residual_px(*columns)
+    for j in np.flatnonzero(geo.beyond_tolerance(residual, tolerance_px)):
+        q, v = pairs[j]
+        # NaN: the corners map the GPS to no position (absurd corner values overflow)
+        how_far = "cannot be compared with" if np.isnan(residual[j]) else f"lies {residual[j]:.1f} px from"
         report.add("label misses the UAV's GPS",
-                   f"{root / q}/Satellite/{s}: label lies {residual[j]:.1f} px from the UAV's GPS "
-                   f"mapped through the corners (tolerance {tolerance_px:g} px)")
+                   f"{split.root / q.name}/Satellite/{v.name}: label {how_far} the UAV's GPS mapped "
+                   f"through the corners (tolerance {tolerance_px:g} px)")
 
 
 def validate_split(root, views: int | None = None,
-                   tolerance_px: float = DEFAULT_TOLERANCE_PX) -> Validation:
+                   tolerance_px: float = geo.LABEL_TOLERANCE_PX) -> Validation:
     root = Path(root)
     report = Validation(root)
     if not _check_entries(root, report):
@@ -332,7 +343,7 @@ def validate_split(root, views: int | None = None,
     manifest = _check_build_state(root, folders, report)
     if not folders:
         return report
-    if any((d / LABELS_FILE).is_file() for d in folders):
+    if has_labels(root):
         _validate_test(root, folders, manifest, views, tolerance_px, report)
     else:
         _validate_train(folders, report)

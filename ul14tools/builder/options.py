@@ -6,8 +6,8 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 
 from .. import splitmeta
+from ..constants import UL14_MAP_SIZES
 
-UL14_MAP_SIZES = tuple(range(700, 1900, 100))
 STAGING = "partial"  # <split>/.ul14tools/partial/<i>of<N>/<query>: queries being assembled
 LOCKS = "locks"  # <split>/.ul14tools/locks/: who is building which shard
 LEGACY_STAGING = ".partial"  # where builds before the metadata folder assembled their queries

@@ -10,7 +10,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..crop import Box, box_at_centre, draw_view_box
+from ..crop import Box, box_at_centre, draw_view_box, label_in_box
 from ..geo import Corners
 from ..sources.orthophoto import Orthophoto
 from .options import BuildOptions
@@ -47,9 +47,8 @@ def query_seed(seed: int, kind: str, name: str) -> int:
 
 def _view(name, ortho: Orthophoto, box: Box, out_size: int, f: int, uav_r: float, uav_c: float) -> ViewPlan:
     """Label and corners of a crop; (uav_r, uav_c) in downsampled pixels, edges at integers."""
-    scale = out_size / box.size
-    label_row = int(min(max(round((uav_r - box.top) * scale), 0), out_size - 1))
-    label_col = int(min(max(round((uav_c - box.left) * scale), 0), out_size - 1))
+    label_row = label_in_box(uav_r, box.top, box.size, out_size)
+    label_col = label_in_box(uav_c, box.left, box.size, out_size)
     tl_lat, tl_lon = ortho.source_px_to_latlon(box.top * f, box.left * f)
     br_lat, br_lon = ortho.source_px_to_latlon(box.bottom * f, box.right * f)
     corners = Corners(tl_lon=tl_lon, tl_lat=tl_lat, br_lon=br_lon, br_lat=br_lat)

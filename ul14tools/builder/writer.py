@@ -16,6 +16,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from ..crop import centre_square
 from ..layout import Query, SatelliteView, query_json, write_query_json
 from .plan import QueryPlan, ViewPlan
 
@@ -30,10 +31,7 @@ def uav_image(jpeg: bytes, size: int, quality: int) -> bytes:
     img = cv2.imdecode(np.frombuffer(jpeg, np.uint8), cv2.IMREAD_COLOR)
     if img is None:
         raise ValueError("cannot decode the UAV image")
-    h, w = img.shape[:2]
-    side = min(h, w)
-    top, left = (h - side) // 2, (w - side) // 2
-    img = cv2.resize(img[top:top + side, left:left + side], (size, size), interpolation=cv2.INTER_AREA)
+    img = cv2.resize(centre_square(img), (size, size), interpolation=cv2.INTER_AREA)
     return encode(img, ".jpg", quality, bgr=True)
 
 

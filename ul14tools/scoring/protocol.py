@@ -59,7 +59,7 @@ PROTOCOLS = {
     "ul14": Protocol(
         name="ul14",
         description="UL14 authors' newest script: pixel index through the corners, "
-                    "haversine R = 6378.137 km, MA@K counts error <= K, RDS k = 10",
+                    f"haversine R = {geo.UL14_EARTH_RADIUS_M / 1000} km, MA@K counts error <= K, RDS k = 10",
         pixel_offset=0.0, distance="haversine", earth_radius_m=geo.UL14_EARTH_RADIUS_M,
     ),
     "geodesic": Protocol(

@@ -9,7 +9,7 @@ from .. import geo
 from ..layout import TestSplit, canonical_rows, fingerprint_rows
 
 #: A label farther than this from the UAV's GPS (mapped into the view) is inconsistent.
-DEFAULT_TOLERANCE_PX = 1.5
+DEFAULT_TOLERANCE_PX = geo.LABEL_TOLERANCE_PX
 
 
 @dataclass(frozen=True)
@@ -56,18 +56,15 @@ class GroundTruth:
         return self.tl_lat, self.tl_lon, self.br_lat, self.br_lon
 
     def label_residual_px(self) -> np.ndarray:
-        """Pixel distance between each label and the UAV's GPS mapped into its view.
-
-        Uses the pixel-index mapping; a correctly built view is off by at most the rounding of
-        the label (about 0.7 px), or 1.2 px if the builder used pixel centres.
-        """
-        row, col = geo.latlon_to_pixel(self.uav_lat, self.uav_lon, *self.corners(),
-                                       self.height, self.width)
-        return np.hypot(row - self.label_row, col - self.label_col)
+        """Pixel distance between each label and the UAV's GPS mapped into its view
+        (:func:`geo.label_residual_px`)."""
+        return geo.label_residual_px(self.label_row, self.label_col, self.uav_lat, self.uav_lon,
+                                     *self.corners(), self.height, self.width)
 
     def inconsistent(self, tolerance_px: float = DEFAULT_TOLERANCE_PX) -> np.ndarray:
-        """Boolean mask of views whose label and corners disagree with the UAV's GPS."""
-        return ~(self.label_residual_px() <= tolerance_px)
+        """Boolean mask of views whose label and corners disagree with the UAV's GPS (NaN
+        residuals included: :func:`geo.beyond_tolerance`, the rule ``ul14 validate`` applies)."""
+        return geo.beyond_tolerance(self.label_residual_px(), tolerance_px)
 
     def side_m(self) -> np.ndarray:
         """Mean real side length of each view in metres (descriptive: haversine, UL14 radius)."""

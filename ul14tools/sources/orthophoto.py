@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 import OpenImageIO as oiio
 
-from ..geo import Corners
+from ..geo import Corners, latlon_to_pixel, pixel_to_latlon
 from . import georef
 from .posinfo import POSINFO_NAME, parse_posinfo
 
@@ -35,16 +35,15 @@ class Orthophoto:
         c = self.corners
         return c.br_lat <= lat < c.tl_lat and c.tl_lon <= lon < c.br_lon
 
-    def latlon_to_source_px(self, lat, lon) -> tuple[float, float]:
+    def latlon_to_source_px(self, lat: float, lon: float) -> tuple[float, float]:
         """Continuous (row, col) in source pixels; (0, 0) is the top-left edge."""
-        c = self.corners
-        return ((c.tl_lat - lat) / (c.tl_lat - c.br_lat) * self.height,
-                (lon - c.tl_lon) / (c.br_lon - c.tl_lon) * self.width)
+        row, col = latlon_to_pixel(lat, lon, *self.corners.lat_lon(), self.height, self.width)
+        return float(row), float(col)
 
-    def source_px_to_latlon(self, row, col) -> tuple[float, float]:
-        c = self.corners
-        return (c.tl_lat - (c.tl_lat - c.br_lat) * row / self.height,
-                c.tl_lon + (c.br_lon - c.tl_lon) * col / self.width)
+    def source_px_to_latlon(self, row: float, col: float) -> tuple[float, float]:
+        """(lat, lon) of a position in source pixels; (0, 0) is the top-left edge."""
+        lat, lon = pixel_to_latlon(row, col, *self.corners.lat_lon(), self.height, self.width)
+        return float(lat), float(lon)
 
     def read_strip(self, row0: int, row1: int, col0: int, col1: int) -> np.ndarray:
         """Pixels [row0, row1) x [col0, col1) as HxWx3 uint8 (grey is repeated, alpha dropped)."""

@@ -21,7 +21,8 @@ import numpy as np
 from geographiclib.geodesic import Geodesic
 
 from .. import atomic
-from ..geo import Corners
+from ..constants import SYNTH_PLACES, UL14_HEIGHTS
+from ..geo import Corners, pixel_to_latlon
 from ..outputs import Output, check_outputs
 from ..sources.exif import GpsFix, write_jpeg
 from ..sources.flightlog import START_NS, write_flight
@@ -30,10 +31,7 @@ from ..sources.posinfo import write_posinfo
 from .camera import draw_shots, render_uav_view
 from .world import METRES_PER_PX, WorldSpec, render_world
 
-#: Places at real latitudes and longitudes (campus-like sites); the names are ours.
-PLACES = (("Alder", 30.2650, 120.1210), ("Birch", 31.0240, 121.4330), ("Cedar", 22.5400, 113.9360),
-          ("Dogwood", 39.9990, 116.3260), ("Elm", 34.2580, 108.9510), ("Fir", 30.5130, 114.4130))
-HEIGHTS = (80, 90, 100)
+PLACES = SYNTH_PLACES  # (name, lat, lon) of each place, in the order --places counts them
 FRAME_PERIOD_NS = 6_000_000_000
 
 
@@ -57,10 +55,11 @@ def corners_around(lat: float, lon: float, size_px: int, m_per_px: float = METRE
     return Corners(tl_lon=west, tl_lat=north, br_lon=east, br_lat=south)
 
 
-def _pixel_to_latlon(c: Corners, size: int, row: float, col: float) -> tuple[float, float]:
-    """cv2 pixel-centre coordinates -> degrees (pixel i spans [i - 0.5, i + 0.5))."""
-    return (c.tl_lat - (c.tl_lat - c.br_lat) * (row + 0.5) / size,
-            c.tl_lon + (c.br_lon - c.tl_lon) * (col + 0.5) / size)
+def _shot_latlon(c: Corners, size: int, row: float, col: float) -> tuple[float, float]:
+    """A shot's centre, in cv2 pixel-centre coordinates (pixel i spans [i - 0.5, i + 0.5)), in
+    degrees."""
+    lat, lon = pixel_to_latlon(row, col, *c.lat_lon(), size, size, offset=0.5)
+    return float(lat), float(lon)
 
 
 def write_synth_sources(dest: str | Path, seed: int, spec: SynthSpec = SynthSpec(), progress=None) -> dict:
@@ -103,16 +102,16 @@ def _write(root: Path, seed: int, spec: SynthSpec, progress) -> dict:
             write_tiled_tiff(root / "satellite" / str(year) / f"{place}.tif", image,
                              date_time=f"{year}:06:01 12:00:00")  # the imagery year, reproducibly
             posinfo[year][place] = corners
-        shots = draw_shots(rng, spec.world_px, altitudes=HEIGHTS, per_altitude=spec.queries,
+        shots = draw_shots(rng, spec.world_px, altitudes=UL14_HEIGHTS, per_altitude=spec.queries,
                            margin_px=spec.world_px // 4)  # the UAV flies over the campus centre
         frames, fixes = [], []
-        counters = {h: 0 for h in HEIGHTS}
+        counters = {h: 0 for h in UL14_HEIGHTS}
         t = START_NS
         for shot in shots:
             height = int(round(shot.altitude_m))
             index = counters[height]
             counters[height] += 1
-            lat, lon = _pixel_to_latlon(corners, spec.world_px, shot.centre_row, shot.centre_col)
+            lat, lon = _shot_latlon(corners, spec.world_px, shot.centre_row, shot.centre_col)
             photo = render_uav_view(ground, shot, rng, out_size=spec.uav_size)
             path = root / "uav" / place / str(height) / f"{index}.JPG"
             path.parent.mkdir(parents=True, exist_ok=True)

@@ -1,0 +1,17 @@
+"""Facts of the UL14 data set, and of the synthetic world that stands in for it, defined once.
+
+The builder, the fixtures, the synthetic world and the scores' groups import them from here.
+"""
+from __future__ import annotations
+
+#: Side of each test view in downsampled orthophoto pixels: UL14's 12 views per query.
+UL14_MAP_SIZES = tuple(range(700, 1900, 100))
+
+#: UAV flight heights in metres: the height groups of UL14 (and of its query names).
+UL14_HEIGHTS = (80, 90, 100)
+
+#: Synthetic places at real latitudes and longitudes of campus-like sites, (name, lat, lon);
+#: the names are ours.
+SYNTH_PLACES = (("Alder", 30.2650, 120.1210), ("Birch", 31.0240, 121.4330),
+                ("Cedar", 22.5400, 113.9360), ("Dogwood", 39.9990, 116.3260),
+                ("Elm", 34.2580, 108.9510), ("Fir", 30.5130, 114.4130))
