@@ -205,7 +205,7 @@ def summarize(results: PairResults, thresholds, tolerance_px: float = DEFAULT_TO
     everything = np.ones(len(truth), dtype=bool)
     map_size = np.array([threshold_key(m) for m in truth.map_size], dtype=object)
     residual = truth.label_residual_px()
-    bad = np.flatnonzero(~(residual <= tolerance_px))
+    bad = np.flatnonzero(truth.inconsistent(tolerance_px))
     return Report(
         protocol=results.protocol,
         fingerprint=truth.fingerprint,

@@ -17,6 +17,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from ..constants import UL14_HEIGHTS
 from .world import METRES_PER_PX
 
 
@@ -93,7 +94,7 @@ def footprint_corners(shot: UavShot, out_size: int = 512, metres_per_px: float =
     return q[:, ::-1].copy()
 
 
-def draw_shots(rng: np.random.Generator, world_size_px: int, altitudes=(80, 90, 100),
+def draw_shots(rng: np.random.Generator, world_size_px: int, altitudes=UL14_HEIGHTS,
                per_altitude: int = 3, margin_px: int = 0) -> list[UavShot]:
     """Random shots inside the world (centre at least margin_px from the border), deterministic
     for rng. Centres are uniform in [margin, size - 1 - margin] in row and column, headings
