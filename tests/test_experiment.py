@@ -132,19 +132,21 @@ def test_smoke_plan_writes_results_and_summary(smoke_run):
     results = json.loads((smoke_run / "results.json").read_text())
     assert results["plan"]["name"] == "smoke"
     cells = results["cells"]
-    assert [(c["variant"], c["seed"]) for c in cells] == [("fpi", 0), ("fpi", 1), ("wamf-fpi", 0), ("wamf-fpi", 1)]
+    assert [(c["variant"], c["seed"]) for c in cells] == [("fpi", 0), ("wamf-fpi", 0), ("fpi", 1), ("wamf-fpi", 1)]
     for c in cells:
         assert c["done"] and 0 <= c["overall"]["rds"] <= 1 and set(c["overall"]["ma"]) >= {"3", "50"}
         assert Path(c["checkpoint"]).is_file() and c["seconds"] > 0
-        assert [cmd[:2] for cmd in c["commands"]] == [["ul14", "train"], ["ul14", "predict"], ["ul14", "score"]]
+        assert [cmd[1] for cmd in c["commands"]] == ["train", "predict", "score", "score"]
         score = json.loads((smoke_run / "cells" / c["name"] / "score.json").read_text())
         assert score["overall"]["rds"] == c["overall"]["rds"]
+    wamf = [c for c in cells if c["variant"] == "wamf-fpi"]
+    fpi = [c for c in cells if c["variant"] == "fpi"]
     stats = results["summary"]["variants"]["wamf-fpi"]
-    mean = sum(c["overall"]["rds"] for c in cells[2:]) / 2
+    mean = sum(c["overall"]["rds"] for c in wamf) / 2
     assert stats["rds"]["mean"] == pytest.approx(mean) and stats["rds"]["n"] == 2
     (comparison,) = results["summary"]["comparisons"]
     assert comparison["variant"] == "wamf-fpi" and comparison["seeds"] == [0, 1]
-    pooled = sum(c["overall"]["rds"] for c in cells[2:]) / 2 - sum(c["overall"]["rds"] for c in cells[:2]) / 2
+    pooled = sum(c["overall"]["rds"] for c in wamf) / 2 - sum(c["overall"]["rds"] for c in fpi) / 2
     assert comparison["overall"]["delta"]["rds"] == pytest.approx(pooled, abs=1e-12)
     lo, hi = comparison["overall"]["ci95"]["rds"]
     assert lo <= hi

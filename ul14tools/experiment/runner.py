@@ -47,7 +47,9 @@ class Cell:
 
 
 def cells_of(plan: Plan) -> list[Cell]:
-    return [Cell(v.name, v.model, v.options, s) for v in plan.variants for s in plan.seeds]
+    """Seed by seed, every variant of a seed before the next seed: a plan stopped part-way
+    holds matched seeds, which is what the comparison needs."""
+    return [Cell(v.name, v.model, v.options, s) for s in plan.seeds for v in plan.variants]
 
 
 def _die_with_parent() -> None:  # runs in the child between fork and exec
@@ -150,11 +152,13 @@ class Runner:
         ]
 
     def finished(self, cell: Cell) -> bool:
-        """Recorded as done, and every step's output still there and readable."""
+        """Recorded as done, and its predictions and scores still there and readable. The
+        checkpoint is not needed once the cell is done (a run folder can be kept without its
+        large checkpoints and still be resumed)."""
         record = self.read_cell(cell)
         folder = self.cell_dir(cell)
         return bool(record and record.get("done")) and all(
-            _step_output_ok(step, folder) for step in STEPS)
+            _step_output_ok(step, folder) for step in STEPS if step != "train")
 
     def run_cell(self, cell: Cell, train: Path, test: Path, total: int) -> dict:
         folder = self.cell_dir(cell)

@@ -33,7 +33,8 @@ def _cell_result(out: Path, record: dict) -> dict:
         entry["by_map_size"] = {k: {"rds": v["rds"], "ma": v["ma"]} for k, v in result["by_map_size"].items()}
         authors = to_dict(read_result(folder / "score-authors.json"))
         entry["overall_authors_decode"] = {"rds": authors["overall"]["rds"], "ma": authors["overall"]["ma"]}
-        entry["checkpoint"] = str(folder / "run" / "last.pt")
+        checkpoint = folder / "run" / "last.pt"
+        entry["checkpoint"] = str(checkpoint) if checkpoint.is_file() else None  # may be pruned
         entry["predictions"] = str(folder / "predictions.csv")
     return entry
 
