@@ -82,4 +82,4 @@ def test_random_is_seeded(synth_split, tmp_path, capsys):
         assert main(["predict", "--method", "random", "--data", str(synth_split), "--out", str(path),
                      "--seed", seed, "--no-progress"]) == 0
     assert a.read_text() == b.read_text() != c.read_text()
-    assert "wrote 18 predictions" in capsys.readouterr().out
+    assert f"wrote {c}: 18 predictions" in capsys.readouterr().out

@@ -238,3 +238,16 @@ def test_a_board_without_experiments_has_no_experiments_section(tmp_path):
     render(board)
     assert "Experiments" not in (board / "README.md").read_text()
     assert 'id="experiments"' not in (board / "index.html").read_text()
+
+
+def test_the_cli_adds_an_experiment_alone(results, tmp_path, capsys):
+    from ul14tools.cli import main
+
+    board = tmp_path / "board"
+    assert main(["leaderboard", "add", "--experiment", str(results), "--board", str(board)]) == 0
+    assert "wrote " in capsys.readouterr().out
+    assert main(["leaderboard", "add", "--experiment", str(results), "--method", "x",
+                 "--board", str(board)]) == 2
+    assert "leave out --method" in capsys.readouterr().err
+    assert main(["leaderboard", "add", "--board", str(board)]) == 2
+    assert "give a result JSON and --method" in capsys.readouterr().err

@@ -94,6 +94,6 @@ def test_synth_builds_into_a_valid_consistent_split(synth_src, tmp_path):
 def test_synth_command(tmp_path, capsys):
     dest = tmp_path / "s"
     assert main(["synth", str(dest), "--seed", "1", "--places", "1", "--queries", "1", "--world-px", "600"]) == 0
-    assert "wrote 1 places, 3 UAV images" in capsys.readouterr().out
+    assert f"wrote {dest}: 1 places, 3 UAV images" in capsys.readouterr().out
     assert main(["synth", str(dest), "--seed", "1"]) == 2  # never overwrites
     assert main(["synth", str(tmp_path / "t"), "--seed", "1", "--places", "9"]) == 2

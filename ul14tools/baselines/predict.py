@@ -15,10 +15,10 @@ from tqdm import tqdm
 from .. import atomic, geo
 from ..layout import Query, TestSplit, read_finished_split
 from ..outputs import Output, check_outputs
+from ..scoring.submission import write_predictions_csv
+from . import get_predictor, list_predictors, register_predictor
 from .matching import NccMatcher, SiftMatcher
 from .trivial import center_of, random_in
-
-METHODS = ("center", "random", "ncc", "sift")
 
 
 @dataclass
@@ -41,17 +41,32 @@ def view_m_per_px(view) -> float:
     return float((ns / view.height + ew / view.width) / 2)
 
 
-def _predict_query(query: Query, method: str, seed: int, fov_deg: float):
-    """[(view name, row, col, fallback)] for one query; reads images only for the matchers."""
-    if method in ("center", "random"):
-        out = []
-        for v in query.views:
-            row, col = center_of(v.height, v.width) if method == "center" else \
-                random_in(v.height, v.width, seed, query.name, v.name)
-            out.append((v.name, row, col, False))
-        return out
-    matcher = NccMatcher(fov_deg=fov_deg) if method == "ncc" else \
-        SiftMatcher(fov_deg=fov_deg, fallback=NccMatcher(fov_deg=fov_deg))
+@register_predictor("center", "the centre of every view (a floor: reads no pixels)")
+def predict_center(query: Query, *, seed: int, fov_deg: float):
+    return [(v.name, *center_of(v.height, v.width), False) for v in query.views]
+
+
+@register_predictor("random", "a uniform random position per view, drawn from --seed (a floor)")
+def predict_random(query: Query, *, seed: int, fov_deg: float):
+    return [(v.name, *random_in(v.height, v.width, seed, query.name, v.name), False) for v in query.views]
+
+
+@register_predictor("ncc", "normalised cross-correlation of the UAV photo at its footprint scale")
+def predict_ncc(query: Query, *, seed: int, fov_deg: float):
+    return _match_views(query, NccMatcher(fov_deg=fov_deg))
+
+
+@register_predictor("sift", "SIFT matches with RANSAC, NCC where too few match")
+def predict_sift(query: Query, *, seed: int, fov_deg: float):
+    return _match_views(query, SiftMatcher(fov_deg=fov_deg, fallback=NccMatcher(fov_deg=fov_deg)))
+
+
+#: the built-in predictors (``demo`` runs them all); ``list_predictors()`` adds any registered later
+METHODS = list_predictors()
+
+
+def _match_views(query: Query, matcher):
+    """[(view name, row, col, fallback)] of a matcher over one query's views."""
     uav = cv2.imread(str(query.uav_path), cv2.IMREAD_GRAYSCALE)
     if uav is None:
         raise OSError(f"{query.uav_path}: cannot decode the UAV image")
@@ -67,8 +82,8 @@ def _predict_query(query: Query, method: str, seed: int, fov_deg: float):
     return out
 
 
-def _predict_many(queries, method, seed, fov_deg):
-    return [(q.name, _predict_query(q, method, seed, fov_deg)) for q in queries]
+def _predict_many(queries, predict_query, seed, fov_deg):
+    return [(q.name, predict_query(q, seed=seed, fov_deg=fov_deg)) for q in queries]
 
 
 def _is_meta(path: Path) -> bool:
@@ -85,8 +100,7 @@ def predict_split(split: TestSplit | str | Path, method: str, out: str | Path, w
                   overwrite: bool = False) -> PredictResult:
     """Predict every view of a split with ``method`` and write ``out`` (CSV, atomically) and
     ``out`` + ``.meta.json`` (method, options, fallback count, time)."""
-    if method not in METHODS:
-        raise ValueError(f"unknown method {method!r}; choose from {', '.join(METHODS)}")
+    predict_query = get_predictor(method).predict_query
     out = Path(out)
     meta_path = out.with_name(out.name + ".meta.json")
     root = split.root if isinstance(split, TestSplit) else split
@@ -102,26 +116,22 @@ def predict_split(split: TestSplit | str | Path, method: str, out: str | Path, w
     bar = tqdm(total=len(queries), unit="query", desc=f"predict {method}", disable=not show_progress)
     if workers <= 1:
         for q in queries:
-            results[q.name] = _predict_query(q, method, seed, fov_deg)
+            results[q.name] = predict_query(q, seed=seed, fov_deg=fov_deg)
             bar.update()
     else:
         chunks = [queries[i::workers * 4] for i in range(workers * 4)]
         ctx = mp.get_context("spawn")
         with ProcessPoolExecutor(workers, mp_context=ctx) as pool:
-            futures = [pool.submit(_predict_many, c, method, seed, fov_deg) for c in chunks if c]
+            futures = [pool.submit(_predict_many, c, predict_query, seed, fov_deg) for c in chunks if c]
             for f in futures:
                 for name, rows in f.result():
                     results[name] = rows
                     bar.update()
     bar.close()
-    lines = ["query,satellite,row,col"]
-    fallbacks = 0
-    for q in queries:
-        for name, row, col, fell_back in results[q.name]:
-            lines.append(f"{q.name},{name},{row!r},{col!r}")
-            fallbacks += fell_back
-    atomic.write_text(out, "\n".join(lines) + "\n")
-    result = PredictResult(out, method, len(lines) - 1, fallbacks, time.perf_counter() - start)
+    rows = [(q.name, name, row, col) for q in queries for name, row, col, _ in results[q.name]]
+    fallbacks = sum(fell_back for q in queries for *_, fell_back in results[q.name])
+    write_predictions_csv(out, rows)
+    result = PredictResult(out, method, len(rows), fallbacks, time.perf_counter() - start)
     meta = {"method": method, "seed": seed, "fov_deg": fov_deg, "pairs": result.pairs,
             "fallbacks": fallbacks, "fallback_share": result.fallback_share,
             "seconds": result.seconds, "workers": workers, "data": str(split.root),

@@ -1,0 +1,169 @@
+"""What shows results: ``overlay``, ``leaderboard add|render`` and ``export mcap``."""
+from __future__ import annotations
+
+from pathlib import Path
+
+from .common import (Command, add_overwrite, add_protocol, add_split, add_subcommand,
+                     add_subcommands, param_default)
+
+BOARD = Path("leaderboard")  # the board folder of a checkout, where the commands look by default
+
+
+def fill_overlay(p) -> None:
+    from ..leaderboard.overlay import render_overlay
+
+    p.description = ("Write a picture of a few views: the UAV photo beside each satellite view, "
+                     "the true (red) and predicted (blue) UAV positions, a legend and each view's "
+                     "metre error; with --heatmaps, the model's heatmap blended over the view.")
+    add_split(p, what="the folder holding the query folders")
+    p.add_argument("--pred", required=True, type=Path, help="predictions, in any format 'ul14 score' reads")
+    p.add_argument("--out", required=True, type=Path,
+                   help="the picture to write: .png or .jpg (the format follows the suffix)")
+    p.add_argument("--views", type=int, default=param_default(render_overlay, "views"),
+                   help="how many views, spread over the queries and from the smallest map size "
+                        "to the largest")
+    add_protocol(p, "the protocol of the metre errors shown", param_default(render_overlay, "protocol"))
+    p.add_argument("--heatmaps", type=Path, metavar="DIR",
+                   help="the folder 'ul14 predict --checkpoint ... --heatmaps DIR' wrote: each shown "
+                        "view's heatmap, normalised per view, is blended under the marks "
+                        "(default: none, the plain satellite view)")
+    add_overwrite(p)
+    p.set_defaults(func=run_overlay)
+
+
+def run_overlay(args) -> int:
+    from ..leaderboard.overlay import render_overlay
+
+    path = render_overlay(args.data, args.pred, args.out, views=args.views, protocol=args.protocol,
+                          overwrite=args.overwrite, heatmaps=args.heatmaps)
+    print(f"wrote {path}")
+    return 0
+
+
+def _add_board(p) -> None:
+    p.add_argument("--board", type=Path, default=BOARD, help="board folder")
+
+
+def fill_leaderboard_add(q) -> None:
+    q.add_argument("result", type=Path, nargs="?",
+                   help="the result JSON of 'ul14 score --json' (or give --experiment)")
+    q.add_argument("--method", help="the method's name as the board shows it (default: none; required "
+                                    "with a result)")
+    q.add_argument("--experiment", type=Path, metavar="RESULTS.json",
+                   help="the results.json of 'ul14 experiment run', stored as the board's experiment "
+                        "of its plan and shown in the Experiments section (per variant mean ± sd, "
+                        "each variant against the baseline with its 95 %% CI and p, the paper's "
+                        "figures marked reported); give it instead of a result (default: none)")
+    _add_board(q)
+    q.add_argument("--url", help="the method's code or project page; linked when it is an "
+                                 "http(s) URL, else shown as text (default: none)")
+    q.add_argument("--paper", help="the method's paper: an http(s) URL (linked) or a citation "
+                                   "(shown as text) (default: none)")
+    q.add_argument("--notes", help="a line about the run: settings, training, hardware (default: none)")
+    q.add_argument("--example", type=Path,
+                   help="an example image to show, e.g. from 'ul14 overlay' (default: none)")
+    q.add_argument("--pairs", type=Path, metavar="CSV",
+                   help="the per-pair CSV of the same scoring ('ul14 score --pairs'), checked "
+                        "against the result; gives the entry page its error CDF and histogram "
+                        "(default: none, the page says they are not available)")
+    q.add_argument("--pipeline-check", action="store_true",
+                   help="mark the entry as a pipeline check (e.g. a model trained a few epochs): "
+                        "shown apart, labelled, never ranked (default: a result, ranked)")
+    q.add_argument("--new-dataset", metavar="NAME",
+                   help="open a section for a data set the board does not hold yet "
+                        "(default: refuse such a result once the board holds a data set)")
+    q.set_defaults(func=run_leaderboard_add)
+
+
+_RESULT_ONLY = ("result", "method", "example", "pairs", "url", "paper", "pipeline_check", "new_dataset")
+
+
+def run_leaderboard_add(args) -> int:
+    if args.experiment is not None:
+        given = [f"--{k.replace('_', '-')}" if k != "result" else "a result" for k in _RESULT_ONLY
+                 if getattr(args, k)]
+        if given:
+            raise ValueError(f"--experiment is added on its own: leave out {', '.join(given)}")
+        from ..leaderboard.experiments import add_experiment
+
+        print(f"wrote {add_experiment(args.board, args.experiment, notes=args.notes)}")
+        return 0
+    if args.result is None or not args.method:
+        raise ValueError("give a result JSON and --method, or --experiment DIR/results.json")
+    from ..leaderboard.board import add_entry
+
+    path = add_entry(args.board, args.result, args.method, url=args.url, paper=args.paper,
+                     notes=args.notes, new_dataset=args.new_dataset, example=args.example,
+                     pairs=args.pairs, pipeline_check=args.pipeline_check)
+    print(f"wrote {path}")
+    return 0
+
+
+def fill_leaderboard_render(q) -> None:
+    _add_board(q)
+    q.add_argument("--out", type=Path, help="output folder (default: the board folder)")
+    add_overwrite(q)
+    q.set_defaults(func=run_leaderboard_render)
+
+
+def run_leaderboard_render(args) -> int:
+    from ..leaderboard.render import render
+
+    readme, index = render(args.board, args.out, overwrite=args.overwrite)
+    print(f"wrote {readme} and {index}")
+    return 0
+
+
+def fill_leaderboard(p) -> None:
+    p.description = "Keep validated results per data set and render them."
+    actions = add_subcommands(p, "leaderboard_command", "ACTION")
+    fill_leaderboard_add(add_subcommand(actions, "add", "add a result JSON (from ul14 score --json)",
+                                        "Validate a result and add it as an entry."))
+    fill_leaderboard_render(add_subcommand(
+        actions, "render", "write README.md and index.html",
+        "Render the board as Markdown, a static index.html and a page per entry (pages/), "
+        "figures in assets/."))
+
+
+def fill_export_mcap(q) -> None:
+    from ..export import export_mcap
+
+    q.add_argument("--pred", required=True, type=Path, help="predictions, in any format 'ul14 score' reads")
+    add_split(q, what="the folder holding the query folders")
+    q.add_argument("--out", required=True, type=Path, help="the MCAP file to write")
+    q.add_argument("--allow-missing", action="store_true",
+                   help="export a submission that lacks some pairs (default: refuse, as score does)")
+    q.add_argument("--method", help="method name in the replay's metadata (default: the predictions "
+                                    "file's stem)")
+    add_protocol(q, "scoring protocol of the errors shown", param_default(export_mcap, "protocol"))
+    q.add_argument("--max-side", type=int, help="shrink images to at most N pixels a side, re-encoded "
+                                                "as JPEG (default: the original files)")
+    add_overwrite(q)
+    q.set_defaults(func=run_export_mcap)
+
+
+def run_export_mcap(args) -> int:
+    from ..export import export_mcap
+
+    path = export_mcap(args.data, args.pred, args.out, protocol=args.protocol,
+                       allow_missing=args.allow_missing, overwrite=args.overwrite,
+                       method=args.method, max_side=args.max_side)
+    print(f"wrote {path}")
+    return 0
+
+
+def fill_export(p) -> None:
+    p.description = "Export a localisation run."
+    formats = add_subcommands(p, "export_command", "FORMAT")
+    fill_export_mcap(add_subcommand(
+        formats, "mcap", "a localisation run as an MCAP replay for Foxglove",
+        "Write the UAV frames, the satellite views with true and predicted points, the true and "
+        "predicted positions and the per-view errors (foxglove schemas, JSON) to an MCAP file; "
+        "open it in Foxglove with docs/foxglove-layout.json."))
+
+
+COMMANDS = (
+    Command("overlay", "draw true and predicted positions on a few views", fill_overlay),
+    Command("leaderboard", "add results to the leaderboard and render it", fill_leaderboard),
+    Command("export", "export predictions for replay", fill_export),
+)

@@ -1,0 +1,184 @@
+"""The data set commands: ``fixture``, ``manifest``, ``synth``, ``build`` and ``validate``."""
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+from .common import EXIT_INPUT, Command, add_no_progress, field_default, int_list, param_default
+
+QUERY_FOLDERS = "the folder holding the query folders"
+
+
+def fill_fixture(p) -> None:
+    from ..fixtures import UL14_MAP_SIZES, FixtureSpec, make_test_split
+
+    p.description = "Write a fake UL14 test split (noise images, exact labels)."
+    p.add_argument("dest", type=Path, help="folder to create (must not exist)")
+    p.add_argument("--seed", type=int, default=param_default(make_test_split, "seed"),
+                   help="seed of the images and the UAV positions")
+    p.add_argument("--queries", type=int, default=field_default(FixtureSpec, "queries_per_group"),
+                   help="queries per place and height")
+    n = len(UL14_MAP_SIZES)
+    p.add_argument("--views", type=int, default=len(field_default(FixtureSpec, "map_sizes")),
+                   choices=range(1, n + 1), metavar=f"1..{n}",
+                   help=f"map sizes per query, from {UL14_MAP_SIZES[0]} upwards")
+    p.add_argument("--image-size", type=int, default=field_default(FixtureSpec, "image_size"),
+                   help="satellite image side in pixels")
+    p.add_argument("--swap-offsets", action="store_true",
+                   help="reproduce the published generator's swapped row/column corner defect "
+                        "(default: corners that agree with the labels)")
+    p.set_defaults(func=run_fixture)
+
+
+def run_fixture(args) -> int:
+    from ..fixtures import UL14_MAP_SIZES, FixtureSpec, make_test_split
+
+    spec = FixtureSpec(queries_per_group=args.queries, image_size=args.image_size,
+                       map_sizes=UL14_MAP_SIZES[: args.views], swap_offsets=args.swap_offsets)
+    split = make_test_split(args.dest, seed=args.seed, spec=spec)
+    print(f"wrote {args.dest}: {len(split.queries)} queries, {split.n_views} views")
+    print(f"fingerprint {split.fingerprint()}")
+    return 0
+
+
+def fill_manifest(p) -> None:
+    p.description = "Write DATA/.ul14tools/manifest.json so that scoring skips image headers."
+    p.add_argument("data", type=Path, help=QUERY_FOLDERS)
+    p.set_defaults(func=run_manifest)
+
+
+def run_manifest(args) -> int:
+    from ..layout import read_test_split
+    from ..manifest import write_manifest
+
+    split = read_test_split(args.data)
+    path = write_manifest(split)
+    print(f"wrote {path}: {split.n_views} views, fingerprint {split.fingerprint()}")
+    return 0
+
+
+def fill_synth(p) -> None:
+    from ..synth.tree import PLACES, SynthSpec
+    from ..synth.world import METRES_PER_PX
+
+    p.description = ("Write a synthetic world in the raw source layout: orthophotos per imagery "
+                     "year with PosInfo.txt, geotagged UAV JPEGs and MCAP flight logs.")
+    p.add_argument("src", type=Path, help="folder to create (must not exist)")
+    p.add_argument("--seed", type=int, required=True,
+                   help="seed of the world: the same seed writes the same bytes")
+    p.add_argument("--places", type=int, default=field_default(SynthSpec, "places"),
+                   help=f"number of places (1..{len(PLACES)})")
+    p.add_argument("--queries", type=int, default=field_default(SynthSpec, "queries"),
+                   help="UAV images per place and height")
+    p.add_argument("--world-px", type=int, default=field_default(SynthSpec, "world_px"),
+                   help=f"orthophoto side in pixels at {METRES_PER_PX:g} m")
+    p.set_defaults(func=run_synth)
+
+
+def run_synth(args) -> int:
+    from ..synth.tree import SynthSpec, write_synth_sources
+
+    spec = SynthSpec(places=args.places, queries=args.queries, world_px=args.world_px)
+    truth = write_synth_sources(args.src, seed=args.seed, spec=spec,
+                                progress=lambda place: print(f"  {place}: done", file=sys.stderr))
+    print(f"wrote {args.src}: {len(truth['places'])} places, {len(truth['shots'])} UAV images")
+    return 0
+
+
+def fill_build(p) -> None:
+    from ..builder import BuildOptions, build_split
+
+    def option(flag: str, help: str, **kwargs) -> None:
+        name = flag[2:].replace("-", "_")
+        p.add_argument(flag, default=field_default(BuildOptions, name), help=help, **kwargs)
+
+    p.description = ("Cut a UL14-style split from orthophotos and geotagged UAV images "
+                     "(see docs/building.md).")
+    # TODO(lead): the kinds, train formats and UAV sources as constants of builder/options.py
+    p.add_argument("kind", choices=("train", "test"), help="the split to build")
+    p.add_argument("src", type=Path, help="source tree (satellite/<year>/, uav/, flights/)")
+    p.add_argument("dest", type=Path, help="data set root; the split goes to DEST/<kind>/")
+    p.add_argument("--seed", type=int, required=True, help="build seed (per-query seeds derive from it)")
+    p.add_argument("--places", help="comma-separated places that go to this split (default: none; "
+                                    "name them here or give --all-places)")
+    p.add_argument("--all-places", action="store_true",
+                   help="put every place in this split (default: only those of --places)")
+    p.add_argument("--workers", type=int, default=param_default(build_split, "workers"), help="processes")
+    p.add_argument("--shard", default="/".join(map(str, param_default(build_split, "shard"))),
+                   help="build only shard i of N (e.g. 2/4)")
+    option("--map-sizes", "test view sizes in downsampled px", type=int_list)
+    option("--cover-rate", "the UAV lies in this central share of each test view", type=float)
+    option("--out-size", "stored test view side (UL14 also used 768)", type=int)
+    option("--downsample", "area-downsampling factor of the orthophotos (UL14 cut its views from "
+                           "half-resolution ones)", type=int)
+    option("--train-window", "train window side in downsampled px", type=int)
+    option("--train-format", "image format of the train windows", choices=("tif", "jpg"))
+    option("--uav-size", "stored UAV image side", type=int)
+    option("--uav-source", "where UAV positions come from: exif (the GPS of SRC/uav/**.JPG), mcap "
+                           "(the flight logs), csv (--positions)", choices=("exif", "mcap", "csv"))
+    p.add_argument("--positions", type=Path,
+                   help="CSV image,lat,lon[,altitude] for --uav-source csv (default: none)")
+    p.add_argument("--year", type=int, help="test: use this imagery year for every query "
+                                            "(default: one drawn per query)")
+    p.add_argument("--keep-going", action="store_true",
+                   help="exit 0 even if queries are missing or items were skipped (the split is still "
+                        "reported incomplete and gets no manifest) (default: exit 1 then)")
+    add_no_progress(p)
+    p.set_defaults(func=run_build)
+
+
+def run_build(args) -> int:
+    from ..builder import BuildOptions, build_split
+    from ..builder.runner import parse_shard
+
+    if bool(args.places) == args.all_places:
+        print("ul14 build: name the places of this split with --places A,B, or give --all-places",
+              file=sys.stderr)
+        return EXIT_INPUT
+    try:
+        shard = parse_shard(args.shard)
+        opts = BuildOptions(
+            kind=args.kind, places=("*",) if args.all_places else tuple(args.places.split(",")),
+            seed=args.seed, map_sizes=args.map_sizes, cover_rate=args.cover_rate,
+            out_size=args.out_size, downsample=args.downsample, train_window=args.train_window,
+            train_format=args.train_format, uav_size=args.uav_size, uav_source=args.uav_source,
+            positions_csv=str(args.positions) if args.positions else None, year=args.year)
+    except ValueError as exc:
+        print(f"ul14 build: {exc}", file=sys.stderr)
+        return EXIT_INPUT
+    result = build_split(args.src, args.dest, opts, workers=args.workers, shard=shard,
+                         show_progress=not args.no_progress)
+    for problem in result.problems:
+        print(f"ul14 build: {problem}", file=sys.stderr)
+    print(result.summary())
+    return result.exit_code(keep_going=args.keep_going)
+
+
+def fill_validate(p) -> None:
+    from ..validate import validate_split
+
+    p.description = ("Check structure, images, views per query and that every label lands on "
+                     "the UAV's GPS.")
+    p.add_argument("data", type=Path, help=QUERY_FOLDERS)
+    p.add_argument("--views", type=int, help="views expected per query, 0 for no check (default: "
+                                             "from build.json, else 12 for test/val)")
+    p.add_argument("--tolerance", type=float, default=param_default(validate_split, "tolerance_px"),
+                   help="largest label-to-GPS distance in pixels")
+    p.set_defaults(func=run_validate)
+
+
+def run_validate(args) -> int:
+    from ..validate import validate_split
+
+    report = validate_split(args.data, views=args.views, tolerance_px=args.tolerance)
+    print(report.summary())
+    return 0 if report.ok else 1
+
+
+COMMANDS = (
+    Command("fixture", "write a small fake test split with known ground truth", fill_fixture),
+    Command("manifest", "record image sizes and fingerprint of a test split", fill_manifest),
+    Command("synth", "write a synthetic source tree (campus orthophotos, UAV photos)", fill_synth),
+    Command("build", "build a UL14-style train or test split from sources", fill_build),
+    Command("validate", "check a built or downloaded split", fill_validate),
+)
