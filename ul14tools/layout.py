@@ -227,18 +227,27 @@ def _uav_image(folder: Path, problems: list[str]) -> Path | None:
     return images[0]
 
 
-def read_query(folder: Path, sizes: ImageSizes, problems: list[str]) -> Query | None:
-    """Read one test/val query folder; append problems instead of raising."""
-    start = len(problems)
+def _query_identity(folder: Path, problems: list[str]) -> tuple[str, int, int] | None:
+    """(place, height, index) from a query folder's name; None (and a problem) when the name is
+    not UTF-8 or not <Place>_<Height>_<Index>."""
     bad = undecodable_name(folder)
     if bad:
         problems.append(bad)
         return None
     try:
-        place, height, index = parse_query_name(folder.name)
+        return parse_query_name(folder.name)
     except ValueError as exc:
         problems.append(f"{folder}: {exc}")
         return None
+
+
+def read_query(folder: Path, sizes: ImageSizes, problems: list[str]) -> Query | None:
+    """Read one test/val query folder; append problems instead of raising."""
+    start = len(problems)
+    identity = _query_identity(folder, problems)
+    if identity is None:
+        return None
+    place, height, index = identity
     uav_path = _uav_image(folder, problems)
     labels = _load_json(folder / LABELS_FILE, problems)
     gps = _load_json(folder / GPS_FILE, problems)
@@ -337,15 +346,10 @@ def read_test_split(split_root: str | Path) -> TestSplit:
 
 def read_train_pair(folder: Path, problems: list[str]) -> TrainPair | None:
     """Read one train query folder (UAV image and satellite window(s)); append problems."""
-    bad = undecodable_name(folder)
-    if bad:
-        problems.append(bad)
+    identity = _query_identity(folder, problems)
+    if identity is None:
         return None
-    try:
-        place, height, index = parse_query_name(folder.name)
-    except ValueError as exc:
-        problems.append(f"{folder}: {exc}")
-        return None
+    place, height, index = identity
     start = len(problems)
     uav = _uav_image(folder, problems)
     sat_dir, sat_start = folder / "Satellite", len(problems)
