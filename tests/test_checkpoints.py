@@ -19,6 +19,7 @@ else:
 
 from ul14tools.builder import BuildOptions, build_split  # noqa: E402
 from ul14tools.cli import main  # noqa: E402
+from ul14tools.layout import read_test_split  # noqa: E402
 from ul14tools.models.checkpoints import CheckpointError  # noqa: E402
 from ul14tools.models.infer import for_inference, predict_with_model  # noqa: E402
 from ul14tools.models.train import load_model  # noqa: E402
@@ -146,6 +147,54 @@ def test_predict_with_model_guards_its_output(splits, tmp_path):
     assert pred.read_text().startswith("query,satellite,row,col\n")
 
 
+# --- heatmap files: only those ul14 wrote are replaced without --overwrite ------------------------
+
+def _first_heatmap(test_dir: Path, folder: Path) -> Path:
+    query = read_test_split(test_dir).queries[0]
+    return folder / f"{query.name}_{Path(query.views[0].name).stem}.png"
+
+
+def test_predict_refuses_a_users_file_in_the_heatmap_folder(wamf_run, splits, tmp_path, capsys):
+    heat = tmp_path / "heat"
+    heat.mkdir()
+    mine = _first_heatmap(splits[1], heat)
+    mine.write_text("mine")
+    assert _predict(wamf_run / "last.pt", splits[1], tmp_path / "p.csv", "--heatmaps", str(heat)) == 2
+    err = _one_line(capsys)
+    assert str(mine) in err and "--overwrite" in err
+    assert mine.read_text() == "mine" and sorted(heat.iterdir()) == [mine]
+    assert not (tmp_path / "p.csv").exists()  # refused before any work
+
+
+def test_predict_overwrite_replaces_a_users_heatmap(wamf_run, splits, tmp_path):
+    heat = tmp_path / "heat"
+    heat.mkdir()
+    mine = _first_heatmap(splits[1], heat)
+    mine.write_text("mine")
+    assert _predict(wamf_run / "last.pt", splits[1], tmp_path / "p.csv", "--heatmaps", str(heat), "--overwrite") == 0
+    assert mine.read_bytes().startswith(b"\x89PNG")
+
+
+def test_predict_replaces_the_heatmaps_it_wrote_before(wamf_run, splits, tmp_path):
+    heat = tmp_path / "heat"
+    assert _predict(wamf_run / "last.pt", splits[1], tmp_path / "a.csv", "--heatmaps", str(heat)) == 0
+    first = _snapshot(heat)
+    assert _predict(wamf_run / "last.pt", splits[1], tmp_path / "b.csv", "--heatmaps", str(heat)) == 0
+    again = _snapshot(heat)
+    pngs = {k: v for k, v in first.items() if k.endswith(".png")}
+    assert len(pngs) == 6 and {k: again[k] for k in pngs} == pngs
+
+
+def test_predict_refuses_a_heatmap_it_wrote_once_the_user_changed_it(wamf_run, splits, tmp_path, capsys):
+    heat = tmp_path / "heat"
+    assert _predict(wamf_run / "last.pt", splits[1], tmp_path / "a.csv", "--heatmaps", str(heat)) == 0
+    edited = _first_heatmap(splits[1], heat)
+    edited.write_bytes(edited.read_bytes()[::-1])
+    assert _predict(wamf_run / "last.pt", splits[1], tmp_path / "b.csv", "--heatmaps", str(heat)) == 2
+    assert str(edited) in _one_line(capsys)
+    assert not (tmp_path / "b.csv").exists()
+
+
 # --- damaged, foreign and malicious files -------------------------------------------------------
 
 def _garbage(run, path):
@@ -190,6 +239,39 @@ def test_a_file_that_is_no_checkpoint_is_refused_in_one_line(make, says, wamf_ru
     assert str(bad) in err and says in err
     assert "weights_only" not in err
     assert not (tmp_path / "pred.csv").exists()
+
+
+def _a_middle_weight(state) -> str:
+    floats = [k for k, v in state["model"].items() if v.is_floating_point()]
+    return floats[len(floats) // 2]
+
+
+@pytest.mark.parametrize("value", [float("nan"), float("inf")])
+def test_a_checkpoint_with_non_finite_weights_is_refused_naming_the_tensor(value, wamf_run, splits, tmp_path,
+                                                                           capsys):
+    name = _a_middle_weight(torch.load(wamf_run / "last.pt", weights_only=True))
+
+    def spoil(state):
+        state["model"][name].view(-1)[-1] = value
+
+    bad = _edited(wamf_run, tmp_path / "diverged.pt", spoil)
+    assert _predict(bad, splits[1], tmp_path / "pred.csv") == 2
+    err = _one_line(capsys)
+    assert str(bad) in err and name in err and "NaN or infinite" in err
+    assert not (tmp_path / "pred.csv").exists()
+
+
+def test_pretrained_weights_with_nan_are_refused_naming_the_tensor(splits, tmp_path, capsys):
+    import timm
+
+    state = timm.create_model("twins_pcpvt_small", pretrained=False).state_dict()
+    state["patch_embeds.0.proj.weight"][0, 0, 0, 0] = float("nan")
+    bad = tmp_path / "pcpvt.pth"
+    torch.save(state, bad)
+    assert _train(splits, tmp_path / "run", "--pretrained", str(bad)) == 2
+    err = _one_line(capsys)
+    assert str(bad) in err and "patch_embeds.0.proj.weight" in err
+    assert not (tmp_path / "run" / "last.pt").exists()
 
 
 def _drop_key(key):
@@ -363,6 +445,36 @@ def test_train_refuses_pretrained_weights_at_the_checkpoint_it_would_write(run_c
     assert _snapshot(run_copy) == before
 
 
+# --- validation files in the run folder are outputs too ------------------------------------------
+
+def test_train_refuses_a_users_val_file_in_the_run_folder(splits, tmp_path, capsys, no_work):
+    run = tmp_path / "run"
+    run.mkdir()
+    mine = run / "val-epoch1.csv"
+    mine.write_text("mine\n")
+    assert _train(splits, run, "--val", str(splits[1])) == 2
+    err = _one_line(capsys)
+    assert str(mine) in err and "--overwrite" in err
+    assert sorted(run.iterdir()) == [mine] and mine.read_text() == "mine\n"
+
+
+def test_train_overwrite_replaces_a_users_val_file(splits, tmp_path):
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / "val-epoch1-authors.csv").write_text("mine\n")
+    assert _train(splits, run, "--val", str(splits[1]), "--overwrite") == 0
+    assert (run / "val-epoch1-authors.csv").read_text().startswith("query,satellite,row,col\n")
+
+
+def test_a_new_try_of_a_run_replaces_its_own_val_files(splits, tmp_path):
+    run = tmp_path / "run"
+    assert _train(splits, run, "--val", str(splits[1])) == 0
+    for name in ("last.pt", "history.json", "config.toml"):  # as if the run had failed after validating
+        (run / name).unlink(missing_ok=True)
+    assert _train(splits, run, "--val", str(splits[1])) == 0
+    assert (run / "last.pt").is_file()
+
+
 # --- every input checked before any work ---------------------------------------------------------
 
 @pytest.fixture
@@ -395,4 +507,36 @@ def test_train_checks_an_unreadable_val_split_before_any_work(splits, tmp_path, 
     (val / "Birch_150_0").mkdir(parents=True)  # a query folder without its files
     assert _train(splits, tmp_path / "run", "--val", str(val)) == 2
     assert "Birch_150_0" in capsys.readouterr().err
+    assert not (tmp_path / "run").exists()
+
+
+@pytest.fixture
+def no_reading(monkeypatch):
+    """Fail the test if training gets as far as reading the train split."""
+    import ul14tools.models.train as train_module
+
+    def refuse(*args, **kwargs):
+        raise AssertionError("the train split was read before the options were checked")
+
+    monkeypatch.setattr(train_module, "UL14TrainDataset", refuse)
+
+
+def test_train_names_an_unknown_backbone_before_reading_data(splits, tmp_path, capsys, no_reading):
+    assert _train(splits, tmp_path / "run", "--backbone", "no_such_backbone") == 2
+    err = _one_line(capsys)
+    assert "no_such_backbone" in err and "timm.list_models(" in err
+    assert not (tmp_path / "run").exists()
+
+
+@pytest.mark.parametrize("flag", ["--epochs", "--batch-size", "--max-steps"])
+def test_train_refuses_a_count_below_one_before_any_work(flag, splits, tmp_path, capsys, no_reading):
+    assert _train(splits, tmp_path / "run", flag, "0") == 2
+    assert f"{flag} 0: must be 1 or more" in _one_line(capsys)
+    assert not (tmp_path / "run").exists()
+
+
+def test_train_refuses_an_ablation_the_model_lacks_before_any_work(splits, tmp_path, capsys, no_reading):
+    assert _train(splits, tmp_path / "run", "--no-pyramid", model="fpi") == 2
+    err = _one_line(capsys)
+    assert "'fpi' has no option pyramid" in err and "--no-pyramid" in err
     assert not (tmp_path / "run").exists()

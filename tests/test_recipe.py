@@ -272,7 +272,7 @@ def test_squash_keeps_the_whole_frame_and_square_its_centre(tmp_path):
 def test_on_our_builds_squash_and_square_are_the_same(splits):
     """Our builder stores the UAV photo's centre square: squash can only differ on sources that
     keep the 4:3 frame (the authors' releases)."""
-    from ul14tools.models.data import TrainDataset
+    from ul14tools.models.dataset import UL14TrainDataset as TrainDataset
 
     square = TrainDataset(splits[0], sat_size=64, uav_size=32, seed=1)
     squash = TrainDataset(splits[0], sat_size=64, uav_size=32, seed=1, uav_input="squash")

@@ -13,7 +13,7 @@ else:
 
 from ul14tools.builder import BuildOptions, build_split  # noqa: E402
 from ul14tools.cli import main  # noqa: E402
-from ul14tools.models.data import TrainDataset  # noqa: E402
+from ul14tools.models.dataset import UL14TrainDataset as TrainDataset  # noqa: E402
 from ul14tools.models.infer import predict_with_model  # noqa: E402
 from ul14tools.models.train import TrainConfig, build_model, load_model, loss_on_batch, train  # noqa: E402
 from ul14tools.synth.tree import SynthSpec, write_synth_sources  # noqa: E402
@@ -118,7 +118,27 @@ def test_predict_from_a_checkpoint_and_score(splits, tmp_path, capsys):
     assert patch_embed.is_contiguous(memory_format=torch.channels_last)  # for_inference on the CPU
     again = predict_with_model(model, test_dir, tmp_path / "again.csv", show_progress=False)
     assert again.read_text() == pred.read_text()
-    assert main(["predict", "--data", str(test_dir), "--out", str(pred)]) == 2  # neither method nor model
+    assert _exit_code(["predict", "--data", str(test_dir), "--out", str(pred)]) == 2  # neither method nor model
+
+
+def _exit_code(argv) -> int:
+    """main's exit status, whether it returns it or argparse exits with it."""
+    try:
+        return main(argv)
+    except SystemExit as exc:
+        return exc.code
+
+
+def test_training_prints_a_line_per_epoch_without_progress_bars(splits, tmp_path, capsys):
+    train_dir, test_dir = splits
+    assert main(["train", "--model", "wamf-fpi", "--data", str(train_dir), "--val", str(test_dir), "--out",
+                 str(tmp_path / "run"), "--epochs", "2", "--batch-size", "2", "--sat-size", "64",
+                 "--uav-size", "32", "--milestones", "1", "--no-progress"]) == 0
+    history = json.loads((tmp_path / "run" / "history.json").read_text())
+    lines = [line for line in capsys.readouterr().err.splitlines() if line.startswith("ul14 train: epoch")]
+    assert lines == [f"ul14 train: epoch {h['epoch']}/2: loss {h['loss']:.4f}, lr {lr}, "
+                     f"val RDS {100 * h['val_rds']:.2f} (authors' decoding {100 * h['val_rds_authors']:.2f})"
+                     for h, lr in zip(history, ("0.0004", "8e-05"))]
 
 
 def _free_port() -> int:

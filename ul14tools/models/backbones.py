@@ -1,38 +1,46 @@
 """Backbones from timm, one per branch, returning feature maps (B, C, H, W).
 
-No weights are ever downloaded: ``pretrained`` names a local checkpoint file (a timm/PyTorch
-state dict, optionally under "state_dict" or "model"), loaded with position embeddings resampled
-to the input size. A distilled DeiT-S file (timm ``deit_small_distilled_patch16_224`` naming,
-the authors' initialisation of FPI) loads into a plain DeiT-S: its distillation token, that
-token's position embedding and both classifier heads are dropped, as the authors' loader drops
-them (Dmmm1997/FPI models/FSRA/backbones/vit_pytorch.py, ``load_param``).
+``pretrained`` names a local checkpoint file (a timm/PyTorch state dict, optionally under
+"state_dict" or "model"), loaded with position embeddings resampled to the input size; or it is
+``"timm"``, and timm itself fetches its ImageNet weights (``timm.create_model(pretrained=True)``,
+online only). Nothing else is ever downloaded. A distilled DeiT-S file (timm
+``deit_small_distilled_patch16_224`` naming, the authors' initialisation of FPI) loads into a
+plain DeiT-S: its distillation token, that token's position embedding and both classifier heads
+are dropped, as the authors' loader drops them (Dmmm1997/FPI models/FSRA/backbones/vit_pytorch.py, ``load_param``).
 """
 from __future__ import annotations
 
+import difflib
 from pathlib import Path
 
 import timm
 import torch
 from torch import nn
 
-from .checkpoints import safe_load
+from . import PRETRAINED_FROM_TIMM
+from .checkpoints import first_non_finite, safe_load
 
 #: keys of a distilled DeiT that a plain ViT has no place for (the position embedding of the
 #: distillation token is cut out of ``pos_embed`` separately)
 DISTILLED_ONLY = ("dist_token", "head_dist.weight", "head_dist.bias")
 
 
-def _state_dict_of(path: Path) -> dict:
+def _state_dict_of(path: Path) -> dict[str, torch.Tensor]:
     state = safe_load(path, what="pretrained weights")
     for key in ("state_dict", "model"):
         if isinstance(state, dict) and isinstance(state.get(key), dict):
             state = state[key]
     if not isinstance(state, dict):
         raise ValueError(f"{path}: not a state dict of tensors (it holds a {type(state).__name__})")
-    return {k: v for k, v in state.items() if isinstance(v, torch.Tensor)}
+    tensors = {k: v for k, v in state.items() if isinstance(v, torch.Tensor)}
+    bad = first_non_finite(tensors)
+    if bad is not None:
+        raise ValueError(f"{path}: its tensor {bad} holds NaN or infinite values; these weights cannot be used")
+    return tensors
 
 
-def _without_distillation(state: dict, own: dict, notes: list[str]) -> dict:
+def _without_distillation(state: dict[str, torch.Tensor], own: dict[str, torch.Tensor],
+                          notes: list[str]) -> dict[str, torch.Tensor]:
     """A distilled ViT's weights for a plain one: the distillation token's position embedding
     (prefix token 2 of ``pos_embed``) is cut out; its token and head are left to be dropped."""
     if "dist_token" not in state or "dist_token" in own or "pos_embed" not in state:
@@ -74,20 +82,51 @@ def load_local_weights(model: nn.Module, path: str | Path) -> list[str]:
     return notes + unused
 
 
-def _create(name: str, drop_path: float, **kwargs) -> nn.Module:
-    """timm's model without its weights; the drop-path rate is passed only when it is not 0,
-    so that a backbone without stochastic depth still builds at the default."""
+def check_backbone(name: str, pretrained: str | None = None) -> None:
+    """ValueError unless timm knows the backbone ``name`` (and, for ``pretrained="timm"``, has
+    ImageNet weights for it); cheap: nothing is built."""
+    if not isinstance(name, str) or not timm.is_model(name):
+        close = difflib.get_close_matches(str(name), timm.list_models(), n=3)
+        guess = f"; did you mean {', '.join(close)}?" if close else ""
+        stem = str(name).split("_")[0] or str(name)
+        raise ValueError(f"unknown backbone {name!r}: timm has no such model{guess} "
+                         f"(list them with timm.list_models('*{stem}*'))")
+    if pretrained == PRETRAINED_FROM_TIMM and not timm.is_model_pretrained(name):
+        raise ValueError(f"--pretrained timm: timm has no pretrained weights for the backbone {name}")
+
+
+def _create(name: str, drop_path: float, pretrained: str | None = None, **kwargs) -> nn.Module:
+    """timm's model, without weights unless ``pretrained`` is "timm" (then timm fetches its
+    ImageNet weights); the drop-path rate is passed only when it is not 0, so that a backbone
+    without stochastic depth still builds at the default."""
+    check_backbone(name, pretrained)
     if drop_path:
         kwargs["drop_path_rate"] = drop_path
+    from_timm = pretrained == PRETRAINED_FROM_TIMM
     try:
-        return timm.create_model(name, pretrained=False, **kwargs)
+        return timm.create_model(name, pretrained=from_timm, **kwargs)
     except TypeError as exc:
         if drop_path and "drop_path_rate" in str(exc):
             raise ValueError(f"backbone {name} has no stochastic depth; give --drop-path 0") from None
         raise
+    except Exception as exc:  # noqa: BLE001  hub and network errors have no common type
+        if not from_timm:
+            raise
+        raise OSError(f"--pretrained timm: timm could not make {name} with its ImageNet weights "
+                      f"({type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''}); timm fetches "
+                      "them online: on a machine without internet, save them to a file elsewhere and pass "
+                      "--pretrained FILE (docs/models.md)") from None
 
 
-def pyramid_indices(feature_info, stages: int) -> tuple[int, ...]:
+def _local_weights(model: nn.Module, pretrained: str | None) -> list[str]:
+    """Load a local weights file into ``model``; what of it was not used. Nothing for timm's own
+    weights (loaded by timm when the model was made) or none."""
+    if not pretrained or pretrained == PRETRAINED_FROM_TIMM:
+        return []
+    return load_local_weights(model, pretrained)
+
+
+def pyramid_indices(feature_info: list[dict], stages: int) -> tuple[int, ...]:
     """Indices of the ``stages`` feature levels at strides 4, 8, 16, ...: the first three stages
     of PCPVT-S; for a CNN whose first level is the stride-2 stem, the stages after it."""
     by_reduction = {f["reduction"]: i for i, f in enumerate(feature_info)}
@@ -109,12 +148,12 @@ class PyramidBackbone(nn.Module):
     def __init__(self, name: str = "twins_pcpvt_small", stages: int = 3, pretrained: str | None = None,
                  drop_path: float = 0.0):
         super().__init__()
-        self.model = _create(name, drop_path, num_classes=0)
-        self.unused_pretrained = load_local_weights(self.model, pretrained) if pretrained else []
+        self.model = _create(name, drop_path, pretrained, num_classes=0)
+        self.unused_pretrained = _local_weights(self.model, pretrained)
         self.indices = pyramid_indices(self.model.feature_info, stages)
         loaded = list(self.model.state_dict())
         self.model.prune_intermediate_layers(indices=self.indices, prune_head=True)
-        if pretrained:  # the later stages were loaded with the rest, then cut off
+        if pretrained and pretrained != PRETRAINED_FROM_TIMM:  # later stages were loaded, then cut off
             kept = set(self.model.state_dict())
             self.unused_pretrained += [k for k in loaded if k not in kept]
         self.channels = [self.model.feature_info[i]["num_chs"] for i in self.indices]
@@ -129,8 +168,8 @@ class VitBackbone(nn.Module):
     def __init__(self, name: str = "deit_small_patch16_224", img_size: int = 400, pretrained: str | None = None,
                  drop_path: float = 0.0):
         super().__init__()
-        self.model = _create(name, drop_path, num_classes=0, img_size=img_size)
-        self.unused_pretrained = load_local_weights(self.model, pretrained) if pretrained else []
+        self.model = _create(name, drop_path, pretrained, num_classes=0, img_size=img_size)
+        self.unused_pretrained = _local_weights(self.model, pretrained)
         self.channels = [self.model.num_features]
 
     def forward(self, x: torch.Tensor) -> list[torch.Tensor]:

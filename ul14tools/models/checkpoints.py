@@ -10,11 +10,13 @@ import pickle
 import re
 import warnings
 from pathlib import Path
+from typing import Any, Mapping
 
 import torch
 
 from ..errors import ProblemsError
 from .config import TrainConfig, build_model, config_from_stored, config_problems, resume_differences
+from .registry import guess_model
 
 FORMAT = "ul14tools-checkpoint/1"
 CHECKPOINT = "last.pt"
@@ -45,7 +47,7 @@ def _unreadable_reason(exc: Exception) -> str:
     return "not a PyTorch file, or damaged"
 
 
-def safe_load(path: str | Path, what: str = "checkpoint"):
+def safe_load(path: str | Path, what: str = "checkpoint") -> Any:
     """``torch.load`` of a file of tensors and plain data onto the CPU; CheckpointError naming the
     file for anything that is not such a file."""
     path = Path(path)
@@ -65,7 +67,16 @@ def safe_load(path: str | Path, what: str = "checkpoint"):
         raise CheckpointError([f"{path}: {_unreadable_reason(exc)}"]) from None
 
 
-def _structure_problem(state, resume: bool) -> str | None:
+def first_non_finite(tensors: Mapping[str, torch.Tensor]) -> str | None:
+    """The name of the first floating-point tensor holding a NaN or an infinity; None if none
+    does (a diverged run saves such weights, and every prediction of theirs is the same)."""
+    for name, tensor in tensors.items():
+        if (tensor.is_floating_point() or tensor.is_complex()) and not bool(torch.isfinite(tensor).all()):
+            return name
+    return None
+
+
+def _structure_problem(state: Any, resume: bool) -> str | None:
     if not isinstance(state, dict):
         return f"not a ul14tools checkpoint (it holds a {type(state).__name__})"
     if state.get("format") != FORMAT:
@@ -76,6 +87,9 @@ def _structure_problem(state, resume: bool) -> str | None:
     if not isinstance(weights, dict) or not all(isinstance(k, str) and isinstance(v, torch.Tensor)
                                                 for k, v in weights.items()):
         return "its 'model' entry is not a dict of tensors"
+    bad = first_non_finite(weights)
+    if bad is not None:
+        return f"its weight {bad} holds NaN or infinite values (did the run diverge?); it cannot be used"
     problems = config_problems(state.get("config"))
     if problems:
         return "; ".join(problems)
@@ -86,7 +100,7 @@ def _structure_problem(state, resume: bool) -> str | None:
     return None
 
 
-def read_checkpoint(path: str | Path, resume: bool = False) -> tuple[dict, TrainConfig]:
+def read_checkpoint(path: str | Path, resume: bool = False) -> tuple[dict[str, Any], TrainConfig]:
     """A checkpoint's contents (on the CPU) and its config, checked; ``resume`` also requires
     the optimiser, scheduler and progress entries."""
     state = safe_load(path)
@@ -96,16 +110,7 @@ def read_checkpoint(path: str | Path, resume: bool = False) -> tuple[dict, Train
     return state, config_from_stored(state["config"])
 
 
-def _variant_of(keys) -> str | None:
-    """Which of our models a set of weight names looks like, by layers only it has."""
-    if any(k.startswith(("sat_neck.", "fusion_logits")) for k in keys):
-        return "wamf-fpi"
-    if any(k.endswith(".cls_token") for k in keys):  # ViT branches
-        return "fpi"
-    return None
-
-
-def weights_problem(model, weights: dict, cfg: TrainConfig) -> str | None:
+def weights_problem(model: torch.nn.Module, weights: Mapping[str, torch.Tensor], cfg: TrainConfig) -> str | None:
     """Why ``weights`` do not fit ``model`` (missing, unexpected, other shapes); None if they do."""
     own = model.state_dict()
     missing = [k for k in own if k not in weights]
@@ -115,12 +120,12 @@ def weights_problem(model, weights: dict, cfg: TrainConfig) -> str | None:
         return None
     parts = [f"{len(names)} {label} (first: {names[0]})" for names, label in
              ((missing, "missing"), (unexpected, "unexpected"), (reshaped, "of another shape")) if names]
-    guess = _variant_of(weights)
+    guess = guess_model(weights)  # by the layers only one registered model has
     hint = f"; they look like a {guess} model's" if guess not in (None, cfg.model) else ""
     return f"its weights do not fit the {cfg.model} model its config describes: {', '.join(parts)}{hint}"
 
 
-def build_checked(path: str | Path, cfg: TrainConfig, weights: dict):
+def build_checked(path: str | Path, cfg: TrainConfig, weights: Mapping[str, torch.Tensor]) -> torch.nn.Module:
     """The model ``cfg`` describes with ``weights`` loaded; CheckpointError if that fails."""
     try:
         model = build_model(cfg)
@@ -137,7 +142,7 @@ def build_checked(path: str | Path, cfg: TrainConfig, weights: dict):
     return model
 
 
-def load_model(checkpoint: str | Path, device="cpu"):
+def load_model(checkpoint: str | Path, device: str | torch.device = "cpu") -> tuple[torch.nn.Module, TrainConfig]:
     """The model of a checkpoint, in eval mode, and its config."""
     from .infer import for_inference
 
@@ -155,7 +160,9 @@ def check_resumable(path: str | Path, state_cfg: TrainConfig, cfg: TrainConfig) 
                                "give the run's options, or --overwrite to start a new run"])
 
 
-def restore_training_state(path, state: dict, opt, sched, scaler) -> None:
+def restore_training_state(path: str | Path, state: dict[str, Any], opt: torch.optim.Optimizer,
+                           sched: torch.optim.lr_scheduler.LRScheduler,
+                           scaler: torch.amp.GradScaler | None) -> None:
     """Optimiser, scheduler and AMP scaler from a checked checkpoint; CheckpointError naming the
     file if they do not fit (a hand-edited or damaged file)."""
     try:

@@ -5,8 +5,10 @@ from __future__ import annotations
 import types
 import typing
 from dataclasses import MISSING, asdict, dataclass, field, fields
+from typing import Any
 
-from . import DEFAULT_BACKBONES, UAV_INPUTS, XCORR_SCALE, create_model, default_drop_path
+from . import UAV_INPUTS, default_drop_path
+from .registry import create_model, is_model, list_models, model_info
 
 
 @dataclass
@@ -30,22 +32,30 @@ class TrainConfig:
     uav_size: int = 128
     augment: tuple[str, ...] = ()  # data.AUGMENTATIONS; none in the paper
     uav_input: str = "square"  # UAV_INPUTS: the photo's centre square, or the whole frame squashed
-    pretrained: str | None = None
+    pretrained: str | None = None  # a local weights file, or "timm" (timm's ImageNet weights, online)
     model_options: dict = field(default_factory=dict)
     seed: int = 0
     workers: int = 0
     amp: bool = True  # used only on a GPU
     max_steps: int | None = None  # stop early (smoke tests, benchmarks)
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         """Defaults that depend on the model are resolved here, so that a checkpoint records the
-        values the run used: drop path by backbone, the correlation scale by model."""
+        values the run used: drop path by backbone, the correlation scale by model (both from
+        the model's registration)."""
+        info = model_info(self.model) if is_model(self.model) else None
         if self.drop_path is None:
-            self.drop_path = default_drop_path(self.model_options.get("backbone", DEFAULT_BACKBONES.get(self.model)))
-        if self.model in XCORR_SCALE and "xcorr_scale" not in self.model_options:
-            self.model_options = {**self.model_options, "xcorr_scale": XCORR_SCALE[self.model]}
+            self.drop_path = default_drop_path(self.model_options.get("backbone", info and info.default_backbone))
+        if info is not None and info.xcorr_scale is not None and "xcorr_scale" not in self.model_options:
+            self.model_options = {**self.model_options, "xcorr_scale": info.xcorr_scale}
 
-    def model_kwargs(self) -> dict:
+    def backbone(self) -> str | None:
+        """The timm backbone of the run: ``--backbone`` or the model's default."""
+        if "backbone" in self.model_options:
+            return self.model_options["backbone"]
+        return model_info(self.model).default_backbone if is_model(self.model) else None
+
+    def model_kwargs(self) -> dict[str, Any]:
         return dict(sat_size=self.sat_size, uav_size=self.uav_size, pretrained=self.pretrained,
                     drop_path=self.drop_path, **self.model_options)
 
@@ -53,6 +63,11 @@ class TrainConfig:
 def option_problems(cfg: TrainConfig) -> list[str]:
     """Values no run can use, named by their ``ul14 train`` flags."""
     problems = []
+    if not is_model(cfg.model):
+        problems.append(f"--model {cfg.model!r}: choose from {', '.join(list_models())}")
+    for flag, value in (("--epochs", cfg.epochs), ("--batch-size", cfg.batch_size), ("--max-steps", cfg.max_steps)):
+        if value is not None and not value >= 1:  # 0 epochs would train nothing yet report a run
+            problems.append(f"{flag} {value}: must be 1 or more")
     if not cfg.weight_decay >= 0:
         problems.append(f"--weight-decay {cfg.weight_decay}: must be 0 or more")
     if not 0 <= cfg.drop_path < 1:
@@ -65,7 +80,8 @@ def option_problems(cfg: TrainConfig) -> list[str]:
     return problems
 
 
-def build_model(cfg: TrainConfig):
+def build_model(cfg: TrainConfig) -> Any:
+    """The model ``cfg`` describes, built through the registry (``cfg.model`` is its name)."""
     return create_model(cfg.model, **cfg.model_kwargs())
 
 
@@ -79,12 +95,13 @@ RESUME_MUST_MATCH = ("model", "model_options", "sat_size", "uav_size", "batch_si
 
 #: Keys that checkpoints of older ul14tools lack, with the value those runs used.
 _ADDED_LATER = {"augment": (), "weight_decay": 0.05, "drop_path": 0.0, "uav_input": "square"}
-#: Model options that older configs lack (every run before the option existed used this value).
+#: Model options that older configs of FPI and WAMF-FPI lack (every run before the option
+#: existed used this value); a model registered without a correlation scale has no such option.
 _MODEL_OPTIONS_ADDED_LATER = {"xcorr_scale": 0.001}
 _HINTS = typing.get_type_hints(TrainConfig)
 
 
-def _fits(value, hint) -> bool:
+def _fits(value: Any, hint: Any) -> bool:
     """Whether a stored (JSON-like) value is of the annotated type; lists stand for tuples."""
     origin, args = typing.get_origin(hint), typing.get_args(hint)
     if origin in (typing.Union, types.UnionType):
@@ -104,7 +121,7 @@ def _fits(value, hint) -> bool:
     return isinstance(value, hint)
 
 
-def config_problems(stored) -> list[str]:
+def config_problems(stored: Any) -> list[str]:
     """What is wrong with a stored config (missing, unknown or mistyped keys); [] if nothing."""
     if not isinstance(stored, dict):
         return [f"its config is a {type(stored).__name__}, not a mapping"]
@@ -123,10 +140,11 @@ def config_problems(stored) -> list[str]:
     return problems
 
 
-def config_from_stored(stored: dict) -> TrainConfig:
+def config_from_stored(stored: dict[str, Any]) -> TrainConfig:
     """The TrainConfig of a stored config that passed :func:`config_problems`."""
     values = {**_ADDED_LATER, **stored}
-    values["model_options"] = {**_MODEL_OPTIONS_ADDED_LATER, **values["model_options"]}
+    if is_model(values["model"]) and model_info(values["model"]).xcorr_scale is not None:
+        values["model_options"] = {**_MODEL_OPTIONS_ADDED_LATER, **values["model_options"]}
     for f in fields(TrainConfig):
         if f.default is not MISSING and isinstance(f.default, tuple):
             values[f.name] = tuple(values[f.name])

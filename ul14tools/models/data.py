@@ -1,8 +1,5 @@
-"""Training and inference inputs: UAV and satellite tensors, with the training-time random crop.
-
-The random crop is the builder's own: a map size drawn in [512, 1000) (scaled to the window),
-a centre drawn within the cover rate by ``crop.draw_view_box`` and the crop cut by
-``crop.crop_with_mean_padding``, so training sees exactly the kind of view the test set holds.
+"""Training and inference inputs: UAV and satellite tensors, the augmentations, and the train
+samples of a split. The datasets built on them are in ``models.dataset``.
 """
 from __future__ import annotations
 
@@ -13,10 +10,9 @@ import cv2
 import numpy as np
 import torch
 
-from ..crop import crop_with_mean_padding, draw_view_box
 from ..errors import LayoutError
 from ..layout import LABELS_FILE, read_test_split, read_train_split
-from . import AUGMENTATIONS, UAV_INPUTS
+from . import UAV_INPUTS
 
 IMAGENET_MEAN = np.array([0.485, 0.456, 0.406], np.float32)
 IMAGENET_STD = np.array([0.229, 0.224, 0.225], np.float32)
@@ -64,7 +60,8 @@ def uav_tensor(path: Path, size: int, rotate_deg: float = 0.0, uav_input: str = 
     return to_tensor(centre_square(img) if uav_input == "square" else img, size)
 
 
-def dihedral(uav: torch.Tensor, sat: torch.Tensor, label: tuple[int, int], turns: int, transpose: bool):
+def dihedral(uav: torch.Tensor, sat: torch.Tensor, label: tuple[int, int], turns: int,
+             transpose: bool) -> tuple[torch.Tensor, torch.Tensor, tuple[int, int]]:
     """One of the 8 symmetries of the square applied to both images alike (the scene stays the
     same, the UAV's heading and the map's north change) and the label moved with them: first an
     optional transpose, then ``turns`` quarter turns counter-clockwise.
@@ -89,7 +86,7 @@ class TrainSample:
     labels: tuple[tuple[float, float], ...]  # UAV position in each window, pixels
 
 
-def train_samples(split_dir: Path) -> list[TrainSample]:
+def train_samples(split_dir: str | Path) -> list[TrainSample]:
     """Our builder's train split (labels.json per window) or the released one (UAV at the centre)."""
     split_dir = Path(split_dir)
     dirs = [d for d in split_dir.iterdir() if d.is_dir() and not d.name.startswith(".")] if split_dir.is_dir() else []
@@ -107,57 +104,3 @@ def train_samples(split_dir: Path) -> list[TrainSample]:
             labels.append((img.shape[0] / 2, img.shape[1] / 2))
         out.append(TrainSample(pair.uav_path, pair.satellite_paths, tuple(labels)))
     return out
-
-
-class TrainDataset(torch.utils.data.Dataset):
-    """Random views of the train windows; deterministic for (seed, epoch, index).
-
-    ``augment`` (none by default, as in the paper) may name "uav-rotation" (the UAV photo turned
-    by a random angle about its centre, a new heading for the same position) and "dihedral"
-    (both images flipped / turned by quarter turns together, the label moved with them).
-    ``uav_input``: see :func:`uav_tensor`.
-    """
-
-    def __init__(self, split_dir, sat_size: int = 400, uav_size: int = 128, cover_rate: float = 0.9,
-                 map_size_range: tuple[int, int] = (512, 1000), window_reference: int = 1280, seed: int = 0,
-                 augment: tuple[str, ...] = (), uav_input: str = "square"):
-        unknown = [a for a in augment if a not in AUGMENTATIONS]
-        if unknown:
-            raise ValueError(f"unknown augmentation {unknown[0]!r}; choose from {', '.join(AUGMENTATIONS)}")
-        if uav_input not in UAV_INPUTS:
-            raise ValueError(f"unknown UAV input {uav_input!r}; choose from {', '.join(UAV_INPUTS)}")
-        self.augment, self.uav_input = tuple(augment), uav_input
-        self.samples = train_samples(split_dir)
-        if not self.samples:
-            raise LayoutError([f"{split_dir}: no training pairs"])
-        self.sat_size, self.uav_size, self.cover_rate = sat_size, uav_size, cover_rate
-        self.map_size_range, self.window_reference, self.seed = map_size_range, window_reference, seed
-        self.epoch = 0
-
-    def set_epoch(self, epoch: int) -> None:
-        self.epoch = epoch
-
-    def __len__(self) -> int:
-        return len(self.samples)
-
-    def __getitem__(self, i: int):
-        s = self.samples[i]
-        rng = np.random.default_rng([self.seed, self.epoch, i])
-        k = int(rng.integers(len(s.windows)))
-        window = load_rgb(s.windows[k])
-        scale = window.shape[0] / self.window_reference  # map sizes are given for 1280 windows
-        lo, hi = self.map_size_range
-        size = max(8, int(rng.uniform(lo, hi) * scale))
-        row, col = s.labels[k]
-        box = draw_view_box(rng, row, col, size, self.cover_rate)
-        crop = crop_with_mean_padding(window, box.top, box.left, size, size)
-        f = self.sat_size / size
-        # rounded, as the builder rounds its labels
-        label = tuple(int(min(max(round((v - start) * f), 0), self.sat_size - 1))
-                      for v, start in ((row, box.top), (col, box.left)))
-        # drawn after the crop, so that the crops stay those of a run without augmentation
-        angle = float(rng.uniform(0.0, 360.0)) if "uav-rotation" in self.augment else 0.0
-        uav, sat = uav_tensor(s.uav, self.uav_size, angle, self.uav_input), to_tensor(crop, self.sat_size)
-        if "dihedral" in self.augment:
-            uav, sat, label = dihedral(uav, sat, label, int(rng.integers(4)), bool(rng.integers(2)))
-        return uav, sat, torch.tensor(label)

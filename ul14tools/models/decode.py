@@ -18,14 +18,10 @@ from __future__ import annotations
 import cv2
 import numpy as np
 import torch
-import torch.nn.functional as F
 
+from . import DECODE_CHOICES, DECODERS
 from .losses import hanning_window, scaled_center_r
 from .xcorr import cell_position
-
-DECODERS = ("ours", "authors")
-#: ``ul14 predict --decode``: one of DECODERS, or both (two files)
-DECODE_CHOICES = DECODERS + ("both",)
 
 
 def decoders_for(decode: str) -> tuple[str, ...]:
@@ -61,15 +57,14 @@ def decode_authors(logits: torch.Tensor, filter_r: int, sat_size: int) -> tuple[
     return divmod(int(np.argmax(heat)), sat_size)
 
 
-def trained_map(model, coarse: torch.Tensor) -> torch.Tensor:
-    """The map the loss saw, from the coarse one (B, 1, h, w): WAMF-FPI's forward upsamples it by
-    nearest neighbour to the input size (unless built with ``upsample=False``), FPI's is itself."""
-    if getattr(model, "upsample", False) and coarse.shape[-1] != model.sat_size:
-        return F.interpolate(coarse, size=(model.sat_size, model.sat_size), mode="nearest")
-    return coarse
+def trained_map(model: torch.nn.Module, coarse: torch.Tensor) -> torch.Tensor:
+    """The map the loss saw, from the coarse one (B, 1, h, w): the model's own ``trained_map``
+    (WAMF-FPI's forward upsamples by nearest neighbour to the input size unless built with
+    ``upsample=False``; FPI's map is itself)."""
+    return model.trained_map(coarse)
 
 
-def authors_filter_r(model, center_r: int | None, map_size: int) -> int:
+def authors_filter_r(model: torch.nn.Module, center_r: int | None, map_size: int) -> int:
     """The filter side of the authors' decoding: the run's Center-R (``center_r`` at 400 px, or
     the model's: 33, FPI 1) scaled to the map, as the loss used it."""
     return scaled_center_r(center_r if center_r is not None else model.center_r, map_size)

@@ -9,7 +9,11 @@ written as ``query,satellite,row,col`` in the UL14 pixel-index convention.
 """
 from __future__ import annotations
 
+import hashlib
+import json
+import os
 from pathlib import Path
+from typing import Iterable
 
 import cv2
 import numpy as np
@@ -18,15 +22,100 @@ import torch.nn.functional as F
 from tqdm import tqdm
 
 from .. import atomic
-from ..layout import read_test_split
-from ..outputs import Output, check_outputs
+from ..layout import TestSplit, read_test_split
+from ..outputs import Output, OutputRefused, check_outputs
+from . import DEFAULT_DECODE
+from .config import TrainConfig
 from .data import load_rgb, to_tensor, uav_tensor
 from .decode import authors_filter_r, decode_authors, decode_ours, decoders_for, trained_map
 
 HEADER = "query,satellite,row,col"
+#: how many existing files a refusal names before it counts the rest
+_SHOWN_REFUSALS = 5
 
 
-def for_inference(model, device="cpu"):
+class WrittenRecord:
+    """The files our commands wrote into one folder, so that a later run may replace them
+    without ``--overwrite`` while a user's file of the same name is refused.
+
+    Kept in the folder as ``.ul14tools-written.jsonl``, one line per file written (name, size,
+    mtime, SHA-256), appended as each file is written so that an interrupted run's files are
+    known too. A file is ours while it is the one recorded: the same size and mtime, or (after
+    a copy) the same size and SHA-256."""
+
+    NAME = ".ul14tools-written.jsonl"
+
+    def __init__(self, folder: str | Path):
+        self.folder = Path(folder)
+        self.path = self.folder / self.NAME
+        self._files: dict[str, dict] = {}
+        try:
+            lines = self.path.read_text(encoding="utf-8").splitlines()
+        except (OSError, UnicodeDecodeError):
+            lines = []
+        for line in lines:  # a line cut short by a crash is skipped
+            try:
+                entry = json.loads(line)
+                self._files[str(entry["file"])] = entry
+            except (ValueError, KeyError, TypeError):
+                continue
+
+    def ours(self, path: str | Path) -> bool:
+        path = Path(path)
+        entry = self._files.get(path.name)
+        if entry is None or path.parent.resolve() != self.folder.resolve():
+            return False
+        try:
+            info = path.stat()
+        except OSError:
+            return False
+        if info.st_size != entry.get("size"):
+            return False
+        return info.st_mtime_ns == entry.get("mtime_ns") or _sha256(path.read_bytes()) == entry.get("sha256")
+
+    def add(self, path: str | Path, data: bytes | None = None) -> None:
+        """Record ``path`` (in this folder) as written now; ``data``: its bytes, if at hand."""
+        path = Path(path)
+        info = path.stat()
+        entry = {"file": path.name, "size": info.st_size, "mtime_ns": info.st_mtime_ns,
+                 "sha256": _sha256(path.read_bytes() if data is None else data)}
+        self._files[path.name] = entry
+        with open(self.path, "a", encoding="utf-8") as f:  # one short line: appended whole
+            f.write(json.dumps(entry) + "\n")
+
+
+def _sha256(data: bytes) -> str:
+    return hashlib.sha256(data).hexdigest()
+
+
+def existing_file_problems(paths: Iterable[Path], flag: str, overwrite: bool,
+                           record: WrittenRecord, hint: str = "pass --overwrite to replace it") -> list[str]:
+    """The output guard's refusals for many files of one folder, listed once: an existing
+    folder of such a name, or an existing file that ``record`` does not know as ours (unless
+    ``overwrite``). The first few are named, the rest counted."""
+    paths = list(paths)
+    if not paths:
+        return []
+    try:
+        present = set(os.listdir(paths[0].parent))
+    except OSError:
+        present = set()
+    problems = []
+    for path in paths:
+        if path.name not in present:
+            continue
+        if path.is_dir():
+            problems.append(f"refusing to write {path} ({flag}): it is a folder; move it away")
+        elif not overwrite and not record.ours(path):
+            problems.append(f"refusing to write {path} ({flag}): the file exists and was not written by "
+                            f"ul14tools; {hint}")
+    if len(problems) > _SHOWN_REFUSALS:
+        problems = problems[:_SHOWN_REFUSALS] + [f"... and {len(problems) - _SHOWN_REFUSALS} more files "
+                                                 f"({flag})"]
+    return problems
+
+
+def for_inference(model: torch.nn.Module, device: str | torch.device = "cpu") -> torch.nn.Module:
     """Eval mode and, on the CPU, convolution weights in channels-last layout: oneDNN runs
     PCPVT-S's strided convolutions (patch embeddings, attention sub-sampling; kernel = stride)
     several times faster in that layout than in NCHW, which takes WAMF-FPI's latency below FPI's
@@ -37,14 +126,12 @@ def for_inference(model, device="cpu"):
     return model
 
 
-def coarse_logits(model, uav, sats):
-    """Heatmap logits before any upsampling to the input size."""
-    if hasattr(model, "fusion_weights"):  # WAMF-FPI: its fused correlation map
-        return model(uav, sats, upsample=False).float()
-    return model(uav, sats).float()
+def coarse_logits(model: torch.nn.Module, uav: torch.Tensor, sats: torch.Tensor) -> torch.Tensor:
+    """Heatmap logits before any upsampling to the input size (the model's ``coarse_logits``)."""
+    return model.coarse_logits(uav, sats).float()
 
 
-def decoded_outputs(out, decode: str = "ours") -> dict[str, Path]:
+def decoded_outputs(out: str | Path, decode: str = DEFAULT_DECODE) -> dict[str, Path]:
     """The file each decoding writes: ``out`` for one; for "both", ``out`` holds ours and
     ``<out stem>-authors<suffix>`` beside it the authors'."""
     out = Path(out)
@@ -54,7 +141,13 @@ def decoded_outputs(out, decode: str = "ours") -> dict[str, Path]:
     return {"ours": out, "authors": out.with_name(f"{out.stem}-authors{out.suffix}")}
 
 
-def check_prediction_outputs(outs, heatmaps, inputs, overwrite: bool) -> None:
+def heatmap_file(heatmaps: str | Path, query: str, satellite: str) -> Path:
+    """Where ``--heatmaps DIR`` puts a view's heatmap (``leaderboard.overlay`` reads it there)."""
+    return Path(heatmaps) / f"{query}_{Path(satellite).stem}.png"
+
+
+def check_prediction_outputs(outs: str | Path | Iterable[str | Path], heatmaps: str | Path | None,
+                             inputs: Iterable[str | Path], overwrite: bool) -> None:
     """The output guard for the predictions file(s) and an optional heatmap folder."""
     outputs = [Output(Path(o)) for o in ([outs] if isinstance(outs, (str, Path)) else outs)]
     if heatmaps is not None:
@@ -62,21 +155,35 @@ def check_prediction_outputs(outs, heatmaps, inputs, overwrite: bool) -> None:
     check_outputs(outputs, inputs=inputs, overwrite=overwrite)
 
 
-def predict_checkpoint(checkpoint, data, out, heatmaps: str | Path | None = None, overwrite: bool = False,
-                       show_progress: bool = True, decode: str = "ours") -> Path:
+def check_heatmap_files(split: TestSplit, heatmaps: str | Path | None, overwrite: bool) -> None:
+    """Refuse, unless ``overwrite``, every heatmap file of the split that exists in ``heatmaps``
+    and that no earlier ``--heatmaps`` run wrote there (:class:`WrittenRecord`)."""
+    if heatmaps is None:
+        return
+    files = [heatmap_file(heatmaps, q.name, v.name) for q in split.queries for v in q.views]
+    problems = existing_file_problems(files, "--heatmaps", overwrite, WrittenRecord(heatmaps))
+    if problems:
+        raise OutputRefused(problems)
+
+
+def predict_checkpoint(checkpoint: str | Path, data: str | Path, out: str | Path,
+                       heatmaps: str | Path | None = None, overwrite: bool = False,
+                       show_progress: bool = True, decode: str = DEFAULT_DECODE) -> Path:
     """``ul14 predict --checkpoint``: the checkpoint's model over a test split on the GPU if there
     is one, else on the CPU; writes the predictions CSV(s) of ``decode`` (see
-    :func:`decoded_outputs`; and heatmap PNGs) and returns the path of ``out``. The outputs are
-    checked before anything is loaded."""
+    :func:`decoded_outputs`; and heatmap PNGs) and returns the path of ``out``. The outputs, and
+    the split, are checked before the model is loaded."""
     from .allocator import keep_freed_memory
     from .checkpoints import load_model
 
     check_prediction_outputs(decoded_outputs(out, decode).values(), heatmaps, [checkpoint, data], overwrite)
+    split = read_test_split(data)
+    check_heatmap_files(split, heatmaps, overwrite)
     device = "cuda" if torch.cuda.is_available() else "cpu"
     if device == "cpu":
         keep_freed_memory()  # a whole process of inference: reuse freed activations
     model, cfg = load_model(checkpoint, device=device)
-    return predict_with_model(model, data, out, device=device, heatmaps=heatmaps, show_progress=show_progress,
+    return predict_with_model(model, split, out, device=device, heatmaps=heatmaps, show_progress=show_progress,
                               overwrite=overwrite, decode=decode, cfg=cfg)
 
 
@@ -88,22 +195,28 @@ def _heatmap_png(heat: torch.Tensor, height: int, width: int) -> bytes:
 
 
 @torch.no_grad()
-def predict_with_model(model, data, out, device="cpu", batch_size: int = 12, heatmaps: str | Path | None = None,
-                       show_progress: bool = True, overwrite: bool = False, decode: str = "ours",
-                       cfg=None) -> Path:
-    """Predict every view of a test split into the CSV ``out`` (for ``decode="both"`` also the
-    authors' file beside it, :func:`decoded_outputs`); an existing output is replaced only with
-    ``overwrite``. ``cfg``, the run's TrainConfig, gives the UAV input and the Center-R of the
+def predict_with_model(model: torch.nn.Module, data: str | Path | TestSplit, out: str | Path,
+                       device: str | torch.device = "cpu", batch_size: int = 12,
+                       heatmaps: str | Path | None = None, show_progress: bool = True, overwrite: bool = False,
+                       decode: str = DEFAULT_DECODE, cfg: TrainConfig | None = None) -> Path:
+    """Predict every view of a test split (its folder, or the split as read) into the CSV ``out``
+    (for ``decode="both"`` also the authors' file beside it, :func:`decoded_outputs`); an
+    existing output is replaced only with ``overwrite``, or for heatmaps when an earlier run
+    wrote it. ``cfg``, the run's TrainConfig, gives the UAV input and the Center-R of the
     authors' filter (None: the defaults, centre square and the model's Center-R)."""
     outs = decoded_outputs(out, decode)
-    check_prediction_outputs(outs.values(), heatmaps, [data], overwrite)
-    split = read_test_split(data)
+    root = data.root if isinstance(data, TestSplit) else data
+    check_prediction_outputs(outs.values(), heatmaps, [root], overwrite)
+    split = data if isinstance(data, TestSplit) else read_test_split(data)
+    check_heatmap_files(split, heatmaps, overwrite)
     model.eval()
     uav_input = cfg.uav_input if cfg is not None else "square"
     center_r = cfg.center_r if cfg is not None else None
     lines = {name: [HEADER] for name in outs}
+    record = None
     if heatmaps is not None:
         Path(heatmaps).mkdir(parents=True, exist_ok=True)
+        record = WrittenRecord(heatmaps)
     s = model.sat_size
     for q in tqdm(split.queries, desc="predict", unit="query", disable=not show_progress):
         uav = uav_tensor(q.uav_path, model.uav_size, uav_input=uav_input).to(device)
@@ -121,9 +234,11 @@ def predict_with_model(model, data, out, device="cpu", batch_size: int = 12, hea
                         r, c = decode_authors(trained[k, 0], authors_filter_r(model, center_r, trained.shape[-1]), s)
                     row, col = min(r * v.height / s, v.height - 1), min(c * v.width / s, v.width - 1)
                     lines[name].append(f"{q.name},{v.name},{row:.2f},{col:.2f}")
-                if heatmaps is not None:
-                    atomic.write_bytes(Path(heatmaps) / f"{q.name}_{Path(v.name).stem}.png",
-                                       _heatmap_png(torch.sigmoid(logits[k]), v.height, v.width))
+                if record is not None:
+                    png, path = _heatmap_png(torch.sigmoid(logits[k]), v.height, v.width), \
+                        heatmap_file(heatmaps, q.name, v.name)
+                    atomic.write_bytes(path, png)
+                    record.add(path, png)
     for name, path in outs.items():
         atomic.write_text(path, "\n".join(lines[name]) + "\n")
     return Path(out)

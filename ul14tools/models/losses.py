@@ -8,6 +8,7 @@ they sum to 1.
 from __future__ import annotations
 
 import math
+from typing import Sequence
 
 import numpy as np
 import torch
@@ -58,8 +59,10 @@ def loss_weights(height: int, width: int, row: int, col: int, center_r: int = 33
     return target, weight.astype(np.float32)
 
 
-def batch_targets(height: int, width: int, rows, cols, center_r: int, negative_weight: float, hanning: bool,
-                  device=None) -> tuple[torch.Tensor, torch.Tensor]:
+def batch_targets(height: int, width: int, rows: Sequence[int], cols: Sequence[int], center_r: int,
+                  negative_weight: float, hanning: bool,
+                  device: str | torch.device | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+    """Targets and weights (B, 1, H, W) of a batch of labels (:func:`loss_weights` each)."""
     maps = [loss_weights(height, width, int(r), int(c), center_r, negative_weight, hanning)
             for r, c in zip(rows, cols)]
     target = torch.from_numpy(np.stack([t for t, _ in maps]))[:, None]

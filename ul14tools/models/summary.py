@@ -23,28 +23,30 @@ convolution torch dispatches, attention and the cross-correlation included
 """
 from __future__ import annotations
 
-from typing import Callable
+from typing import Any, Callable
 
 import timm
 import torch
 from torch import nn
 from torch.utils.flop_counter import FlopCounterMode
 
-from . import create_model
+from .backbones import PyramidBackbone, VitBackbone
+from .registry import create_model
 from .xcorr import direct_only
 
 PAPER = {"fpi": {"params_m": 44.48, "gmacs": 14.88, "rds": 57.22},
          "wamf-fpi": {"params_m": 48.5, "gmacs": 13.32, "rds": 65.33}}
 
 
-def count_linear_conv_macs(model: nn.Module, *inputs) -> int:
+def count_linear_conv_macs(model: nn.Module, *inputs: torch.Tensor) -> int:
+    """Multiply-accumulates of the ``nn.Linear`` and ``nn.Conv2d`` modules in one forward pass."""
     total = 0
 
-    def on_linear(module, args, out):
+    def on_linear(module: nn.Linear, args: tuple, out: torch.Tensor) -> None:
         nonlocal total
         total += args[0].numel() // module.in_features * module.in_features * module.out_features
 
-    def on_conv(module, args, out):
+    def on_conv(module: nn.Conv2d, args: tuple, out: torch.Tensor) -> None:
         nonlocal total
         kh, kw = module.kernel_size
         total += out.numel() * (module.in_channels // module.groups) * kh * kw
@@ -60,7 +62,7 @@ def count_linear_conv_macs(model: nn.Module, *inputs) -> int:
     return total
 
 
-def count_all_macs(model: nn.Module, *inputs) -> int:
+def count_all_macs(model: nn.Module, *inputs: torch.Tensor) -> int:
     """Every product torch dispatches. Fused attention kernels are switched to timm's explicit
     q @ k^T path for the count, as the counter does not see inside some fused CPU kernels."""
     fused = [m for m in model.modules() if getattr(m, "fused_attn", False)]
@@ -87,14 +89,14 @@ class _Features(nn.Module):
         super().__init__()
         self.model = model
 
-    def forward(self, x):
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
         return self.model.forward_features(x)
 
 
 def _whole_backbone(branch: nn.Module, size: int) -> nn.Module:
     """The branch's timm model whole, with its classifier, at the branch's input size."""
     name = branch.model.default_cfg["architecture"]
-    kwargs = {"img_size": size} if hasattr(branch.model, "patch_embed") else {}  # a ViT's grid
+    kwargs = {"img_size": size} if isinstance(branch, VitBackbone) else {}  # a ViT's grid
     return timm.create_model(name, pretrained=False, **kwargs).eval()
 
 
@@ -114,19 +116,19 @@ def paper_style_params(model: nn.Module) -> int:
     sizes = ((model.sat_branch, model.sat_size), (model.uav_branch, model.uav_size))
     whole = [_whole_backbone(branch, size) for branch, size in sizes]
     total = sum(_params(w) for w in whole) + rest
-    if hasattr(model, "fusion_weights"):  # WAMF-FPI
+    if isinstance(model.sat_branch, PyramidBackbone):  # WAMF-FPI
         neck = _full_satellite_neck(model)
         if neck is not None:
             total += _params(neck) - _params(model.sat_neck)
-    else:  # FPI: each branch also holds the other branch's position embedding
-        total += sum(w.pos_embed.numel() for w in whole if hasattr(w, "pos_embed"))
+    elif isinstance(model.sat_branch, VitBackbone):  # FPI: each branch also holds the other's position embedding
+        total += sum(w.pos_embed.numel() for w in whole if getattr(w, "pos_embed", None) is not None)
     return total
 
 
 def paper_style_macs(model: nn.Module, uav: torch.Tensor, sat: torch.Tensor, ours: int) -> int:
     """Linear + conv MACs as the paper counts them, from ours (``ours``): WAMF-FPI's backbones
     run whole (stage 4 included) and its satellite neck smooths every level; FPI's are ours."""
-    if not hasattr(model, "fusion_weights"):
+    if not isinstance(model.sat_branch, PyramidBackbone):  # a ViT branch runs whole already
         return ours
     total = ours
     for branch, x in ((model.sat_branch, sat), (model.uav_branch, uav)):
@@ -140,7 +142,7 @@ def paper_style_macs(model: nn.Module, uav: torch.Tensor, sat: torch.Tensor, our
     return total
 
 
-def summarize_model(name: str, progress: Callable[[str], None] | None = None, **options) -> dict:
+def summarize_model(name: str, progress: Callable[[str], None] | None = None, **options: Any) -> dict[str, Any]:
     """Sizes of a model beside Table 2; ``progress`` is told what is being counted."""
     say = progress or (lambda message: None)
     say(f"{name}: building the model")
@@ -171,7 +173,7 @@ def summarize_model(name: str, progress: Callable[[str], None] | None = None, **
     }
 
 
-def to_markdown(rows: list[dict]) -> str:
+def to_markdown(rows: list[dict[str, Any]]) -> str:
     lines = ["| model | output | params M (ours) | params M (as counted in the paper) | paper params M | "
              "GMACs linear+conv (ours) | GMACs linear+conv (as counted in the paper) | paper GFLOPs | "
              "GMACs all (ours) |", "|---|---|---|---|---|---|---|---|---|"]

@@ -13,6 +13,7 @@ import os
 import sys
 from dataclasses import asdict, replace
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import torch
@@ -23,17 +24,24 @@ from .. import atomic
 from ..layout import read_test_split
 from ..outputs import Output, OutputRefused, check_outputs
 from ..scoring.truth import GroundTruth
+from . import PRETRAINED_FROM_TIMM
+from .backbones import check_backbone
 from .checkpoints import (CHECKPOINT, FORMAT, build_checked, check_resumable, load_model, read_checkpoint,  # noqa: F401
                           restore_training_state)
 from .config import TrainConfig, build_model, option_problems  # noqa: F401  (re-exported: the public names)
-from .data import TrainDataset
+from .dataset import UL14TrainDataset
+from .infer import WrittenRecord, decoded_outputs, existing_file_problems
 from .losses import REFERENCE_SIZE, batch_targets, scaled_center_r, weighted_bce  # noqa: F401
+from .registry import model_options
 from .xcorr import nearest_cell
 
 HISTORY = "history.json"
+#: the model options that ``ul14 train`` flags set, for messages
+_OPTION_FLAGS = {"pyramid": "--no-pyramid", "branches": "--branches", "fusion": "--equal-fusion",
+                 "upsample": "--no-upsample", "backbone": "--backbone", "xcorr_scale": "--xcorr-scale"}
 
 
-def center_r_for(model, map_size: int, cfg: TrainConfig) -> int:
+def center_r_for(model: torch.nn.Module, map_size: int, cfg: TrainConfig) -> int:
     """Center-R (``--center-r`` or the model's: 33, FPI 1) given for a 400-pixel map, scaled to
     the heatmap's size, to the nearest odd side so that it centres on the label cell."""
     return scaled_center_r(cfg.center_r if cfg.center_r is not None else model.center_r, map_size)
@@ -47,7 +55,8 @@ def labels_on_map(labels: torch.Tensor, map_size: int, sat_size: int) -> torch.T
     return nearest_cell(labels, map_size, sat_size)
 
 
-def loss_on_batch(model, uav, sat, labels, cfg: TrainConfig, core=None) -> torch.Tensor:
+def loss_on_batch(model: torch.nn.Module, uav: torch.Tensor, sat: torch.Tensor, labels: torch.Tensor,
+                  cfg: TrainConfig, core: torch.nn.Module | None = None) -> torch.Tensor:
     """One forward pass and the (Hanning or balance) loss; ``core`` is the unwrapped model."""
     core = core or model
     logits = model(uav, sat)
@@ -59,14 +68,15 @@ def loss_on_batch(model, uav, sat, labels, cfg: TrainConfig, core=None) -> torch
     return weighted_bce(logits, target, weight)
 
 
-def param_groups(model, cfg: TrainConfig) -> list[dict]:
+def param_groups(model: torch.nn.Module, cfg: TrainConfig) -> list[dict[str, Any]]:
+    """The backbones at ``lr``, everything after them at ``lr x head_lr_factor``."""
     backbone = {id(p) for p in model.backbone_parameters()}
     head = [p for p in model.parameters() if id(p) not in backbone]
     return [{"params": model.backbone_parameters(), "lr": cfg.lr},
             {"params": head, "lr": cfg.lr * cfg.head_lr_factor}]
 
 
-def _setup_distributed():
+def _setup_distributed() -> tuple[int, int, torch.device, bool]:
     """(world size, rank, device, whether this call started the process group)."""
     world = int(os.environ.get("WORLD_SIZE", "1"))
     started = False
@@ -81,8 +91,9 @@ def _setup_distributed():
     return world, rank, device, started
 
 
-def save_checkpoint(path: Path, model, opt, sched, scaler, epoch: int, step: int, cfg: TrainConfig,
-                    history: list) -> None:
+def save_checkpoint(path: Path, model: torch.nn.Module, opt: torch.optim.Optimizer,
+                    sched: torch.optim.lr_scheduler.LRScheduler, scaler: torch.amp.GradScaler | None, epoch: int,
+                    step: int, cfg: TrainConfig, history: list[dict[str, Any]]) -> None:
     state = {"format": FORMAT, "config": asdict(cfg), "epoch": epoch, "step": step,
              "model": model.state_dict(), "optimizer": opt.state_dict(), "scheduler": sched.state_dict(),
              "scaler": scaler.state_dict() if scaler is not None else None, "history": history}
@@ -105,7 +116,7 @@ def check_run_folder(cfg: TrainConfig, resume: bool, overwrite: bool) -> None:
     if resume and overwrite:
         raise ValueError(f"{out}: give --resume (continue the run there) or --overwrite (start a new run "
                          "over it), not both")
-    inputs = [cfg.data, cfg.val, cfg.pretrained]
+    inputs = [cfg.data, cfg.val, cfg.pretrained if cfg.pretrained != PRETRAINED_FROM_TIMM else None]
     check_outputs([Output(out, folder=True)], inputs=inputs)
     # the run's own files may be replaced (the flags below decide), but never be an input
     # (``--pretrained OUT/last.pt``)
@@ -120,12 +131,32 @@ def check_run_folder(cfg: TrainConfig, resume: bool, overwrite: bool) -> None:
                              "pass --resume to continue it or --overwrite to start a new run over it"])
 
 
+def val_files(out: Path, epochs: range) -> list[Path]:
+    """The validation predictions a run writes in its folder for ``epochs`` (1-based): ours and
+    the authors' decoding of each."""
+    return [path for epoch in epochs for path in decoded_outputs(out / f"val-epoch{epoch}.csv", "both").values()]
+
+
+def check_val_outputs(cfg: TrainConfig, first_epoch: int, resume: bool, overwrite: bool) -> None:
+    """Refuse, before any work, a validation file of this run's name that the run did not write
+    (:class:`infer.WrittenRecord`), unless ``overwrite``."""
+    if not cfg.val:
+        return
+    out = Path(cfg.out)
+    hint = ("move it away (--overwrite would start a new run)" if resume
+            else "pass --overwrite to replace it")
+    problems = existing_file_problems(val_files(out, range(first_epoch, cfg.epochs + 1)), "--out", overwrite,
+                                      WrittenRecord(out), hint=hint)
+    if problems:
+        raise OutputRefused(problems)
+
+
 def epoch_seed(seed: int, epoch: int, rank: int) -> int:
     """torch's seed for one epoch of one process: a function of the three only."""
     return int(np.random.SeedSequence([seed, epoch, rank]).generate_state(1)[0])
 
 
-def report_unused_pretrained(model, path) -> None:
+def report_unused_pretrained(model: torch.nn.Module, path: str | Path) -> None:
     """Say which tensors of a pretrained file the model does not use (its classifier, a
     distilled DeiT's distillation token and head, PCPVT-S's fourth stage): one line on stderr."""
     unused = list(dict.fromkeys(getattr(model.sat_branch, "unused_pretrained", [])))
@@ -134,36 +165,64 @@ def report_unused_pretrained(model, path) -> None:
         print(f"ul14 train: --pretrained {path}: not used by {type(model).__name__}: {shown}", file=sys.stderr)
 
 
-def check_inputs(cfg: TrainConfig) -> TrainDataset:
-    """Read every input before any work: the options, the train split (its dataset is
-    returned), the val split and its ground truth, and the pretrained weights' presence (read
-    when the model is built, before the first step)."""
+def check_options(cfg: TrainConfig) -> None:
+    """The options, the model's options and its backbone, before anything is read: ValueError
+    naming each problem by its flag."""
     problems = option_problems(cfg)
+    known = model_options(cfg.model) if not problems else None
+    unknown = [k for k in cfg.model_kwargs() if known is not None and k not in known]
+    if unknown:
+        flags = [_OPTION_FLAGS.get(k, k) for k in unknown]
+        problems.append(f"model {cfg.model!r} has no option {', '.join(unknown)}: leave out {', '.join(flags)}")
     if problems:
         raise ValueError("; ".join(problems))
+    backbone = cfg.backbone()
+    if backbone is not None:
+        check_backbone(backbone, cfg.pretrained)
+
+
+def check_inputs(cfg: TrainConfig) -> UL14TrainDataset:
+    """Read every input before any work: the train split (its dataset is returned), the val
+    split and its ground truth, and the pretrained weights' presence (read when the model is
+    built, before the first step)."""
     for folder, flag in ((cfg.data, "--data"), (cfg.val, "--val")):
         if folder is not None and not Path(folder).is_dir():
             raise FileNotFoundError(f"{folder}: no such split folder ({flag})")
-    if cfg.pretrained is not None and not Path(cfg.pretrained).is_file():
-        raise FileNotFoundError(f"{cfg.pretrained}: no such pretrained weights file (--pretrained)")
-    dataset = TrainDataset(cfg.data, cfg.sat_size, cfg.uav_size, seed=cfg.seed, augment=tuple(cfg.augment),
-                           uav_input=cfg.uav_input)
+    if cfg.pretrained not in (None, PRETRAINED_FROM_TIMM) and not Path(cfg.pretrained).is_file():
+        raise FileNotFoundError(f"{cfg.pretrained}: no such pretrained weights file (--pretrained; "
+                                f"'--pretrained {PRETRAINED_FROM_TIMM}' takes timm's own)")
+    dataset = UL14TrainDataset(cfg.data, cfg.sat_size, cfg.uav_size, seed=cfg.seed, augment=tuple(cfg.augment),
+                               uav_input=cfg.uav_input)
     if cfg.val:
         GroundTruth.from_split(read_test_split(cfg.val))
     return dataset
 
 
-def train(cfg: TrainConfig, resume: bool = False, overwrite: bool = False, show_progress: bool = True) -> dict:
+def epoch_line(cfg: TrainConfig, record: dict[str, Any], lr: float) -> str:
+    """The line a run prints after each epoch: loss, the backbone's lr, and the val RDS."""
+    line = f"ul14 train: epoch {record['epoch']}/{cfg.epochs}: loss {record['loss']:.4f}, lr {lr:.3g}"
+    if "val_rds" in record:
+        line += (f", val RDS {100 * record['val_rds']:.2f} "
+                 f"(authors' decoding {100 * record['val_rds_authors']:.2f})")
+    return line
+
+
+def train(cfg: TrainConfig, resume: bool = False, overwrite: bool = False, show_progress: bool = True,
+          epoch_log: bool = True) -> dict[str, Any]:
     """Train (or with ``resume`` continue) the run in ``cfg.out``. A run folder that holds an
-    earlier run needs ``resume`` or ``overwrite``; every input and output is checked first."""
+    earlier run needs ``resume`` or ``overwrite``; every option, input and output is checked
+    first. ``show_progress``: a progress bar per epoch; ``epoch_log``: a line per epoch on stderr
+    (:func:`epoch_line`). Returns the epochs, steps, history and the files written."""
     out = Path(cfg.out)
     ckpt = out / CHECKPOINT
+    check_options(cfg)
     check_run_folder(cfg, resume, overwrite)
-    dataset = check_inputs(cfg)
     state = None
     if resume:
         state, run_cfg = read_checkpoint(ckpt, resume=True)
         check_resumable(ckpt, run_cfg, cfg)
+    check_val_outputs(cfg, (state["epoch"] if resume else 0) + 1, resume, overwrite)
+    dataset = check_inputs(cfg)
     world, rank, device, started = _setup_distributed()
     if cfg.batch_size % world:
         raise ValueError(f"batch size {cfg.batch_size} does not split over {world} processes")
@@ -177,7 +236,7 @@ def train(cfg: TrainConfig, resume: bool = False, overwrite: bool = False, show_
     sched = torch.optim.lr_scheduler.MultiStepLR(opt, milestones=list(cfg.milestones), gamma=cfg.gamma)
     use_amp = cfg.amp and device.type == "cuda"
     scaler = torch.amp.GradScaler("cuda") if use_amp else None
-    start_epoch, step, history = 0, 0, []
+    start_epoch, step, history, written = 0, 0, [], []
     if resume:
         restore_training_state(ckpt, state, opt, sched, scaler)
         start_epoch, step, history = state["epoch"], state["step"], state["history"]
@@ -219,31 +278,45 @@ def train(cfg: TrainConfig, resume: bool = False, overwrite: bool = False, show_
             bar.set_postfix(loss=f"{total / count:.4f}")
             if cfg.max_steps is not None and step >= cfg.max_steps:
                 break
+        lr = opt.param_groups[0]["lr"]  # the backbones' lr during this epoch
         sched.step()
         record = {"epoch": epoch + 1, "step": step, "loss": total / max(count, 1)}
         if rank == 0 and cfg.val:
-            from .infer import decoded_outputs, predict_with_model
-            from ..scoring.api import score_files
-
-            pred = out / f"val-epoch{epoch + 1}.csv"
-            # the run folder is the run's own (checked above): an earlier try's file is replaced;
-            # both decodings from one pass (val-epochN.csv ours, val-epochN-authors.csv theirs)
-            predict_with_model(model, cfg.val, pred, device=device, show_progress=False, overwrite=True,
-                               decode="both", cfg=cfg)
-            for name, path in decoded_outputs(pred, "both").items():
-                key = "val_rds" if name == "ours" else f"val_rds_{name}"
-                record[key] = score_files(cfg.val, path, out=None).overall.rds
-            if show_progress:
-                print(f"epoch {epoch + 1}: loss {record['loss']:.4f}, val RDS {100 * record['val_rds']:.2f} "
-                      f"(authors' decoding {100 * record['val_rds_authors']:.2f})")
+            written += validate_epoch(model, cfg, record, device)
         history.append(record)
         if rank == 0:
             save_checkpoint(ckpt, model, opt, sched, scaler, epoch + 1, step, cfg, history)
             atomic.write_text(out / HISTORY, json.dumps(history, indent=2) + "\n")
+            written += [ckpt, out / HISTORY]
+            if epoch_log:
+                print(epoch_line(cfg, record, lr), file=sys.stderr, flush=True)
         if cfg.max_steps is not None and step >= cfg.max_steps:
             break
     if dist.is_initialized():
         dist.barrier()
         if started:
             dist.destroy_process_group()
-    return {"epochs": len(history), "step": step, "history": history, "checkpoint": str(ckpt)}
+    return {"epochs": len(history), "step": step, "history": history, "checkpoint": str(ckpt),
+            "written": [str(p) for p in dict.fromkeys(written)]}
+
+
+def validate_epoch(model: torch.nn.Module, cfg: TrainConfig, record: dict[str, Any],
+                   device: torch.device) -> list[Path]:
+    """Predict the val split with both decodings from one pass (``val-epochN.csv`` ours,
+    ``val-epochN-authors.csv`` theirs), score them into ``record``; the files written. They
+    are recorded as the run's own (:class:`infer.WrittenRecord`): checked before the run
+    started, and replaced without ``--overwrite`` by a later try of the same run."""
+    from ..scoring.api import score_files
+    from .infer import predict_with_model
+
+    out = Path(cfg.out)
+    pred = out / f"val-epoch{record['epoch']}.csv"
+    predict_with_model(model, cfg.val, pred, device=device, show_progress=False, overwrite=True,
+                       decode="both", cfg=cfg)
+    files = decoded_outputs(pred, "both")
+    own = WrittenRecord(out)
+    for name, path in files.items():
+        own.add(path)
+        key = "val_rds" if name == "ours" else f"val_rds_{name}"
+        record[key] = score_files(cfg.val, path, out=None).overall.rds
+    return list(files.values())

@@ -20,9 +20,11 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from . import DEFAULT_BACKBONES, XCORR_SCALE, default_drop_path
+from . import default_drop_path, model_info
 from .backbones import PyramidBackbone
 from .xcorr import cross_correlation
+
+_REGISTERED = model_info("wamf-fpi")  # the defaults live in the registry (ul14tools/models/__init__.py)
 
 BRANCHES = ("A1", "A2", "A3")
 _UAV_LEVEL = {"A1": 2, "A2": 1, "A3": 0}  # U1 = 1/16 (coarsest), U2 = 1/8, U3 = 1/4 (finest)
@@ -53,10 +55,13 @@ class FeaturePyramid(nn.Module):
 
 
 class WAMFFPI(nn.Module):
-    def __init__(self, backbone: str = DEFAULT_BACKBONES["wamf-fpi"], sat_size: int = 400, uav_size: int = 128,
+    """``pretrained``: a local weights file of the backbone, ``"timm"`` (timm's ImageNet weights,
+    fetched online by timm) or None (random weights)."""
+
+    def __init__(self, backbone: str = _REGISTERED.default_backbone, sat_size: int = 400, uav_size: int = 128,
                  pretrained: str | None = None, channels: int = 64, pyramid: bool = True,
                  branches: tuple[str, ...] = BRANCHES, fusion: str = "learned", upsample: bool = True,
-                 xcorr_scale: float = XCORR_SCALE["wamf-fpi"], drop_path: float | None = None):
+                 xcorr_scale: float = _REGISTERED.xcorr_scale, drop_path: float | None = None):
         super().__init__()
         if not set(branches) <= set(BRANCHES) or not branches:
             raise ValueError(f"branches must be a subset of {BRANCHES}, got {branches}")
@@ -76,7 +81,7 @@ class WAMFFPI(nn.Module):
         self.fusion = fusion
         self.fusion_logits = nn.Parameter(torch.zeros(len(self.branches))) if fusion == "learned" else None
         self.sat_size, self.uav_size, self.upsample, self.xcorr_scale = sat_size, uav_size, upsample, xcorr_scale
-        self.center_r = 33
+        self.center_r = _REGISTERED.center_r  # the paper's 33 at 400 px
 
     def fusion_weights(self) -> torch.Tensor:
         """Weights of A_i, positive and summing to 1 (softmax of learnable logits)."""
@@ -102,5 +107,16 @@ class WAMFFPI(nn.Module):
             fused = F.interpolate(fused, size=sat.shape[-2:], mode="nearest")
         return fused
 
-    def backbone_parameters(self):
+    def coarse_logits(self, uav: torch.Tensor, sat: torch.Tensor) -> torch.Tensor:
+        """The fused correlation map before any upsampling (101 x 101), which inference decodes."""
+        return self(uav, sat, upsample=False)
+
+    def trained_map(self, coarse: torch.Tensor) -> torch.Tensor:
+        """The map the loss saw, from :meth:`coarse_logits`: upsampled by nearest neighbour to the
+        input size, as ``forward`` does (unless built with ``upsample=False``)."""
+        if self.upsample and coarse.shape[-1] != self.sat_size:
+            return F.interpolate(coarse, size=(self.sat_size, self.sat_size), mode="nearest")
+        return coarse
+
+    def backbone_parameters(self) -> list[nn.Parameter]:
         return list(self.sat_branch.parameters()) + list(self.uav_branch.parameters())

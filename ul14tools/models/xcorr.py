@@ -13,11 +13,11 @@ _FORCE_DIRECT = False
 class direct_only:
     """Within this context "auto" always convolves directly (for counting multiply-adds)."""
 
-    def __enter__(self):
+    def __enter__(self) -> None:
         global _FORCE_DIRECT
         self._before, _FORCE_DIRECT = _FORCE_DIRECT, True
 
-    def __exit__(self, *exc):
+    def __exit__(self, *exc: object) -> None:
         global _FORCE_DIRECT
         _FORCE_DIRECT = self._before
 
@@ -47,7 +47,7 @@ def cross_correlation(uav: torch.Tensor, sat: torch.Tensor, padding: int | None 
                           sat.float() if sat.dtype in low else sat, ph, pw, method) * scale
 
 
-def _correlate(uav, sat, ph, pw, method):
+def _correlate(uav: torch.Tensor, sat: torch.Tensor, ph: int, pw: int, method: str) -> torch.Tensor:
     b, c, kh, kw = uav.shape
     if method == "auto":
         method = "fft" if min(kh, kw) >= FFT_FROM and not _FORCE_DIRECT else "direct"
@@ -64,14 +64,14 @@ def _correlate(uav, sat, ph, pw, method):
     return full[..., :hp - kh + 1, :wp - kw + 1]
 
 
-def cell_position(cell, cells: int, size: int):
+def cell_position(cell: float | torch.Tensor, cells: int, size: int) -> float | torch.Tensor:
     """Input position (pixel-index convention) of cell ``cell`` of a correlation map of
     ``cells`` cells over an input of ``size`` pixels: the map's cells sit at 0, size / n, ...,
     size, with n = cells - 1 (padding k // 2 adds one cell to the n cells of the feature map)."""
     return cell * size / (cells - 1)
 
 
-def nearest_cell(position, cells: int, size: int):
+def nearest_cell(position: float | torch.Tensor | list[float], cells: int, size: int) -> torch.Tensor:
     """The cell of such a map nearest an input position (inverse of :func:`cell_position`)."""
     return torch.clamp(torch.round(torch.as_tensor(position, dtype=torch.float64) * (cells - 1) / size),
                        0, cells - 1).long()
