@@ -30,6 +30,11 @@ def lock_dir(split_dir: Path) -> Path:
     return splitmeta.meta_dir(split_dir) / LOCKS
 
 
+KINDS = ("train", "test")
+UAV_SOURCES = ("exif", "mcap", "csv")  # EXIF GPS of SRC/uav/**.JPG, MCAP flight logs, a positions CSV
+TRAIN_FORMATS = ("tif", "jpg")
+
+
 @dataclass(frozen=True)
 class BuildOptions:
     kind: str  # "test" or "train"
@@ -48,11 +53,11 @@ class BuildOptions:
     jpeg_quality: int = 95
 
     def __post_init__(self):
-        if self.kind not in ("test", "train"):
+        if self.kind not in KINDS:
             raise ValueError(f"kind must be 'test' or 'train', not {self.kind!r}")
         if not self.places:
             raise ValueError("name the places of this split (--places A,B or --all-places)")
-        if self.uav_source not in ("exif", "mcap", "csv"):
+        if self.uav_source not in UAV_SOURCES:
             raise ValueError(f"uav source must be exif, mcap or csv, not {self.uav_source!r}")
         if self.uav_source == "csv" and not self.positions_csv:
             raise ValueError("--uav-source csv needs --positions FILE")
@@ -62,7 +67,7 @@ class BuildOptions:
             raise ValueError("downsample >= 1, out size >= 8 and UAV size >= 8 are required")
         if not self.map_sizes or min(self.map_sizes) < 8:
             raise ValueError("map sizes must be at least 8 pixels")
-        if self.train_format not in ("tif", "jpg"):
+        if self.train_format not in TRAIN_FORMATS:
             raise ValueError("train format must be tif or jpg")
 
     def covers(self, place: str | None) -> bool:

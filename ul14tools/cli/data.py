@@ -87,6 +87,7 @@ def run_synth(args) -> int:
 
 def fill_build(p) -> None:
     from ..builder import BuildOptions, build_split
+    from ..builder.options import KINDS, TRAIN_FORMATS, UAV_SOURCES
 
     def option(flag: str, help: str, **kwargs) -> None:
         name = flag[2:].replace("-", "_")
@@ -94,8 +95,7 @@ def fill_build(p) -> None:
 
     p.description = ("Cut a UL14-style split from orthophotos and geotagged UAV images "
                      "(see docs/building.md).")
-    # TODO(lead): the kinds, train formats and UAV sources as constants of builder/options.py
-    p.add_argument("kind", choices=("train", "test"), help="the split to build")
+    p.add_argument("kind", choices=KINDS, help="the split to build")
     p.add_argument("src", type=Path, help="source tree (satellite/<year>/, uav/, flights/)")
     p.add_argument("dest", type=Path, help="data set root; the split goes to DEST/<kind>/")
     p.add_argument("--seed", type=int, required=True, help="build seed (per-query seeds derive from it)")
@@ -112,10 +112,10 @@ def fill_build(p) -> None:
     option("--downsample", "area-downsampling factor of the orthophotos (UL14 cut its views from "
                            "half-resolution ones)", type=int)
     option("--train-window", "train window side in downsampled px", type=int)
-    option("--train-format", "image format of the train windows", choices=("tif", "jpg"))
+    option("--train-format", "image format of the train windows", choices=TRAIN_FORMATS)
     option("--uav-size", "stored UAV image side", type=int)
     option("--uav-source", "where UAV positions come from: exif (the GPS of SRC/uav/**.JPG), mcap "
-                           "(the flight logs), csv (--positions)", choices=("exif", "mcap", "csv"))
+                           "(the flight logs), csv (--positions)", choices=UAV_SOURCES)
     p.add_argument("--positions", type=Path,
                    help="CSV image,lat,lon[,altitude] for --uav-source csv (default: none)")
     p.add_argument("--year", type=int, help="test: use this imagery year for every query "

@@ -6,9 +6,7 @@ from pathlib import Path
 
 from .common import EXIT_INPUT, Command, add_no_progress, add_overwrite, add_split, param_default
 
-# TODO(lead): models.decode.DECODE_CHOICES and predict_checkpoint's default, in a module without
-# torch (models/__init__.py), so that they are read from there without importing torch
-DECODE_CHOICES, DEFAULT_DECODE = ("ours", "authors", "both"), "ours"
+from ..models import DECODE_CHOICES, DEFAULT_DECODE  # the package's __init__ imports no torch
 
 
 def fill_predict(p) -> None:

@@ -78,9 +78,9 @@ def _add_model(p, default) -> None:
                                                   if m.default_backbone) + ")")
     p.add_argument("--sat-size", type=int, default=default("sat_size"), help="satellite input side in pixels")
     p.add_argument("--uav-size", type=int, default=default("uav_size"), help="UAV input side in pixels")
-    # TODO(lead): the models' Center-R (wamf.py 33, fpi.py 1) as a constant without torch
-    p.add_argument("--center-r", type=int, help="side of the positive square (default: the model's: 33 for "
-                                                "wamf-fpi, 1 for fpi, at 400 px, scaled to --sat-size)")
+    p.add_argument("--center-r", type=int, help="side of the positive square (default: the model's: "
+                   + ", ".join(f"{m.center_r} for {m.name}" for m in models if m.center_r)
+                   + "; at 400 px, scaled to --sat-size)")
     p.add_argument("--negative-weight", type=float, default=default("negative_weight"),
                    help="NG: the loss weight of the negatives")
     p.add_argument("--balance-loss", action="store_true",

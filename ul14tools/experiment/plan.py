@@ -13,7 +13,9 @@ from pathlib import Path
 
 from ..errors import ProblemsError
 
-MODELS = ("fpi", "wamf-fpi")
+from ..models.registry import list_models  # names only: no torch
+
+MODELS = tuple(list_models())
 #: Budget keys -> the ``ul14 train`` flag; shared by every variant.
 BUDGET_FLAGS = {"epochs": "--epochs", "batch_size": "--batch-size", "lr": "--lr",
                 "milestones": "--milestones", "sat_size": "--sat-size", "uav_size": "--uav-size",
@@ -42,8 +44,9 @@ class Variant:
         o, flags = self.options, []
         if "backbone" in o:
             flags += ["--backbone", str(o["backbone"])]
-        if "pretrained" in o:
-            flags += ["--pretrained", str((plan_dir / o["pretrained"]).resolve())]
+        if "pretrained" in o:  # "timm" asks timm for its weights; anything else is a local file
+            given = o["pretrained"]
+            flags += ["--pretrained", given if given == "timm" else str((plan_dir / given).resolve())]
         if o.get("pyramid", True) is False:
             flags.append("--no-pyramid")
         if "branches" in o:
