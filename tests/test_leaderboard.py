@@ -359,3 +359,32 @@ def test_the_repository_board_renders(tmp_path):
     assert main(["leaderboard", "render", "--board", str(board)]) == 0
     entries = _entries(board)
     assert entries and sorted(p.stem for p in (board / "pages").glob("*.html")) == [p.stem for p in entries]
+
+
+def test_render_never_deletes_foreign_assets_and_a_failure_keeps_the_old_page(oracle_board, tmp_path):
+    board = oracle_board
+    out = tmp_path / "site"
+    (out / "assets").mkdir(parents=True)
+    (out / "assets" / "logo.svg").write_text("<svg/>")
+    assert main(["leaderboard", "render", "--board", str(board), "--out", str(out)]) == 2
+    assert (out / "assets" / "logo.svg").is_file()
+    assert main(["leaderboard", "render", "--board", str(board)]) == 0
+    before = (board / "index.html").read_text()
+    broken = next((board / "entries").glob("*.json"))
+    broken.write_text("{")
+    assert main(["leaderboard", "render", "--board", str(board)]) == 2
+    assert (board / "index.html").read_text() == before
+    for src in ("reported-ma.png",):
+        assert (board / "assets" / src).is_file()
+
+
+@pytest.fixture
+def oracle_board(small_split_dir, small_truth, tmp_path):
+    from ul14tools.fixtures import write_predictions_csv
+    pred = tmp_path / "p.csv"
+    write_predictions_csv(pred, read_test_split(small_split_dir), small_truth.label_row, small_truth.label_col)
+    res = tmp_path / "r.json"
+    main(["score", "--data", str(small_split_dir), "--pred", str(pred), "--json", str(res)])
+    board = tmp_path / "board"
+    main(["leaderboard", "add", str(res), "--method", "Oracle", "--board", str(board)])
+    return board

@@ -11,7 +11,8 @@ import numpy as np
 import torch
 
 from ..errors import LayoutError
-from ..layout import LABELS_FILE, read_test_split, read_train_split
+from ..crop import centre_square
+from ..layout import has_labels, read_test_split, read_train_split
 from . import UAV_INPUTS
 
 IMAGENET_MEAN = np.array([0.485, 0.456, 0.406], np.float32)
@@ -39,12 +40,6 @@ def rotate_about_centre(img: np.ndarray, degrees: float) -> np.ndarray:
     h, w = img.shape[:2]
     m = cv2.getRotationMatrix2D(((w - 1) / 2, (h - 1) / 2), degrees, 1.0)
     return cv2.warpAffine(img, m, (w, h), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REFLECT_101)
-
-
-def centre_square(img: np.ndarray) -> np.ndarray:
-    h, w = img.shape[:2]
-    s = min(h, w)
-    return img[(h - s) // 2:(h - s) // 2 + s, (w - s) // 2:(w - s) // 2 + s]
 
 
 def uav_tensor(path: Path, size: int, rotate_deg: float = 0.0, uav_input: str = "square") -> torch.Tensor:
@@ -89,8 +84,7 @@ class TrainSample:
 def train_samples(split_dir: str | Path) -> list[TrainSample]:
     """Our builder's train split (labels.json per window) or the released one (UAV at the centre)."""
     split_dir = Path(split_dir)
-    dirs = [d for d in split_dir.iterdir() if d.is_dir() and not d.name.startswith(".")] if split_dir.is_dir() else []
-    if any((d / LABELS_FILE).is_file() for d in dirs):
+    if has_labels(split_dir):
         split = read_test_split(split_dir)
         return [TrainSample(q.uav_path, tuple(v.path for v in q.views),
                             tuple((v.label_row, v.label_col) for v in q.views)) for q in split.queries]

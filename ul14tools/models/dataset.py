@@ -29,7 +29,7 @@ from typing import NamedTuple
 import numpy as np
 import torch
 
-from ..crop import crop_with_mean_padding, draw_view_box
+from ..crop import crop_with_mean_padding, draw_view_box, label_in_box
 from ..errors import LayoutError
 from ..layout import SatelliteView, TestSplit, read_test_split
 from . import AUGMENTATIONS, UAV_INPUTS
@@ -101,10 +101,9 @@ class UL14TrainDataset(torch.utils.data.Dataset):
         row, col = s.labels[k]
         box = draw_view_box(rng, row, col, size, self.cover_rate)
         crop = crop_with_mean_padding(window, box.top, box.left, size, size)
-        f = self.sat_size / size
-        # rounded, as the builder rounds its labels
-        label = tuple(int(min(max(round((v - start) * f), 0), self.sat_size - 1))
-                      for v, start in ((row, box.top), (col, box.left)))
+        # rounded, as the builder rounds its labels (the same function)
+        label = (label_in_box(row, box.top, size, self.sat_size),
+                 label_in_box(col, box.left, size, self.sat_size))
         # drawn after the crop, so that the crops stay those of a run without augmentation
         angle = float(rng.uniform(0.0, 360.0)) if "uav-rotation" in self.augment else 0.0
         uav, sat = uav_tensor(s.uav, self.uav_size, angle, self.uav_input), to_tensor(crop, self.sat_size)

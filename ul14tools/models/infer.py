@@ -22,14 +22,14 @@ import torch.nn.functional as F
 from tqdm import tqdm
 
 from .. import atomic
-from ..layout import TestSplit, read_test_split
+from ..layout import TestSplit, read_finished_split
 from ..outputs import Output, OutputRefused, check_outputs
+from ..scoring.submission import write_predictions_csv
 from . import DEFAULT_DECODE
 from .config import TrainConfig
 from .data import load_rgb, to_tensor, uav_tensor
 from .decode import authors_filter_r, decode_authors, decode_ours, decoders_for, trained_map
 
-HEADER = "query,satellite,row,col"
 #: how many existing files a refusal names before it counts the rest
 _SHOWN_REFUSALS = 5
 
@@ -177,7 +177,7 @@ def predict_checkpoint(checkpoint: str | Path, data: str | Path, out: str | Path
     from .checkpoints import load_model
 
     check_prediction_outputs(decoded_outputs(out, decode).values(), heatmaps, [checkpoint, data], overwrite)
-    split = read_test_split(data)
+    split = read_finished_split(data)
     check_heatmap_files(split, heatmaps, overwrite)
     device = "cuda" if torch.cuda.is_available() else "cpu"
     if device == "cpu":
@@ -207,12 +207,12 @@ def predict_with_model(model: torch.nn.Module, data: str | Path | TestSplit, out
     outs = decoded_outputs(out, decode)
     root = data.root if isinstance(data, TestSplit) else data
     check_prediction_outputs(outs.values(), heatmaps, [root], overwrite)
-    split = data if isinstance(data, TestSplit) else read_test_split(data)
+    split = data if isinstance(data, TestSplit) else read_finished_split(data)
     check_heatmap_files(split, heatmaps, overwrite)
     model.eval()
     uav_input = cfg.uav_input if cfg is not None else "square"
     center_r = cfg.center_r if cfg is not None else None
-    lines = {name: [HEADER] for name in outs}
+    rows = {name: [] for name in outs}
     record = None
     if heatmaps is not None:
         Path(heatmaps).mkdir(parents=True, exist_ok=True)
@@ -233,12 +233,12 @@ def predict_with_model(model: torch.nn.Module, data: str | Path | TestSplit, out
                     else:
                         r, c = decode_authors(trained[k, 0], authors_filter_r(model, center_r, trained.shape[-1]), s)
                     row, col = min(r * v.height / s, v.height - 1), min(c * v.width / s, v.width - 1)
-                    lines[name].append(f"{q.name},{v.name},{row:.2f},{col:.2f}")
+                    rows[name].append((q.name, v.name, row, col))
                 if record is not None:
                     png, path = _heatmap_png(torch.sigmoid(logits[k]), v.height, v.width), \
                         heatmap_file(heatmaps, q.name, v.name)
                     atomic.write_bytes(path, png)
                     record.add(path, png)
-    for name, path in outs.items():
-        atomic.write_text(path, "\n".join(lines[name]) + "\n")
+    for name, path in outs.items():  # two decimals: a pixel of a 400 px view, as before
+        write_predictions_csv(path, rows[name], float_format=".2f")
     return Path(out)
