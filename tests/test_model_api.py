@@ -79,7 +79,6 @@ def test_a_checkpoints_weights_name_their_model():
     assert guess_model(["something.else"]) is None
 
 
-@register_model("test-tiny-localiser", center_r=3)
 class TinyLocaliser(nn.Module):
     """The smallest model ``ul14 train`` and ``ul14 predict`` accept (docs/models.md)."""
 
@@ -102,7 +101,18 @@ class TinyLocaliser(nn.Module):
         return list(self.sat_conv.parameters()) + list(self.uav_conv.parameters())
 
 
-def test_a_registered_model_trains_and_predicts_through_the_library(small_split_dir, tmp_path):
+@pytest.fixture
+def tiny_localiser():
+    """TinyLocaliser registered for one test only: the registry is global, and other tests (and
+    the CLI's choices) must see the reference models alone."""
+    from ul14tools.models import registry
+
+    register_model("test-tiny-localiser", center_r=3)(TinyLocaliser)
+    yield TinyLocaliser
+    registry._REGISTRY.pop("test-tiny-localiser", None)
+
+
+def test_a_registered_model_trains_and_predicts_through_the_library(tiny_localiser, small_split_dir, tmp_path):
     from ul14tools.models.infer import predict_with_model
     from ul14tools.models.train import TrainConfig, load_model, train
 
