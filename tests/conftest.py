@@ -70,3 +70,18 @@ def tiny_sources(tmp_path_factory):
     root = tmp_path_factory.mktemp("sources") / "src"
     info = make_sources(root)
     return root, info
+
+
+@pytest.fixture(scope="session")
+def splits(tmp_path_factory):
+    """(train split, test split) built from a tiny synthetic world, for the model tests; read-only."""
+    from ul14tools.builder import BuildOptions, build_split
+    from ul14tools.synth.tree import SynthSpec, write_synth_sources
+
+    root = tmp_path_factory.mktemp("models")
+    write_synth_sources(root / "src", seed=2, spec=SynthSpec(places=2, queries=1, world_px=800, uav_size=96))
+    build_split(root / "src", root / "ds", BuildOptions(kind="train", places=("Alder",), seed=0, train_window=160),
+                show_progress=False)
+    build_split(root / "src", root / "ds", BuildOptions(kind="test", places=("Birch",), seed=0, map_sizes=(150, 250),
+                                                       out_size=64), show_progress=False)
+    return root / "ds" / "train", root / "ds" / "test"

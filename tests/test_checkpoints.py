@@ -17,28 +17,15 @@ if os.environ.get("CI"):
 else:
     torch = pytest.importorskip("torch")
 
-from ul14tools.builder import BuildOptions, build_split  # noqa: E402
 from ul14tools.cli import main  # noqa: E402
 from ul14tools.layout import read_test_split  # noqa: E402
 from ul14tools.models.checkpoints import CheckpointError  # noqa: E402
 from ul14tools.models.infer import for_inference, predict_with_model  # noqa: E402
 from ul14tools.models.train import load_model  # noqa: E402
 from ul14tools.outputs import OutputRefused  # noqa: E402
-from ul14tools.synth.tree import SynthSpec, write_synth_sources  # noqa: E402
 
 TINY = ["--epochs", "1", "--max-steps", "1", "--batch-size", "2", "--sat-size", "64", "--uav-size", "32",
         "--no-progress"]
-
-
-@pytest.fixture(scope="module")
-def splits(tmp_path_factory):
-    root = tmp_path_factory.mktemp("ckpt")
-    write_synth_sources(root / "src", seed=2, spec=SynthSpec(places=2, queries=1, world_px=800, uav_size=96))
-    build_split(root / "src", root / "ds", BuildOptions(kind="train", places=("Alder",), seed=0, train_window=160),
-                show_progress=False)
-    build_split(root / "src", root / "ds", BuildOptions(kind="test", places=("Birch",), seed=0, map_sizes=(150, 250),
-                                                       out_size=64), show_progress=False)
-    return root / "ds" / "train", root / "ds" / "test"
 
 
 @pytest.fixture(scope="module")
@@ -540,3 +527,20 @@ def test_train_refuses_an_ablation_the_model_lacks_before_any_work(splits, tmp_p
     err = _one_line(capsys)
     assert "'fpi' has no option pyramid" in err and "--no-pyramid" in err
     assert not (tmp_path / "run").exists()
+
+
+def test_train_refuses_a_test_split_as_training_data(splits, tmp_path, capsys, no_reading):
+    run = tmp_path / "run"
+    code = main(["train", "--model", "wamf-fpi", "--data", str(splits[1]), "--out", str(run), *TINY])
+    assert code == 2
+    err = _one_line(capsys)
+    assert str(splits[1]) in err and "test split" in err and "--allow-test-split" in err
+    assert not run.exists()
+
+
+def test_train_on_a_test_split_when_asked(splits, tmp_path):
+    run = tmp_path / "run"
+    assert main(["train", "--model", "wamf-fpi", "--data", str(splits[1]), "--out", str(run), *TINY,
+                 "--allow-test-split"]) == 0
+    assert (run / "last.pt").is_file()
+    assert "allow_test_split = true" in (run / "config.toml").read_text()

@@ -3,7 +3,9 @@ Foxglove layout that opens it."""
 from __future__ import annotations
 
 import csv
+import importlib
 import json
+import os
 import re
 from collections import Counter
 from dataclasses import dataclass
@@ -380,13 +382,58 @@ def test_layout_has_a_map_the_images_and_the_error_plot(run):
     for panel_id, config in panels.items():
         by_type.setdefault(panel_id.split("!")[0], []).append(config)
     assert set(by_type) == {"map", "Image", "Plot"}
-    images = {c["imageMode"]["imageTopic"]: c["imageMode"].get("annotations", []) for c in by_type["Image"]}
-    assert images["/uav/camera/image"] == []
-    assert [a["topic"] for a in images["/satellite/0/image"]] == ["/satellite/0/annotations"]
-    assert run[2].schema_of["/satellite/0/annotations"] == images["/satellite/0/image"][0]["schemaName"]
+    images = {c["imageMode"]["imageTopic"]: c["imageMode"].get("annotations", {}) for c in by_type["Image"]}
+    assert images["/uav/camera/image"] == {}
+    # annotation topics are a mapping topic -> settings (Foxglove's and Lichtblick's ImageModeConfig)
+    assert images["/satellite/0/image"] == {"/satellite/0/annotations": {"visible": True}}
+    assert run[2].schema_of["/satellite/0/annotations"] == "foxglove.ImageAnnotations"
+    colours = by_type["map"][0]["topicColors"]
+    predicted = {t for t in run[2].schema_of if t.startswith("/prediction/") and t.endswith("/fix")}
+    assert predicted and predicted <= set(colours) and {colours[t] for t in predicted} == {"#f2261a"}
     assert [p["value"] for p in by_type["Plot"][0]["paths"]] == ["/prediction/error.error_m"]
     assert all("error_m" in m for m in run[2].on(ERROR_TOPIC))
     assert by_type["map"][0]["followTopic"] == "/groundtruth/fix"
     # every panel of the mosaic is configured and every configured panel is shown
     shown = set(re.findall(r'"([A-Za-z]+![A-Za-z0-9]+)"', json.dumps(layout["layout"])))
     assert shown == set(panels)
+
+
+def _snake(fields: dict) -> dict:
+    return {re.sub(r"(?<!^)(?=[A-Z])", "_", key).lower(): value for key, value in fields.items()}
+
+
+def foxglove_config(fl, kind: str, ours: dict):
+    """The same panel config rebuilt with Foxglove's own layout types (foxglove-sdk's
+    ``foxglove.layouts``): a key they do not know raises TypeError."""
+    fields = _snake(ours)
+    if kind == "Image":
+        mode = _snake(fields.pop("image_mode"))
+        if "annotations" in mode:
+            mode["annotations"] = {topic: fl.ImageAnnotationSettings(**_snake(settings))
+                                   for topic, settings in mode["annotations"].items()}
+        return fl.ImageConfig(image_mode=fl.ImageModeConfig(**mode), **fields)
+    if kind == "map":
+        return fl.MapConfig(**fields)
+    fields["paths"] = [fl.PlotSeries(**_snake(path)) for path in fields["paths"]]
+    return fl.PlotConfig(**fields)
+
+
+def test_layout_panels_are_what_foxglove_layout_types_write():
+    fl = pytest.importorskip("foxglove.layouts") if not os.environ.get("CI") else importlib.import_module(
+        "foxglove.layouts")
+    layout = json.loads(LAYOUT.read_text(encoding="utf-8"))
+    for panel_id, config in layout["configById"].items():
+        # the title keys are the apps' own (Foxglove's and Lichtblick's), beside the config
+        ours = {k: v for k, v in config.items() if k not in ("foxglovePanelTitle", "lichtblickPanelTitle")}
+        theirs = json.loads(foxglove_config(fl, panel_id.split("!")[0], ours).to_json())
+        assert theirs == ours, panel_id
+
+
+def test_layout_check_catches_a_list_of_annotation_topics():
+    fl = pytest.importorskip("foxglove.layouts")
+    wrong = {"imageMode": {"imageTopic": "/satellite/0/image",
+                           "annotations": [{"topic": "/satellite/0/annotations", "visible": True}]}}
+    with pytest.raises(AttributeError):  # a list has no .items(): the shape the viewer cannot read
+        foxglove_config(fl, "Image", wrong)
+    with pytest.raises(TypeError):
+        foxglove_config(fl, "map", {"followTopc": "/groundtruth/fix"})

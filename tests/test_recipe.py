@@ -17,27 +17,14 @@ else:
     torch = pytest.importorskip("torch")
 import cv2  # noqa: E402
 
-from ul14tools.build import BuildOptions, build_split  # noqa: E402
 from ul14tools.cli import main  # noqa: E402
 from ul14tools.models import create_model  # noqa: E402
 from ul14tools.models.decode import (authors_filter, decode_authors, decode_ours, trained_map)  # noqa: E402
 from ul14tools.models.train import TrainConfig, center_r_for, load_model  # noqa: E402
-from ul14tools.synth.tree import SynthSpec, write_synth_sources  # noqa: E402
 
 EXPERIMENTS = Path(__file__).resolve().parents[1] / "experiments"
 TINY = ["--epochs", "1", "--max-steps", "1", "--batch-size", "2", "--sat-size", "64", "--uav-size", "32",
         "--no-progress"]
-
-
-@pytest.fixture(scope="module")
-def splits(tmp_path_factory):
-    root = tmp_path_factory.mktemp("recipe")
-    write_synth_sources(root / "src", seed=2, spec=SynthSpec(places=2, queries=1, world_px=800, uav_size=96))
-    build_split(root / "src", root / "ds", BuildOptions(kind="train", places=("Alder",), seed=0, train_window=160),
-                show_progress=False)
-    build_split(root / "src", root / "ds", BuildOptions(kind="test", places=("Birch",), seed=0, map_sizes=(150, 250),
-                                                       out_size=64), show_progress=False)
-    return root / "ds" / "train", root / "ds" / "test"
 
 
 @pytest.fixture(scope="module")

@@ -11,23 +11,11 @@ if os.environ.get("CI"):
 else:
     torch = pytest.importorskip("torch")
 
-from ul14tools.builder import BuildOptions, build_split  # noqa: E402
 from ul14tools.cli import main  # noqa: E402
 from ul14tools.models.dataset import UL14TrainDataset as TrainDataset  # noqa: E402
 from ul14tools.models.infer import predict_with_model  # noqa: E402
 from ul14tools.models.train import TrainConfig, build_model, load_model, loss_on_batch, train  # noqa: E402
-from ul14tools.synth.tree import SynthSpec, write_synth_sources  # noqa: E402
-
-
-@pytest.fixture(scope="module")
-def splits(tmp_path_factory):
-    root = tmp_path_factory.mktemp("train")
-    write_synth_sources(root / "src", seed=2, spec=SynthSpec(places=2, queries=1, world_px=800, uav_size=96))
-    build_split(root / "src", root / "ds", BuildOptions(kind="train", places=("Alder",), seed=0, train_window=160),
-                show_progress=False)
-    build_split(root / "src", root / "ds", BuildOptions(kind="test", places=("Birch",), seed=0, map_sizes=(150, 250),
-                                                       out_size=64), show_progress=False)
-    return root / "ds" / "train", root / "ds" / "test"
+from ul14tools.synth.tree import SynthSpec  # noqa: E402
 
 
 def _cfg(splits, out, **kw):

@@ -168,10 +168,11 @@ def view_annotations(t_ns: int, truth_xy: tuple[float, float],
     the top and a colour legend at the bottom. ``shown_size`` is (width, height) as shown."""
     width, height = shown_size
     radius = max(4.0, width / 40)
-    font = max(10.0, width / 36)
+    font = max(12.0, width / 28)
+    legend_y = height - 6 - font / 4  # the text box reaches below its baseline
     points = [_dot(t_ns, *truth_xy, TRUTH_COLOR, radius)]
     texts = [_text(t_ns, 4, font + 4, caption, font, WHITE),
-             _text(t_ns, 4, height - 4, "truth", font, TRUTH_COLOR)]
+             _text(t_ns, 4, legend_y, "truth", font, TRUTH_COLOR)]
     if pred_xy is not None:
         points.append({"timestamp": stamp(t_ns), "type": LINE_LIST,
                        "points": [{"x": truth_xy[0], "y": truth_xy[1]},
@@ -179,7 +180,7 @@ def view_annotations(t_ns: int, truth_xy: tuple[float, float],
                        "outline_color": LINK_COLOR, "outline_colors": [],
                        "fill_color": LINK_COLOR, "thickness": max(1.0, radius / 4)})
         points.append(_dot(t_ns, *pred_xy, PREDICTION_COLOR, radius / 2))
-        texts.append(_text(t_ns, 4 + 4 * font, height - 4, "prediction", font, PREDICTION_COLOR))
+        texts.append(_text(t_ns, 4 + 4 * font, legend_y, "prediction", font, PREDICTION_COLOR))
     return {"circles": [], "points": points, "texts": texts}
 
 

@@ -14,6 +14,7 @@ readers look there too (``legacy``), writers never do.
 """
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 META_DIR = ".ul14tools"
@@ -66,3 +67,16 @@ def unfinished_build(split: str | Path) -> str | None:
         return None
     return (f"{split}: an unfinished ul14 build ({record} but no manifest): run the same build "
             "again to finish it; `ul14 validate` says what is missing")
+
+
+def built_kind(split: str | Path) -> str | None:
+    """The ``--kind`` (``train`` or ``test``) a ul14 build recorded for ``split``; None for a
+    split without a readable record (a downloaded one)."""
+    record = existing(build_record_path(split))
+    if record is None:
+        return None
+    try:
+        kind = json.loads(record.read_text(encoding="utf-8")).get("kind")
+    except (OSError, ValueError, AttributeError):
+        return None
+    return kind if isinstance(kind, str) else None

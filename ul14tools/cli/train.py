@@ -112,6 +112,9 @@ def fill_train(p) -> None:
                         "taken from its folder, flags given here override it (default: none)")
     p.add_argument("--model", required=True, choices=list_models(), help="the model to train")
     p.add_argument("--data", required=True, type=Path, help="a train split")
+    p.add_argument("--allow-test-split", action="store_true",
+                   help="train on a split built with --kind test (default: refuse one: its places are "
+                        "those a model is scored on)")
     p.add_argument("--val", type=Path,
                    help="a test-style split scored (RDS) after every epoch (default: none)")
     p.add_argument("--out", required=True, type=Path,
@@ -223,13 +226,14 @@ def recorded_config(args, cfg, text: str):
 
 def run_train(args, recorded: tuple[str, ...]) -> int:
     from .. import __version__
-    from ..models.train import check_options, check_run_folder, train
+    from ..models.train import check_options, check_run_folder, check_train_data, train
     from .tomlconfig import to_toml
 
     cfg = train_config(args)
     record = contextlib.nullcontext()
     if os.environ.get("RANK", "0") == "0":  # under torchrun, the first process records the options
         check_options(cfg)
+        check_train_data(cfg.data, args.allow_test_split)
         check_run_folder(cfg, args.resume, args.overwrite)
         header = (f"{CONFIG_HEADER} (ul14tools {__version__}); train it again with\n"
                   f"ul14 train --config {Path(os.path.abspath(cfg.out)) / RUN_CONFIG}")

@@ -20,7 +20,7 @@ import torch
 import torch.distributed as dist
 from tqdm import tqdm
 
-from .. import atomic
+from .. import atomic, splitmeta
 from ..layout import read_test_split
 from ..outputs import Output, OutputRefused, check_outputs
 from ..scoring.truth import GroundTruth
@@ -179,6 +179,15 @@ def check_options(cfg: TrainConfig) -> None:
     backbone = cfg.backbone()
     if backbone is not None:
         check_backbone(backbone, cfg.pretrained)
+
+
+def check_train_data(data: str | Path, allow_test_split: bool = False) -> None:
+    """Refuse to train on a split that ul14 built as a test split: its places are the ones a
+    model is scored on, so a model trained there claims accuracy it has not earned."""
+    if splitmeta.built_kind(data) == "test" and not allow_test_split:
+        raise ValueError(f"{data}: --data is a test split (built with --kind test); a model trained on "
+                         "it is scored on its own training places. Give a train split (ul14 build --kind "
+                         "train), or pass --allow-test-split if that is what you mean")
 
 
 def check_inputs(cfg: TrainConfig) -> UL14TrainDataset:
