@@ -22,7 +22,7 @@ import time
 
 import torch
 
-from ul14tools.models import create_model
+from ul14tools.models import REFERENCE_MODELS, create_model
 from ul14tools.models.allocator import keep_freed_memory
 from ul14tools.models.infer import for_inference
 from ul14tools.models.losses import batch_targets, weighted_bce
@@ -94,7 +94,7 @@ def main() -> None:
         # channels-last weights on the CPU; on a GPU the same as built)
         layouts = ("as built", "for_inference") if device.type == "cpu" else ("as built",)
         models = {}
-        for name in ("fpi", "wamf-fpi"):
+        for name in REFERENCE_MODELS:
             torch.manual_seed(0)
             base = create_model(name).to(device).eval()
             models[(name, "as built")] = base
@@ -111,15 +111,16 @@ def main() -> None:
                   "|---|---|---|---|---|"]
         lines += [f"| {m} | {lay} | {med[(m, lay)]:.3f} | {min(t):.3f} | {max(t):.3f} |" for (m, lay), t in runs.items()]
         lines.append("")
+        baseline, proposed = REFERENCE_MODELS
         for lay in layouts:
-            ratio = med[("wamf-fpi", lay)] / med[("fpi", lay)]
+            ratio = med[(proposed, lay)] / med[(baseline, lay)]
             lines.append(f"- WAMF-FPI / FPI latency, {lay}: **{ratio:.2f} x** (paper: 1.69 x)")
         lines.append("")
         if device.type == "cuda":
             lines += ["| model | training steps / s (batch 16, AMP) |", "|---|---|"]
-            lines += [f"| {m} | {train_steps_per_s(create_model(m).to(device), device):.2f} |" for m in ("fpi", "wamf-fpi")]
+            lines += [f"| {m} | {train_steps_per_s(create_model(m).to(device), device):.2f} |" for m in REFERENCE_MODELS]
             lines.append("")
-    lines += ["### Size beside Table 2", "", to_markdown([summarize_model("fpi"), summarize_model("wamf-fpi")])]
+    lines += ["### Size beside Table 2", "", to_markdown([summarize_model(m) for m in REFERENCE_MODELS])]
     text = "\n".join(lines)
     print(text)
     if args.out_md:

@@ -7,8 +7,8 @@ import pytest
 from ul14tools.cli import main
 from ul14tools.fixtures import write_predictions_csv
 from ul14tools.layout import read_test_split
-from ul14tools.leaderboard.overlay import (HEATMAP_CMAP, PRED_COLOUR, TRUE_COLOUR, blend, heatmap_file,
-                                           normalise, pick_views, read_heatmap)
+from ul14tools.heatmaps import encode_heatmap, heatmap_file, read_heatmap
+from ul14tools.leaderboard.overlay import HEATMAP_CMAP, PRED_COLOUR, TRUE_COLOUR, blend, normalise, pick_views
 from ul14tools.scoring.api import score
 
 
@@ -70,6 +70,15 @@ def test_read_heatmap_maps_a_jet_picture_back_to_its_values(tmp_path):
     path = tmp_path / "h.png"
     cv2.imwrite(str(path), cv2.applyColorMap(values, cv2.COLORMAP_JET))
     assert np.array_equal(np.round(read_heatmap(path) * 255).astype(int), values.astype(int))
+
+
+def test_a_written_heatmap_reads_back_to_its_values_within_one_step(tmp_path):
+    values = np.random.default_rng(0).random((7, 9)).astype(np.float32)
+    path = tmp_path / "h.png"
+    path.write_bytes(encode_heatmap(values))
+    back = read_heatmap(path)
+    assert back.shape == values.shape
+    assert np.abs(back - values).max() <= 1 / 255 + 1e-6
 
 
 def test_read_heatmap_takes_a_grey_picture_as_is(tmp_path):

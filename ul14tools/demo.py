@@ -20,6 +20,7 @@ from .outputs import Output, check_outputs
 from .leaderboard.board import add_entry
 from .leaderboard.overlay import render_overlay
 from .leaderboard.render import render
+from .models import REFERENCE_MODELS
 from .scoring import api
 from .scoring.report import to_dict
 from .scoring.summary import RDS, ma
@@ -93,7 +94,7 @@ def _train_models(out: Path, data: Path, seed: int, workers: int, epochs: int) -
                               BuildOptions(kind="train", places=("Cedar",), seed=seed, train_format="jpg"),
                               workers=workers, show_progress=False).split_dir
     preds = {}
-    for name in ("fpi", "wamf-fpi"):
+    for name in REFERENCE_MODELS:
         run = out / "models" / name
         train(TrainConfig(model=name, data=str(train_split), out=str(run), epochs=epochs, batch_size=8,
                           sat_size=160, uav_size=64, seed=seed), show_progress=True)
@@ -122,7 +123,7 @@ def run_demo(out: Path, seed: int = 0, stream=None, synth: SynthSpec = DEMO_SYNT
     workers = workers or min(2, os.cpu_count() or 1)
     models = models_available() if models is None else models
     _prepare(out)
-    methods = list(METHODS) + (["fpi", "wamf-fpi"] if models else [])
+    methods = list(METHODS) + (list(REFERENCE_MODELS) if models else [])
     total = 3 + 2 * len(methods) + (1 if models else 0)
     done = [0]
 

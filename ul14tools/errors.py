@@ -9,6 +9,9 @@ class ProblemsError(ValueError):
     """An input failed validation; ``problems`` holds one human-readable line per problem."""
 
     what = "invalid input"
+    #: False where each problem is already a whole sentence naming its file: the message is
+    #: then the problems alone, one per line, without the count and indentation
+    headline = True
 
     def __init__(self, problems: list[str], what: str | None = None,
                  counts: dict[str, int] | None = None):
@@ -19,6 +22,8 @@ class ProblemsError(ValueError):
         super().__init__(self._format())
 
     def _format(self) -> str:
+        if not self.headline:
+            return "\n".join(self.problems)
         shown = self.problems[:SHOWN_PROBLEMS]
         lines = [f"{self.what}: {len(self.problems)} problem(s)"]
         if self.counts:

@@ -10,10 +10,14 @@ An output is refused when it
   not writable), or two outputs name the same path.
 
 All outputs of one command are checked together, before any work starts, so that a refusal
-leaves nothing written.
+leaves nothing written. A command that writes many files into one folder (heatmaps, per-epoch
+validation files) records them in a :class:`WrittenRecord`, so that its next run replaces
+them without ``--overwrite`` while a user's file of the same name is still refused.
 """
 from __future__ import annotations
 
+import hashlib
+import json
 import os
 import re
 from dataclasses import dataclass
@@ -32,9 +36,7 @@ class OutputRefused(ProblemsError):
     """An output path would destroy or corrupt data; one line per refused path."""
 
     what = "refusing to write"
-
-    def _format(self) -> str:
-        return "\n".join(self.problems)
+    headline = False
 
 
 @dataclass(frozen=True)
@@ -174,3 +176,90 @@ def check_outputs(outputs: Iterable[Output | Path | str | None],
                             f"output names the same path")
     if problems:
         raise OutputRefused(problems)
+
+
+# --- files a command wrote into a folder of many -------------------------------------------
+
+#: how many existing files a refusal names before it counts the rest
+_SHOWN_REFUSALS = 5
+
+
+class WrittenRecord:
+    """The files our commands wrote into one folder, so that a later run may replace them
+    without ``--overwrite`` while a user's file of the same name is refused.
+
+    Kept in the folder as ``.ul14tools-written.jsonl``, one line per file written (name, size,
+    mtime, SHA-256), appended as each file is written so that an interrupted run's files are
+    known too. A file is ours while it is the one recorded: the same size and mtime, or (after
+    a copy) the same size and SHA-256."""
+
+    NAME = ".ul14tools-written.jsonl"
+
+    def __init__(self, folder: str | Path):
+        self.folder = Path(folder)
+        self.path = self.folder / self.NAME
+        self._files: dict[str, dict] = {}
+        try:
+            lines = self.path.read_text(encoding="utf-8").splitlines()
+        except (OSError, UnicodeDecodeError):
+            lines = []
+        for line in lines:  # a line cut short by a crash is skipped
+            try:
+                entry = json.loads(line)
+                self._files[str(entry["file"])] = entry
+            except (ValueError, KeyError, TypeError):
+                continue
+
+    def ours(self, path: str | Path) -> bool:
+        path = Path(path)
+        entry = self._files.get(path.name)
+        if entry is None or path.parent.resolve() != self.folder.resolve():
+            return False
+        try:
+            info = path.stat()
+        except OSError:
+            return False
+        if info.st_size != entry.get("size"):
+            return False
+        return info.st_mtime_ns == entry.get("mtime_ns") or _sha256(path.read_bytes()) == entry.get("sha256")
+
+    def add(self, path: str | Path, data: bytes | None = None) -> None:
+        """Record ``path`` (in this folder) as written now; ``data``: its bytes, if at hand."""
+        path = Path(path)
+        info = path.stat()
+        entry = {"file": path.name, "size": info.st_size, "mtime_ns": info.st_mtime_ns,
+                 "sha256": _sha256(path.read_bytes() if data is None else data)}
+        self._files[path.name] = entry
+        with open(self.path, "a", encoding="utf-8") as f:  # one short line: appended whole
+            f.write(json.dumps(entry) + "\n")
+
+
+def _sha256(data: bytes) -> str:
+    return hashlib.sha256(data).hexdigest()
+
+
+def existing_file_problems(paths: Iterable[Path], flag: str, overwrite: bool,
+                           record: WrittenRecord, hint: str = "pass --overwrite to replace it") -> list[str]:
+    """The output guard's refusals for many files of one folder, listed once: an existing
+    folder of such a name, or an existing file that ``record`` does not know as ours (unless
+    ``overwrite``). The first few are named, the rest counted."""
+    paths = list(paths)
+    if not paths:
+        return []
+    try:
+        present = set(os.listdir(paths[0].parent))
+    except OSError:
+        present = set()
+    problems = []
+    for path in paths:
+        if path.name not in present:
+            continue
+        if path.is_dir():
+            problems.append(f"refusing to write {path} ({flag}): it is a folder; move it away")
+        elif not overwrite and not record.ours(path):
+            problems.append(f"refusing to write {path} ({flag}): the file exists and was not written by "
+                            f"ul14tools; {hint}")
+    if len(problems) > _SHOWN_REFUSALS:
+        problems = problems[:_SHOWN_REFUSALS] + [f"... and {len(problems) - _SHOWN_REFUSALS} more files "
+                                                 f"({flag})"]
+    return problems

@@ -11,6 +11,7 @@ import cv2
 import numpy as np
 
 from .. import atomic
+from ..heatmaps import heatmap_file, read_heatmap
 from ..layout import read_finished_split
 from ..outputs import check_outputs
 from ..scoring.api import score
@@ -23,7 +24,6 @@ HEATMAP_CMAP = "inferno"
 _PANEL_INCHES = (5.6, 3.1)  # one view: UAV photo and satellite view side by side
 _SAT_PIXELS = 320  # pictures are shrunk to about this many pixels across before drawing
 _DPI = 90  # 1008 x 603 pixels for 4 views: legible, and about 0.7 MB as a PNG
-_JET_TOLERANCE = 12.0  # largest colour distance of a pixel from the nearest JET colour
 
 
 def image_format(out: Path) -> str:
@@ -34,39 +34,6 @@ def image_format(out: Path) -> str:
 
 
 # --- heatmaps ----------------------------------------------------------------------------
-
-def heatmap_file(heatmaps: Path, query: str, satellite: str) -> Path:
-    """Where ``ul14 predict --checkpoint --heatmaps DIR`` writes a view's heatmap."""
-    return Path(heatmaps) / f"{query}_{Path(satellite).stem}.png"
-
-
-def _jet_lut() -> np.ndarray:
-    """The 256 BGR colours of OpenCV's JET map, index = heatmap value x 255."""
-    return cv2.applyColorMap(np.arange(256, dtype=np.uint8)[None], cv2.COLORMAP_JET)[0].astype(np.float32)
-
-
-def read_heatmap(path: Path) -> np.ndarray:
-    """A heatmap PNG as values in [0, 1]: grey (8 or 16 bit) as is, a JET colour picture
-    (what ``ul14 predict --heatmaps`` writes: sigmoid x 255 through OpenCV's JET map) mapped
-    back through that map. Anything else is refused, naming the file."""
-    image = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
-    if image is None:
-        if not Path(path).is_file():
-            raise OSError(f"{path}: no heatmap for this view (write them with "
-                          "'ul14 predict --checkpoint ... --heatmaps DIR')")
-        raise OSError(f"{path}: cannot decode the heatmap")
-    if image.ndim == 2:
-        return image.astype(np.float32) / np.iinfo(image.dtype).max
-    if image.shape[2] != 3 or image.dtype != np.uint8:
-        raise ValueError(f"{path}: a heatmap must be a grey or a JET colour picture (8-bit BGR)")
-    colours, inverse = np.unique(image.reshape(-1, 3), axis=0, return_inverse=True)
-    distance = np.linalg.norm(colours[:, None, :].astype(np.float32) - _jet_lut()[None], axis=2)
-    nearest = distance.argmin(axis=1)
-    if distance[np.arange(len(colours)), nearest].max() > _JET_TOLERANCE:
-        raise ValueError(f"{path}: not a JET heatmap as 'ul14 predict --heatmaps' writes it "
-                         "(it holds colours that are not on the JET map)")
-    return (nearest[inverse.reshape(-1)].reshape(image.shape[:2]) / 255.0).astype(np.float32)
-
 
 def normalise(heat: np.ndarray) -> np.ndarray:
     """Min-max per view: the view's lowest value 0, its highest 1 (all 0 when flat), so that

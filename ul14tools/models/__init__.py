@@ -34,6 +34,8 @@ AUTHORS_DROP_PATH = {"twins_pcpvt_small": 0.2, "deit_small_patch16_224": 0.1}
 register_model("fpi", "ul14tools.models.fpi:FPI", default_backbone="deit_small_patch16_224",
                xcorr_scale=0.001, center_r=1, weight_markers=("*.cls_token",),
                description="FPI: two DeiT-S, one cross-correlation of their last maps")
+#: the paper's pair, baseline first: what the demo trains and the latency benchmark compares
+REFERENCE_MODELS = ("fpi", "wamf-fpi")
 register_model("wamf-fpi", "ul14tools.models.wamf:WAMFFPI", default_backbone="twins_pcpvt_small",
                xcorr_scale=0.01, center_r=33, weight_markers=("sat_neck.*", "fusion_logits*"),
                description="WAMF-FPI: PCPVT-S pyramids, weight-adaptive multi-feature fusion")

@@ -27,9 +27,7 @@ class CheckpointError(ProblemsError):
     """A checkpoint or weights file cannot be used; one line naming the file and the cause."""
 
     what = "invalid checkpoint"
-
-    def _format(self) -> str:
-        return "\n".join(self.problems)
+    headline = False
 
 
 def _unreadable_reason(exc: Exception) -> str:

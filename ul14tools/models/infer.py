@@ -9,111 +9,22 @@ written as ``query,satellite,row,col`` in the UL14 pixel-index convention.
 """
 from __future__ import annotations
 
-import hashlib
-import json
-import os
 from pathlib import Path
 from typing import Iterable
 
-import cv2
-import numpy as np
 import torch
 import torch.nn.functional as F
 from tqdm import tqdm
 
 from .. import atomic
+from ..heatmaps import encode_heatmap, heatmap_file
 from ..layout import TestSplit, read_finished_split
-from ..outputs import Output, OutputRefused, check_outputs
+from ..outputs import Output, OutputRefused, WrittenRecord, check_outputs, existing_file_problems
 from ..scoring.submission import write_predictions_csv
 from . import DEFAULT_DECODE
 from .config import TrainConfig
 from .data import load_rgb, to_tensor, uav_tensor
 from .decode import authors_filter_r, decode_authors, decode_ours, decoders_for, trained_map
-
-#: how many existing files a refusal names before it counts the rest
-_SHOWN_REFUSALS = 5
-
-
-class WrittenRecord:
-    """The files our commands wrote into one folder, so that a later run may replace them
-    without ``--overwrite`` while a user's file of the same name is refused.
-
-    Kept in the folder as ``.ul14tools-written.jsonl``, one line per file written (name, size,
-    mtime, SHA-256), appended as each file is written so that an interrupted run's files are
-    known too. A file is ours while it is the one recorded: the same size and mtime, or (after
-    a copy) the same size and SHA-256."""
-
-    NAME = ".ul14tools-written.jsonl"
-
-    def __init__(self, folder: str | Path):
-        self.folder = Path(folder)
-        self.path = self.folder / self.NAME
-        self._files: dict[str, dict] = {}
-        try:
-            lines = self.path.read_text(encoding="utf-8").splitlines()
-        except (OSError, UnicodeDecodeError):
-            lines = []
-        for line in lines:  # a line cut short by a crash is skipped
-            try:
-                entry = json.loads(line)
-                self._files[str(entry["file"])] = entry
-            except (ValueError, KeyError, TypeError):
-                continue
-
-    def ours(self, path: str | Path) -> bool:
-        path = Path(path)
-        entry = self._files.get(path.name)
-        if entry is None or path.parent.resolve() != self.folder.resolve():
-            return False
-        try:
-            info = path.stat()
-        except OSError:
-            return False
-        if info.st_size != entry.get("size"):
-            return False
-        return info.st_mtime_ns == entry.get("mtime_ns") or _sha256(path.read_bytes()) == entry.get("sha256")
-
-    def add(self, path: str | Path, data: bytes | None = None) -> None:
-        """Record ``path`` (in this folder) as written now; ``data``: its bytes, if at hand."""
-        path = Path(path)
-        info = path.stat()
-        entry = {"file": path.name, "size": info.st_size, "mtime_ns": info.st_mtime_ns,
-                 "sha256": _sha256(path.read_bytes() if data is None else data)}
-        self._files[path.name] = entry
-        with open(self.path, "a", encoding="utf-8") as f:  # one short line: appended whole
-            f.write(json.dumps(entry) + "\n")
-
-
-def _sha256(data: bytes) -> str:
-    return hashlib.sha256(data).hexdigest()
-
-
-def existing_file_problems(paths: Iterable[Path], flag: str, overwrite: bool,
-                           record: WrittenRecord, hint: str = "pass --overwrite to replace it") -> list[str]:
-    """The output guard's refusals for many files of one folder, listed once: an existing
-    folder of such a name, or an existing file that ``record`` does not know as ours (unless
-    ``overwrite``). The first few are named, the rest counted."""
-    paths = list(paths)
-    if not paths:
-        return []
-    try:
-        present = set(os.listdir(paths[0].parent))
-    except OSError:
-        present = set()
-    problems = []
-    for path in paths:
-        if path.name not in present:
-            continue
-        if path.is_dir():
-            problems.append(f"refusing to write {path} ({flag}): it is a folder; move it away")
-        elif not overwrite and not record.ours(path):
-            problems.append(f"refusing to write {path} ({flag}): the file exists and was not written by "
-                            f"ul14tools; {hint}")
-    if len(problems) > _SHOWN_REFUSALS:
-        problems = problems[:_SHOWN_REFUSALS] + [f"... and {len(problems) - _SHOWN_REFUSALS} more files "
-                                                 f"({flag})"]
-    return problems
-
 
 def for_inference(model: torch.nn.Module, device: str | torch.device = "cpu") -> torch.nn.Module:
     """Eval mode and, on the CPU, convolution weights in channels-last layout: oneDNN runs
@@ -139,11 +50,6 @@ def decoded_outputs(out: str | Path, decode: str = DEFAULT_DECODE) -> dict[str, 
     if len(names) == 1:
         return {names[0]: out}
     return {"ours": out, "authors": out.with_name(f"{out.stem}-authors{out.suffix}")}
-
-
-def heatmap_file(heatmaps: str | Path, query: str, satellite: str) -> Path:
-    """Where ``--heatmaps DIR`` puts a view's heatmap (``leaderboard.overlay`` reads it there)."""
-    return Path(heatmaps) / f"{query}_{Path(satellite).stem}.png"
 
 
 def check_prediction_outputs(outs: str | Path | Iterable[str | Path], heatmaps: str | Path | None,
@@ -189,9 +95,7 @@ def predict_checkpoint(checkpoint: str | Path, data: str | Path, out: str | Path
 
 def _heatmap_png(heat: torch.Tensor, height: int, width: int) -> bytes:
     full = F.interpolate(heat[None], size=(height, width), mode="bilinear", align_corners=False)[0, 0]
-    img = (full.cpu().numpy() * 255).clip(0, 255).astype(np.uint8)
-    ok, buf = cv2.imencode(".png", cv2.applyColorMap(img, cv2.COLORMAP_JET))
-    return buf.tobytes()
+    return encode_heatmap(full.cpu().numpy())
 
 
 @torch.no_grad()

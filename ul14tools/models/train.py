@@ -30,7 +30,8 @@ from .checkpoints import (CHECKPOINT, FORMAT, build_checked, check_resumable, lo
                           restore_training_state)
 from .config import TrainConfig, build_model, option_problems  # noqa: F401  (re-exported: the public names)
 from .dataset import UL14TrainDataset
-from .infer import WrittenRecord, decoded_outputs, existing_file_problems
+from ..outputs import WrittenRecord, existing_file_problems
+from .infer import decoded_outputs
 from .losses import REFERENCE_SIZE, batch_targets, scaled_center_r, weighted_bce  # noqa: F401
 from .registry import model_options
 from .xcorr import nearest_cell
@@ -139,7 +140,7 @@ def val_files(out: Path, epochs: range) -> list[Path]:
 
 def check_val_outputs(cfg: TrainConfig, first_epoch: int, resume: bool, overwrite: bool) -> None:
     """Refuse, before any work, a validation file of this run's name that the run did not write
-    (:class:`infer.WrittenRecord`), unless ``overwrite``."""
+    (:class:`outputs.WrittenRecord`), unless ``overwrite``."""
     if not cfg.val:
         return
     out = Path(cfg.out)
@@ -313,7 +314,7 @@ def validate_epoch(model: torch.nn.Module, cfg: TrainConfig, record: dict[str, A
                    device: torch.device) -> list[Path]:
     """Predict the val split with both decodings from one pass (``val-epochN.csv`` ours,
     ``val-epochN-authors.csv`` theirs), score them into ``record``; the files written. They
-    are recorded as the run's own (:class:`infer.WrittenRecord`): checked before the run
+    are recorded as the run's own (:class:`outputs.WrittenRecord`): checked before the run
     started, and replaced without ``--overwrite`` by a later try of the same run."""
     from ..scoring.api import score_files
     from .infer import predict_with_model
