@@ -544,3 +544,11 @@ def test_train_on_a_test_split_when_asked(splits, tmp_path):
                  "--allow-test-split"]) == 0
     assert (run / "last.pt").is_file()
     assert "allow_test_split = true" in (run / "config.toml").read_text()
+
+
+def test_train_refuses_a_train_split_as_val(splits, tmp_path, capsys, no_reading):
+    run = tmp_path / "run"
+    assert _train(splits, run, "--val", str(splits[0])) == 2
+    err = _one_line(capsys)
+    assert err.count("--val") == 1 and "train split" in err and str(splits[0]) in err
+    assert not run.exists()

@@ -50,7 +50,7 @@ def test_every_shipped_plan_loads():
     for path in plans:
         plan = load_plan(path, check_paths=False)  # the GPU plans name UL14, not shipped here
         assert plan.variants and plan.baseline in {v.name for v in plan.variants}
-        cpu = path.stem.endswith("-cpu") or path.stem == "smoke"
+        cpu = "-cpu" in path.stem or path.stem == "smoke"
         assert ("synth" in plan.data) == cpu, path
 
 

@@ -360,3 +360,15 @@ def test_one_labelled_query_makes_a_labelled_split(tmp_path):
 
 def test_a_missing_folder_has_no_labels(tmp_path):
     assert not layout.has_labels(tmp_path / "nothing")
+
+
+def test_a_train_split_is_refused_where_it_would_be_scored(splits, tmp_path, capsys):
+    from ul14tools.layout import read_finished_split
+
+    train_dir, test_dir = splits
+    with pytest.raises(LayoutError, match="train split"):
+        read_finished_split(train_dir)
+    read_finished_split(test_dir)  # the test split of the same build is taken
+    pred = tmp_path / "centre.csv"
+    assert main(["predict", "--method", "center", "--data", str(train_dir), "--out", str(pred)]) == 2
+    assert "measure nothing" in capsys.readouterr().err and not pred.exists()

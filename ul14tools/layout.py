@@ -361,10 +361,20 @@ def read_train_pair(folder: Path, problems: list[str]) -> TrainPair | None:
     return TrainPair(folder.name, place, height, index, uav, tuple(sats))
 
 
+def train_split_problem(split_root: str | Path) -> str | None:
+    """Why a split that ul14 built as a train split must not be scored: every window is centred
+    on the UAV by construction, so the image centre scores 100 there. None for any other split."""
+    if splitmeta.built_kind(split_root) != "train":
+        return None
+    return (f"{split_root}: a train split (built with --kind train): every satellite window is "
+            "centred on the UAV, so scores on it measure nothing; give a test split")
+
+
 def read_finished_split(split_root: str | Path) -> TestSplit:
     """:func:`read_test_split`, refused when the split is a ul14 build that did not finish
-    (what scoring, predicting and exporting read: a half-built split gives half a score)."""
-    why = splitmeta.unfinished_build(split_root)
+    (what scoring, predicting and exporting read: a half-built split gives half a score) or a
+    ul14 train split (:func:`train_split_problem`)."""
+    why = splitmeta.unfinished_build(split_root) or train_split_problem(split_root)
     if why is not None:
         raise LayoutError([why])
     split = read_test_split(split_root)

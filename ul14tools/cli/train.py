@@ -233,7 +233,7 @@ def run_train(args, recorded: tuple[str, ...]) -> int:
     record = contextlib.nullcontext()
     if os.environ.get("RANK", "0") == "0":  # under torchrun, the first process records the options
         check_options(cfg)
-        check_train_data(cfg.data, args.allow_test_split)
+        check_train_data(cfg.data, cfg.val, args.allow_test_split)
         check_run_folder(cfg, args.resume, args.overwrite)
         header = (f"{CONFIG_HEADER} (ul14tools {__version__}); train it again with\n"
                   f"ul14 train --config {Path(os.path.abspath(cfg.out)) / RUN_CONFIG}")

@@ -196,27 +196,25 @@ def _legend(band, with_heatmap: bool) -> None:
 
 def overlay_image(shown: list[ShownView], heatmaps: Path | None = None, fmt: str = "png") -> bytes:
     """The overlay of ``shown`` as encoded image bytes (``fmt``: png or jpeg)."""
-    import matplotlib
+    from ..plotting import style
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    cols = min(2, len(shown))
-    rows = -(-len(shown) // cols)
-    legend_in = 0.5
-    panel_w, panel_h = _PANEL_INCHES
-    fig = plt.figure(figsize=(panel_w * cols, panel_h * rows + legend_in), dpi=_DPI, facecolor="white")
-    try:
-        views_part, band = fig.subfigures(2, 1, height_ratios=(panel_h * rows, legend_in))
-        panels = np.atleast_1d(views_part.subfigures(rows, cols)).ravel()
-        for panel, view in zip(panels, shown):
-            _draw_view(panel, view, heatmaps)
-        _legend(band, heatmaps is not None)
-        buf = io.BytesIO()
-        fig.savefig(buf, format=fmt, facecolor="white")
-    finally:
-        plt.close(fig)
-    return buf.getvalue()
+    with style() as plt:
+        cols = min(2, len(shown))
+        rows = -(-len(shown) // cols)
+        legend_in = 0.5
+        panel_w, panel_h = _PANEL_INCHES
+        fig = plt.figure(figsize=(panel_w * cols, panel_h * rows + legend_in), dpi=_DPI, facecolor="white")
+        try:
+            views_part, band = fig.subfigures(2, 1, height_ratios=(panel_h * rows, legend_in))
+            panels = np.atleast_1d(views_part.subfigures(rows, cols)).ravel()
+            for panel, view in zip(panels, shown):
+                _draw_view(panel, view, heatmaps)
+            _legend(band, heatmaps is not None)
+            buf = io.BytesIO()
+            fig.savefig(buf, format=fmt, facecolor="white")
+        finally:
+            plt.close(fig)
+        return buf.getvalue()
 
 
 def render_overlay(data, pred, out, views: int = 4, protocol: str = "ul14",

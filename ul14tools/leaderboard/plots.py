@@ -20,12 +20,9 @@ GROUP_TITLES = {"by_map_size": "per map size", "by_place": "per place", "by_heig
 
 @contextlib.contextmanager
 def _figure(*args, **kwargs):
-    import matplotlib
+    from ..plotting import style
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    with plt.rc_context(_STYLE):
+    with style(_STYLE) as plt:
         fig, axes = plt.subplots(*args, **kwargs)
         try:
             yield fig, axes

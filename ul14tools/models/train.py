@@ -21,7 +21,7 @@ import torch.distributed as dist
 from tqdm import tqdm
 
 from .. import atomic, splitmeta
-from ..layout import read_test_split
+from ..layout import read_test_split, train_split_problem
 from ..outputs import Output, OutputRefused, check_outputs
 from ..scoring.truth import GroundTruth
 from . import PRETRAINED_FROM_TIMM
@@ -182,13 +182,17 @@ def check_options(cfg: TrainConfig) -> None:
         check_backbone(backbone, cfg.pretrained)
 
 
-def check_train_data(data: str | Path, allow_test_split: bool = False) -> None:
-    """Refuse to train on a split that ul14 built as a test split: its places are the ones a
-    model is scored on, so a model trained there claims accuracy it has not earned."""
+def check_train_data(data: str | Path, val: str | Path | None = None, allow_test_split: bool = False) -> None:
+    """Refuse to train on a split that ul14 built as a test split (its places are the ones a
+    model is scored on, so a model trained there claims accuracy it has not earned) and to
+    validate on a train split (its windows are centred on the UAV: the centre scores 100)."""
     if splitmeta.built_kind(data) == "test" and not allow_test_split:
         raise ValueError(f"{data}: --data is a test split (built with --kind test); a model trained on "
                          "it is scored on its own training places. Give a train split (ul14 build --kind "
                          "train), or pass --allow-test-split if that is what you mean")
+    why = train_split_problem(val) if val is not None else None
+    if why is not None:
+        raise ValueError(f"--val {why}")
 
 
 def check_inputs(cfg: TrainConfig) -> UL14TrainDataset:

@@ -115,33 +115,31 @@ def to_csv(result: CompareResult) -> str:
 
 def forest_png(result: CompareResult) -> bytes:
     """Delta RDS with its 95 % interval per map size (and overall), one row per method."""
-    import matplotlib
+    from ..plotting import style
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    sizes = list(result.comparisons[0].by_map_size)
-    labels = ["overall"] + sizes
-    n = len(result.comparisons)
-    fig, ax = plt.subplots(figsize=(7.5, 0.45 * len(labels) * max(n, 1) + 1.6), dpi=100)
-    cmap = plt.get_cmap("tab10")
-    for m, c in enumerate(result.comparisons):
-        groups = [c.overall] + [c.by_map_size[s] for s in sizes]
-        ys = [len(labels) - 1 - i + (m - (n - 1) / 2) * 0.8 / max(n, 1) for i in range(len(labels))]
-        xs = [RDS.scale * g.delta_rds for g in groups]
-        lo = [RDS.scale * (g.delta_rds - g.ci95_rds[0]) for g in groups]
-        hi = [RDS.scale * (g.ci95_rds[1] - g.delta_rds) for g in groups]
-        ax.errorbar(xs, ys, xerr=[lo, hi], fmt="o", color=cmap(m % 10), capsize=3, ms=4,
-                    label=c.method)
-    ax.axvline(0, color="black", lw=1)
-    ax.set_yticks(range(len(labels)), labels[::-1])
-    ax.set_xlabel(f"delta RDS x 100 against {result.baseline} (95 % CI, queries resampled)")
-    ax.set_ylabel("map size")
-    ax.grid(axis="x", alpha=0.3)
-    ax.legend(fontsize=8, loc="best")
-    ax.set_title(f"Paired comparison, protocol {result.protocol.name}")
-    fig.tight_layout()
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png")
-    plt.close(fig)
-    return buf.getvalue()
+    with style() as plt:
+        sizes = list(result.comparisons[0].by_map_size)
+        labels = ["overall"] + sizes
+        n = len(result.comparisons)
+        fig, ax = plt.subplots(figsize=(7.5, 0.45 * len(labels) * max(n, 1) + 1.6), dpi=100)
+        cmap = plt.get_cmap("tab10")
+        for m, c in enumerate(result.comparisons):
+            groups = [c.overall] + [c.by_map_size[s] for s in sizes]
+            ys = [len(labels) - 1 - i + (m - (n - 1) / 2) * 0.8 / max(n, 1) for i in range(len(labels))]
+            xs = [RDS.scale * g.delta_rds for g in groups]
+            lo = [RDS.scale * (g.delta_rds - g.ci95_rds[0]) for g in groups]
+            hi = [RDS.scale * (g.ci95_rds[1] - g.delta_rds) for g in groups]
+            ax.errorbar(xs, ys, xerr=[lo, hi], fmt="o", color=cmap(m % 10), capsize=3, ms=4,
+                        label=c.method)
+        ax.axvline(0, color="black", lw=1)
+        ax.set_yticks(range(len(labels)), labels[::-1])
+        ax.set_xlabel(f"delta RDS x 100 against {result.baseline} (95 % CI, queries resampled)")
+        ax.set_ylabel("map size")
+        ax.grid(axis="x", alpha=0.3)
+        ax.legend(fontsize=8, loc="best")
+        ax.set_title(f"Paired comparison, protocol {result.protocol.name}")
+        fig.tight_layout()
+        buf = io.BytesIO()
+        fig.savefig(buf, format="png")
+        plt.close(fig)
+        return buf.getvalue()

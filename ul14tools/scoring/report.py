@@ -110,36 +110,34 @@ def to_csv(report: Report) -> str:
 
 def plot_png(results: PairResults, report: Report) -> bytes:
     """MA-versus-threshold curves, one per map size and one overall, as PNG bytes."""
-    import matplotlib
+    from ..plotting import style
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    top = max(max(report.thresholds), 1.0)
-    ks = np.linspace(0.0, top, 401)
-    err = results.error_m
-    hits = results.protocol.hits
-    sizes = results.truth.map_size
-    fig, ax = plt.subplots(figsize=(9.5, 5), dpi=100)
-    cmap = plt.get_cmap("viridis")
-    names = list(report.by_map_size)
-    for i, name in enumerate(names):
-        e = np.sort(err[sizes == float(name)])
-        ax.plot(ks, [hits(e, k).mean() * 100 for k in ks], color=cmap(i / max(len(names) - 1, 1)),
-                lw=1.2, label=f"map size {name}")
-    ax.plot(ks, [hits(err, k).mean() * 100 for k in ks], color="black", lw=2.5, label="overall")
-    ax.set_xlabel("threshold K (m)")
-    ax.set_ylabel("MA@K (%)")
-    ax.set_xlim(0, top)
-    ax.set_ylim(0, 100)
-    ax.grid(alpha=0.3)
-    ax.set_title(f"MA versus threshold, protocol {report.protocol.name}")
-    ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0)
-    fig.tight_layout()
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png")
-    plt.close(fig)
-    return buf.getvalue()
+    with style() as plt:
+        top = max(max(report.thresholds), 1.0)
+        ks = np.linspace(0.0, top, 401)
+        err = results.error_m
+        hits = results.protocol.hits
+        sizes = results.truth.map_size
+        fig, ax = plt.subplots(figsize=(9.5, 5), dpi=100)
+        cmap = plt.get_cmap("viridis")
+        names = list(report.by_map_size)
+        for i, name in enumerate(names):
+            e = np.sort(err[sizes == float(name)])
+            ax.plot(ks, [hits(e, k).mean() * 100 for k in ks], color=cmap(i / max(len(names) - 1, 1)),
+                    lw=1.2, label=f"map size {name}")
+        ax.plot(ks, [hits(err, k).mean() * 100 for k in ks], color="black", lw=2.5, label="overall")
+        ax.set_xlabel("threshold K (m)")
+        ax.set_ylabel("MA@K (%)")
+        ax.set_xlim(0, top)
+        ax.set_ylim(0, 100)
+        ax.grid(alpha=0.3)
+        ax.set_title(f"MA versus threshold, protocol {report.protocol.name}")
+        ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0)
+        fig.tight_layout()
+        buf = io.BytesIO()
+        fig.savefig(buf, format="png")
+        plt.close(fig)
+        return buf.getvalue()
 
 
 # --- the one reader of result files ------------------------------------------------------
