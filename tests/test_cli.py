@@ -316,6 +316,25 @@ def test_resuming_from_the_recorded_config_leaves_it_as_it_is(fake_train, tmp_pa
     assert config.stat().st_mtime_ns == stamp and len(fake_train) == 2
 
 
+def test_a_config_written_by_an_earlier_version_resumes_its_run(fake_train, tmp_path):
+    # an earlier ul14tools wrote another version in the header and knew fewer flags: the run's
+    # own config.toml, given as --config, is rewritten with today's options, not refused as an input
+    assert main(_train_argv(tmp_path)) == 0
+    config = tmp_path / "run" / "config.toml"
+    old = config.read_text().replace("(ul14tools ", "(ul14tools 0.0.1; was ", 1)
+    old = "".join(line for line in old.splitlines(keepends=True) if not line.startswith("equal_fusion"))
+    config.write_text(old)
+    assert main(["train", "--config", str(config), "--resume"]) == 0
+    assert len(fake_train) == 2 and fake_train[1] == fake_train[0]
+    assert "equal_fusion = false" in config.read_text() and "0.0.1" not in config.read_text()
+
+
+def test_allow_test_split_is_recorded_only_where_it_was_given(fake_train, tmp_path):
+    assert main(_train_argv(tmp_path)) == 0
+    values = tomllib.loads((tmp_path / "run" / "config.toml").read_text())
+    assert "allow_test_split" not in values and values["model"] == "wamf-fpi"
+
+
 def test_a_config_toml_of_ones_own_in_the_run_folder_is_not_replaced(fake_train, capsys, tmp_path):
     (tmp_path / "run").mkdir()
     mine = _write(tmp_path / "run" / "config.toml", "# my notes\n")

@@ -7,6 +7,7 @@ import importlib
 import json
 import os
 import re
+import typing
 from collections import Counter
 from dataclasses import dataclass
 from itertools import groupby
@@ -402,20 +403,36 @@ def _snake(fields: dict) -> dict:
     return {re.sub(r"(?<!^)(?=[A-Z])", "_", key).lower(): value for key, value in fields.items()}
 
 
+def _made(cls, fields: dict):
+    """``cls(**fields)`` after checking each value's container type against the field's type
+    in ``cls`` (the dataclasses themselves check nothing at run time)."""
+    hints = typing.get_type_hints(cls)
+    for name, value in fields.items():
+        if name not in hints:
+            raise TypeError(f"{cls.__name__} has no field {name!r}")
+        kinds = {typing.get_origin(a) or a for a in typing.get_args(hints[name]) or (hints[name],)}
+        containers = kinds & {dict, list, tuple}
+        if value is not None and containers and not isinstance(value, tuple(containers)):
+            raise TypeError(f"{cls.__name__}.{name}: {type(value).__name__}, not {hints[name]}")
+    return cls(**fields)
+
+
 def foxglove_config(fl, kind: str, ours: dict):
     """The same panel config rebuilt with Foxglove's own layout types (foxglove-sdk's
-    ``foxglove.layouts``): a key they do not know raises TypeError."""
+    ``foxglove.layouts``): a key they do not know, or a list where they want a mapping (or the
+    other way round), raises TypeError."""
     fields = _snake(ours)
     if kind == "Image":
         mode = _snake(fields.pop("image_mode"))
-        if "annotations" in mode:
-            mode["annotations"] = {topic: fl.ImageAnnotationSettings(**_snake(settings))
+        if isinstance(mode.get("annotations"), dict):
+            mode["annotations"] = {topic: _made(fl.ImageAnnotationSettings, _snake(settings))
                                    for topic, settings in mode["annotations"].items()}
-        return fl.ImageConfig(image_mode=fl.ImageModeConfig(**mode), **fields)
+        return _made(fl.ImageConfig, {**fields, "image_mode": _made(fl.ImageModeConfig, mode)})
     if kind == "map":
-        return fl.MapConfig(**fields)
-    fields["paths"] = [fl.PlotSeries(**_snake(path)) for path in fields["paths"]]
-    return fl.PlotConfig(**fields)
+        return _made(fl.MapConfig, fields)
+    if isinstance(fields.get("paths"), list):
+        fields["paths"] = [_made(fl.PlotSeries, _snake(path)) for path in fields["paths"]]
+    return _made(fl.PlotConfig, fields)
 
 
 def test_layout_panels_are_what_foxglove_layout_types_write():
@@ -433,7 +450,7 @@ def test_layout_check_catches_a_list_of_annotation_topics():
     fl = pytest.importorskip("foxglove.layouts")
     wrong = {"imageMode": {"imageTopic": "/satellite/0/image",
                            "annotations": [{"topic": "/satellite/0/annotations", "visible": True}]}}
-    with pytest.raises(AttributeError):  # a list has no .items(): the shape the viewer cannot read
+    with pytest.raises(TypeError, match="annotations: list"):  # the shape the viewer cannot read
         foxglove_config(fl, "Image", wrong)
-    with pytest.raises(TypeError):
+    with pytest.raises(TypeError, match="follow_topc"):
         foxglove_config(fl, "map", {"followTopc": "/groundtruth/fix"})

@@ -372,3 +372,16 @@ def test_a_train_split_is_refused_where_it_would_be_scored(splits, tmp_path, cap
     pred = tmp_path / "centre.csv"
     assert main(["predict", "--method", "center", "--data", str(train_dir), "--out", str(pred)]) == 2
     assert "measure nothing" in capsys.readouterr().err and not pred.exists()
+
+
+@pytest.mark.parametrize("body", ["{not json", "[1, 2]", '{"kind": "val"}'])
+def test_a_damaged_build_record_is_refused_not_taken_for_a_downloaded_split(splits, tmp_path, body):
+    from ul14tools.layout import read_finished_split
+
+    copy = tmp_path / "train"
+    shutil.copytree(splits[0], copy)
+    record = splitmeta.build_record_path(copy)
+    record.write_text(body)
+    with pytest.raises(LayoutError, match="build record") as info:
+        read_finished_split(copy)
+    assert str(record) in str(info.value)

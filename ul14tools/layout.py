@@ -366,7 +366,7 @@ def train_split_problem(split_root: str | Path) -> str | None:
     on the UAV by construction, so the image centre scores 100 there. None for any other split."""
     if splitmeta.built_kind(split_root) != "train":
         return None
-    return (f"{split_root}: a train split (built with --kind train): every satellite window is "
+    return (f"{split_root}: a train split (made by 'ul14 build train'): every satellite window is "
             "centred on the UAV, so scores on it measure nothing; give a test split")
 
 

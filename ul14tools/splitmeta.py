@@ -4,7 +4,8 @@ The UL14 authors' loaders take every entry of ``glob(<split>/*)`` as a query fol
 folder holds query folders only. Everything else lives in one dot-named folder inside it, which
 that glob skips::
 
-    <split>/.ul14tools/build.json           the options of the build (resume must match)
+    <split>/.ul14tools/build.json           the options of the build (resume must match),
+                                            its kind among them (train or test)
     <split>/.ul14tools/plan.json            the names of every query the build planned
     <split>/.ul14tools/build-report*.json   what each run (or shard) built and skipped
     <split>/.ul14tools/manifest.json        image sizes and fingerprint (written when complete)
@@ -70,13 +71,19 @@ def unfinished_build(split: str | Path) -> str | None:
 
 
 def built_kind(split: str | Path) -> str | None:
-    """The ``--kind`` (``train`` or ``test``) a ul14 build recorded for ``split``; None for a
-    split without a readable record (a downloaded one)."""
+    """What a ul14 build recorded ``split`` to be for (``train`` or ``test``); None for a split
+    without a build record (a downloaded one). A record that cannot be read is refused, naming
+    it: it must not switch off the checks that depend on it."""
+    from .errors import LayoutError
+
     record = existing(build_record_path(split))
     if record is None:
         return None
     try:
-        kind = json.loads(record.read_text(encoding="utf-8")).get("kind")
-    except (OSError, ValueError, AttributeError):
-        return None
-    return kind if isinstance(kind, str) else None
+        data = json.loads(record.read_text(encoding="utf-8"))
+    except (OSError, ValueError) as exc:
+        raise LayoutError([f"{record}: unreadable build record: {exc}"]) from None
+    kind = data.get("kind") if isinstance(data, dict) else None
+    if kind not in ("train", "test"):
+        raise LayoutError([f"{record}: not a build record of ul14 (no kind 'train' or 'test')"])
+    return kind

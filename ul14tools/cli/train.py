@@ -113,7 +113,7 @@ def fill_train(p) -> None:
     p.add_argument("--model", required=True, choices=list_models(), help="the model to train")
     p.add_argument("--data", required=True, type=Path, help="a train split")
     p.add_argument("--allow-test-split", action="store_true",
-                   help="train on a split built with --kind test (default: refuse one: its places are "
+                   help="train on a split made by 'ul14 build test' (default: refuse one: its places are "
                         "those a model is scored on)")
     p.add_argument("--val", type=Path,
                    help="a test-style split scored (RDS) after every epoch (default: none)")
@@ -164,6 +164,7 @@ def resolved_options(args, recorded: tuple[str, ...], cfg) -> dict:
     """The flags' values as the run uses them: paths made absolute, the model-dependent defaults
     (drop path, correlation scale) as the TrainConfig resolved them."""
     values = {key: getattr(args, key) for key in recorded}
+    values["allow_test_split"] = args.allow_test_split or None  # recorded only where it was given
     values["drop_path"] = cfg.drop_path
     values["xcorr_scale"] = cfg.model_options.get("xcorr_scale")
     return {k: Path(os.path.abspath(v)) if isinstance(v, Path) else v for k, v in values.items()}
@@ -206,7 +207,11 @@ def recorded_config(args, cfg, text: str):
     before, made_folder, stamp = _read_or_none(path), not run.exists(), _stamp(checkpoint)
     changed = before != text.encode("utf-8")
     if changed:  # an identical file (--config RUN/config.toml --resume) is left as it is
-        inputs = [args.config, cfg.data, cfg.val, cfg.pretrained if cfg.pretrained != PRETRAINED_FROM_TIMM else None]
+        # the run's own config.toml given as --config is rewritten in place (its old bytes are
+        # kept above and put back on failure); any other config file is an input
+        own = args.config is not None and Path(args.config).resolve() == path.resolve()
+        inputs = [None if own else args.config, cfg.data, cfg.val,
+                  cfg.pretrained if cfg.pretrained != PRETRAINED_FROM_TIMM else None]
         check_outputs([Output(path, f"--out ({RUN_CONFIG})", ours=_is_run_config)], inputs=inputs,
                       overwrite=args.overwrite)
         atomic.write_text(path, text)
@@ -226,20 +231,20 @@ def recorded_config(args, cfg, text: str):
 
 def run_train(args, recorded: tuple[str, ...]) -> int:
     from .. import __version__
-    from ..models.train import check_options, check_run_folder, check_train_data, train
+    from ..models.train import check_options, check_run_folder, train
     from .tomlconfig import to_toml
 
     cfg = train_config(args)
     record = contextlib.nullcontext()
     if os.environ.get("RANK", "0") == "0":  # under torchrun, the first process records the options
         check_options(cfg)
-        check_train_data(cfg.data, cfg.val, args.allow_test_split)
         check_run_folder(cfg, args.resume, args.overwrite)
         header = (f"{CONFIG_HEADER} (ul14tools {__version__}); train it again with\n"
                   f"ul14 train --config {Path(os.path.abspath(cfg.out)) / RUN_CONFIG}")
         record = recorded_config(args, cfg, to_toml(resolved_options(args, recorded, cfg), header))
     with record as config_path:
-        result = train(cfg, resume=args.resume, overwrite=args.overwrite, show_progress=not args.no_progress)
+        result = train(cfg, resume=args.resume, overwrite=args.overwrite, show_progress=not args.no_progress,
+                       allow_test_split=args.allow_test_split)
     print(f"wrote {result['checkpoint']}: {result['epochs']} epoch(s), {result['step']} steps")
     if config_path is not None:
         print(f"wrote {config_path}")

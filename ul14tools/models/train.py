@@ -187,9 +187,9 @@ def check_train_data(data: str | Path, val: str | Path | None = None, allow_test
     model is scored on, so a model trained there claims accuracy it has not earned) and to
     validate on a train split (its windows are centred on the UAV: the centre scores 100)."""
     if splitmeta.built_kind(data) == "test" and not allow_test_split:
-        raise ValueError(f"{data}: --data is a test split (built with --kind test); a model trained on "
-                         "it is scored on its own training places. Give a train split (ul14 build --kind "
-                         "train), or pass --allow-test-split if that is what you mean")
+        raise ValueError(f"{data}: --data is a test split (made by 'ul14 build test'); a model trained "
+                         "on it is scored on its own training places. Give a train split ('ul14 build "
+                         "train'), or pass --allow-test-split if that is what you mean")
     why = train_split_problem(val) if val is not None else None
     if why is not None:
         raise ValueError(f"--val {why}")
@@ -222,14 +222,17 @@ def epoch_line(cfg: TrainConfig, record: dict[str, Any], lr: float) -> str:
 
 
 def train(cfg: TrainConfig, resume: bool = False, overwrite: bool = False, show_progress: bool = True,
-          epoch_log: bool = True) -> dict[str, Any]:
+          epoch_log: bool = True, allow_test_split: bool = False) -> dict[str, Any]:
     """Train (or with ``resume`` continue) the run in ``cfg.out``. A run folder that holds an
     earlier run needs ``resume`` or ``overwrite``; every option, input and output is checked
-    first. ``show_progress``: a progress bar per epoch; ``epoch_log``: a line per epoch on stderr
-    (:func:`epoch_line`). Returns the epochs, steps, history and the files written."""
+    first (a test split as the training data only with ``allow_test_split``, see
+    :func:`check_train_data`). ``show_progress``: a progress bar per epoch; ``epoch_log``: a line
+    per epoch on stderr (:func:`epoch_line`). Returns the epochs, steps, history and the files
+    written."""
     out = Path(cfg.out)
     ckpt = out / CHECKPOINT
     check_options(cfg)
+    check_train_data(cfg.data, cfg.val, allow_test_split)
     check_run_folder(cfg, resume, overwrite)
     state = None
     if resume:
