@@ -3,8 +3,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from .common import (Command, add_overwrite, add_protocol, add_split, add_subcommand,
-                     add_subcommands, param_default)
+from .common import Command, add_overwrite, add_protocol, add_split, fill_group, param_default
 
 BOARD = Path("leaderboard")  # the board folder of a checkout, where the commands look by default
 
@@ -115,14 +114,12 @@ def run_leaderboard_render(args) -> int:
 
 
 def fill_leaderboard(p) -> None:
-    p.description = "Keep validated results per data set and render them."
-    actions = add_subcommands(p, "leaderboard_command", "ACTION")
-    fill_leaderboard_add(add_subcommand(actions, "add", "add a result JSON (from ul14 score --json)",
-                                        "Validate a result and add it as an entry."))
-    fill_leaderboard_render(add_subcommand(
-        actions, "render", "write README.md and index.html",
-        "Render the board as Markdown, a static index.html and a page per entry (pages/), "
-        "figures in assets/."))
+    fill_group(p, "Keep validated results per data set and render them.", "leaderboard_command", "ACTION",
+               ("add", "add a result JSON (from ul14 score --json)", "Validate a result and add it as an entry.",
+                fill_leaderboard_add),
+               ("render", "write README.md and index.html",
+                "Render the board as Markdown, a static index.html and a page per entry (pages/), "
+                "figures in assets/.", fill_leaderboard_render))
 
 
 def fill_export_mcap(q) -> None:
@@ -153,13 +150,11 @@ def run_export_mcap(args) -> int:
 
 
 def fill_export(p) -> None:
-    p.description = "Export a localisation run."
-    formats = add_subcommands(p, "export_command", "FORMAT")
-    fill_export_mcap(add_subcommand(
-        formats, "mcap", "a localisation run as an MCAP replay for Foxglove",
-        "Write the UAV frames, the satellite views with true and predicted points, the true and "
-        "predicted positions and the per-view errors (foxglove schemas, JSON) to an MCAP file; "
-        "open it in Foxglove with docs/foxglove-layout.json."))
+    fill_group(p, "Export a localisation run.", "export_command", "FORMAT",
+               ("mcap", "a localisation run as an MCAP replay for Foxglove",
+                "Write the UAV frames, the satellite views with true and predicted points, the true and "
+                "predicted positions and the per-view errors (foxglove schemas, JSON) to an MCAP file; "
+                "open it in Foxglove with docs/foxglove-layout.json.", fill_export_mcap))
 
 
 COMMANDS = (

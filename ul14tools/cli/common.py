@@ -74,6 +74,16 @@ def add_subcommand(subparsers, name: str, help: str, description: str) -> argpar
     return subparsers.add_parser(name, help=help, description=description, formatter_class=HelpFormatter)
 
 
+def fill_group(parser: argparse.ArgumentParser, description: str, dest: str, metavar: str,
+               *subcommands: tuple[str, str, str, Callable]) -> None:
+    """A command made of subcommands (``ul14 leaderboard add|render``): each subcommand is
+    (name, help line, description, function filling its parser)."""
+    parser.description = description
+    group = add_subcommands(parser, dest, metavar)
+    for name, help, text, fill in subcommands:
+        fill(add_subcommand(group, name, help, text))
+
+
 # --- defaults from the library -------------------------------------------------------------------
 def param_default(function: Callable, name: str):
     """The default of a keyword of a library function (the CLI shows and passes that one)."""

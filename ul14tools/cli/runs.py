@@ -5,7 +5,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from .common import Command, add_subcommand, add_subcommands, param_default
+from .common import Command, fill_group, param_default
 
 
 def fill_experiment_run(q) -> None:
@@ -30,12 +30,10 @@ def run_experiment(args) -> int:
 
 
 def fill_experiment(p) -> None:
-    p.description = "Run the comparisons of a plan (variants x seeds, one budget)."
-    actions = add_subcommands(p, "experiment_command", "ACTION")
-    fill_experiment_run(add_subcommand(
-        actions, "run", "run or resume a plan (see docs/experiments.md)",
-        "Train, predict and score every cell (variant x seed) of a plan; finished cells are kept, "
-        "an interrupted one resumes."))
+    fill_group(p, "Run the comparisons of a plan (variants x seeds, one budget).", "experiment_command", "ACTION",
+               ("run", "run or resume a plan (see docs/experiments.md)",
+                "Train, predict and score every cell (variant x seed) of a plan; finished cells are kept, "
+                "an interrupted one resumes.", fill_experiment_run))
 
 
 def fill_demo(p) -> None:

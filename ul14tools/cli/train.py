@@ -278,14 +278,12 @@ def run_models_summary(args) -> int:
 
 
 def fill_models(p) -> None:
-    from .common import add_subcommand, add_subcommands
+    from .common import fill_group
 
-    p.description = "Inspect the FPI and WAMF-FPI reference models."
-    actions = add_subcommands(p, "models_command", "ACTION")
-    fill_models_summary(add_subcommand(
-        actions, "summary", "parameters, GMACs and output shape beside Table 2",
-        "Parameters and multiply-accumulates at 400 / 128 input, ours and as counted in the paper "
-        "(docs/models.md), and the output shape; progress on stderr."))
+    fill_group(p, "Inspect the FPI and WAMF-FPI reference models.", "models_command", "ACTION",
+               ("summary", "parameters, GMACs and output shape beside Table 2",
+                "Parameters and multiply-accumulates at 400 / 128 input, ours and as counted in the paper "
+                "(docs/models.md), and the output shape; progress on stderr.", fill_models_summary))
 
 
 COMMANDS = (
