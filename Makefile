@@ -26,7 +26,7 @@ $(VENV)/.cluster: $(VENV)/.core
 	$(PIP) install --quiet -e '.[cluster]'
 	touch $@
 
-# SQLAlchemy, Alembic and psycopg 3, for `ul14 serve` (docs/serve.md)
+# SQLAlchemy, Alembic, psycopg 3, Starlette, uvicorn, Jinja2, httpx, for `ul14 serve` and `ul14 submit` (docs/serve.md)
 $(VENV)/.serve: $(VENV)/.core
 	$(PIP) install --quiet -e '.[serve]'
 	touch $@

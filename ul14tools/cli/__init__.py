@@ -18,7 +18,7 @@ from .train import _augment_list  # noqa: F401  (tests use it)
 
 COMMANDS: tuple[Command, ...] = (*scoring.COMMANDS, *data.COMMANDS, *predict.COMMANDS,
                                  *board.COMMANDS, *train.COMMANDS, *runs.COMMANDS,
-                                 serve.COMMAND)
+                                 serve.COMMAND, serve.SUBMIT)
 
 __all__ = ["COMMANDS", "EXIT_INPUT", "EXIT_INTERRUPTED", "build_parser", "main"]
 

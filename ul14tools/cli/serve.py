@@ -2,6 +2,7 @@
 labels (docs/serve.md). Needs the serve extra; the parser itself imports nothing of it."""
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 from ..bounds import Range
@@ -9,14 +10,24 @@ from .common import Command, fill_group, ranged
 
 QUOTA = Range(1, 10 ** 6)
 POLL_S = Range(0.01, 3600, integer=False)
+PORT = Range(1, 65535)
+WAIT_S = Range(1, 7 * 86400, integer=False)
+
+#: ``ul14 submit``'s exit codes (docs/serve.md)
+EXIT_SCORED, EXIT_FAILED, EXIT_REFUSED, EXIT_UNREACHABLE = 0, 1, 2, 3
 
 EXTRA = "ul14 serve needs the serve extra: pip install 'ul14tools[serve]' (or make serve)"
 
 
-def _serve():
+def _serve(web: bool = False):
     try:
         import alembic  # noqa: F401
         import sqlalchemy  # noqa: F401
+        if web:
+            import jinja2  # noqa: F401
+            import python_multipart  # noqa: F401  (Starlette's form parser)
+            import starlette  # noqa: F401
+            import uvicorn  # noqa: F401
     except ImportError:
         raise ValueError(EXTRA) from None
     from ..serve import scorer, site
@@ -107,15 +118,149 @@ def run_worker(args) -> int:
     return 0
 
 
+def fill_run(p) -> None:
+    _site_arg(p)
+    p.add_argument("--host", default="127.0.0.1",
+                   help="the address to listen on; 0.0.0.0 only behind a TLS reverse proxy (docs/serve.md)")
+    p.add_argument("--port", type=ranged(PORT), default=8014, help=f"the TCP port, {PORT.phrase()}")
+    p.add_argument("--behind-proxy", action="store_true",
+                   help="trust X-Forwarded-For and X-Forwarded-Proto from 127.0.0.1 (a TLS reverse "
+                        "proxy on this machine): the wrong-token limit then counts each client, and "
+                        "the session cookie is Secure (default: off, those headers are ignored)")
+    p.add_argument("--no-inline-worker", action="store_true",
+                   help="score nothing in this process; leave it to 'ul14 serve worker' (default: a "
+                        "worker thread scores here too)")
+    p.set_defaults(func=_database_errors_in_one_line(run_run))
+
+
+def run_run(args) -> int:
+    site, _ = _serve(web=True)
+    import uvicorn
+
+    from ..serve.web import create_app
+
+    app = create_app(site.open_site(args.site), inline_worker=not args.no_inline_worker)
+    print(f"serving {args.site} on http://{args.host}:{args.port}/ "
+          f"({'no inline worker' if args.no_inline_worker else 'scoring in this process too'}); "
+          "Ctrl-C stops", flush=True)
+    # no access log: it would hold every client address and path, and nothing is gained by it
+    # forwarded headers only on request: trusted by default, a loopback client could name any
+    # address and so step around the wrong-token limit
+    uvicorn.run(app, host=args.host, port=args.port, log_level="warning", access_log=False,
+                proxy_headers=args.behind_proxy, forwarded_allow_ips="127.0.0.1")
+    return 0
+
+
 def fill_serve(p) -> None:
-    fill_group(p, "A scoring server with hidden labels (first part: the site, teams and scoring "
-                  "workers; the web server comes next). See docs/serve.md.", "serve_command", "COMMAND",
+    fill_group(p, "A scoring server with hidden labels: the site, teams, scoring workers and the "
+                  "web server. See docs/serve.md.", "serve_command", "COMMAND",
                ("init", "create a site for a split", "Create a site: its config, database schema "
                 "(migrated to the newest revision) and the phase 'test'. Never overwrites.", fill_init),
                ("team", "manage teams", "Manage the teams of a site.", fill_team),
+               ("run", "the web server", "Serve the board, team pages, submit form and the JSON "
+                "API of 'ul14 submit' (uvicorn); scores in-process unless --no-inline-worker.", fill_run),
                ("worker", "score queued submissions", "Claim queued submissions with a lease and "
                 "score them with the code of 'ul14 score'; run several, here or on other machines "
                 "sharing a PostgreSQL site.", fill_worker))
 
 
-COMMAND = Command("serve", "a scoring server with hidden labels: site, teams, workers", fill_serve)
+COMMAND = Command("serve", "a scoring server with hidden labels: site, teams, workers, web server",
+                  fill_serve)
+
+
+# --- ul14 submit ---------------------------------------------------------------------------------
+
+def fill_submit(p) -> None:
+    p.description = ("Upload predictions to a 'ul14 serve run' server, wait for the result and print "
+                     "it as 'ul14 score' does. Exit 0: scored (or queued, with --no-wait); 1: the "
+                     "server failed to score it (the quota is given back); 2: refused (invalid file, "
+                     "bad token, quota used, too large); 3: the server cannot be reached or the wait "
+                     "ran out.")
+    p.add_argument("pred", type=Path, help="the predictions file (any format 'ul14 score' reads)")
+    p.add_argument("--server", required=True, help="the server's URL, http(s)://HOST[:PORT]")
+    p.add_argument("--token", required=True, help="the team's token, as 'ul14 serve team add' printed it")
+    p.add_argument("--phase", default="test", help="the phase to submit to")
+    p.add_argument("--method", help="the method's name, as the board shows it (default: none)")
+    p.add_argument("--notes", help="notes shown on the team page (default: none)")
+    p.add_argument("--json", type=Path, help="also write the result JSON here, byte for byte as "
+                                             "'ul14 score --json' writes it (default: not written)")
+    p.add_argument("--no-wait", action="store_true", help="print the submission's id and return at "
+                                                          "once (default: wait for the result)")
+    p.add_argument("--wait", type=ranged(WAIT_S), default=3600.0,
+                   help=f"seconds to wait for the result at most, {WAIT_S.phrase()}")
+    p.set_defaults(func=run_submit)
+
+
+def run_submit(args) -> int:
+    import sys
+    import time
+
+    try:
+        import httpx
+    except ImportError:
+        raise ValueError("ul14 submit needs httpx: pip install 'ul14tools[serve]'") from None
+    from ..scoring.report import read_result, to_markdown
+
+    if not args.server.startswith(("http://", "https://")):
+        raise ValueError(f"--server {args.server!r}: give an http:// or https:// URL")
+    data = args.pred.read_bytes()
+    base = args.server.rstrip("/")
+    headers = {"Authorization": f"Bearer {args.token.strip()}"}
+    fields = {"phase": args.phase, **{k: v for k, v in (("method", args.method), ("notes", args.notes)) if v}}
+    try:
+        with httpx.Client(base_url=base, headers=headers, timeout=httpx.Timeout(60.0, read=600.0)) as client:
+            answer = client.post("/api/submissions", data=fields, files={"file": (args.pred.name, data)})
+            body = _json_of(answer)
+            if answer.status_code == 422 and "problems" in body:
+                print(f"ul14 submit: submission {body['id']} is invalid:", file=sys.stderr)
+                for line in body["problems"]:
+                    print(f"  {line}", file=sys.stderr)
+                return EXIT_REFUSED
+            if answer.status_code != 201:
+                print(f"ul14 submit: refused ({answer.status_code}): {body.get('error', answer.text[:200])}",
+                      file=sys.stderr)
+                return EXIT_FAILED if answer.status_code >= 500 else EXIT_REFUSED
+            sid = body["id"]
+            if args.no_wait:
+                print(f"submission {sid}: {body['status']}")
+                return EXIT_SCORED
+            deadline, pause = time.monotonic() + args.wait, 0.2
+            while True:
+                state = _json_of(client.get(f"/api/submissions/{sid}"))
+                if state.get("status") in ("scored", "invalid", "failed"):
+                    break
+                if time.monotonic() > deadline:
+                    print(f"ul14 submit: submission {sid} is still {state.get('status')} after {args.wait:g} s; "
+                          f"ask again: curl -H 'Authorization: Bearer ...' {base}/api/submissions/{sid}",
+                          file=sys.stderr)
+                    return EXIT_UNREACHABLE
+                time.sleep(pause)
+                pause = min(pause * 1.5, 5.0)
+            if state["status"] != "scored":
+                print(f"ul14 submit: submission {sid} {state['status']}:", file=sys.stderr)
+                for line in state.get("problems") or ():
+                    print(f"  {line}", file=sys.stderr)
+                return EXIT_REFUSED if state["status"] == "invalid" else EXIT_FAILED
+            result = client.get(f"/api/submissions/{sid}/result")
+            result.raise_for_status()
+    except httpx.HTTPError as exc:
+        print(f"ul14 submit: the server {base} cannot be reached: {exc}", file=sys.stderr)
+        return EXIT_UNREACHABLE
+    if args.json is not None:
+        from .. import atomic
+
+        atomic.write_bytes(args.json, result.content)
+    print(f"submission {sid}: scored", file=sys.stderr)  # the stdout is what 'ul14 score' prints
+    print(to_markdown(read_result(json.loads(result.content), "result")))
+    return EXIT_SCORED
+
+
+def _json_of(response) -> dict:
+    try:
+        body = response.json()
+    except ValueError:
+        return {"error": response.text[:200]}
+    return body if isinstance(body, dict) else {"error": str(body)[:200]}
+
+
+SUBMIT = Command("submit", "upload predictions to a scoring server and print the result", fill_submit)

@@ -1,9 +1,10 @@
-"""``ul14 serve``: a scoring server with hidden labels (issue 19), first part: the store.
+"""``ul14 serve``: a scoring server with hidden labels (issue 19).
 
 What exists: the database (SQLAlchemy 2, Alembic migrations; SQLite by default, PostgreSQL by
 URL), content-addressed submission files, teams with hashed tokens, phases with quotas, the job
-queue with leases, and workers that score with the same code as ``ul14 score``. The web server
-and ``ul14 submit`` come next, on the :class:`~ul14tools.serve.store.Store` API.
+queue with leases, workers that score with the same code as ``ul14 score``, and the web server
+(:mod:`~ul14tools.serve.web`: pages and the JSON API of ``ul14 submit``) on the
+:class:`~ul14tools.serve.store.Store` API. ``export`` and ``reveal`` come next.
 
 Needs the ``serve`` extra (``pip install 'ul14tools[serve]'``); nothing outside this package
 imports it, so the core install stays light.

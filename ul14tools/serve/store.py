@@ -43,7 +43,13 @@ MAX_NOTES = 2000
 
 
 class Refused(ValueError):
-    """A submission or request refused before anything was stored or counted; one line."""
+    """A submission or request refused before anything was stored or counted; one line.
+    ``kind`` says why, for the web server's status code: ``quota``, ``closed``, ``size``,
+    ``phase`` (no such phase), ``text`` (a bad name, method or notes) or ``refused``."""
+
+    def __init__(self, message: str, kind: str = "refused"):
+        super().__init__(message)
+        self.kind = kind
 
 
 @dataclass(frozen=True)
@@ -80,13 +86,13 @@ def clean_text(value: str | None, what: str, limit: int, required: bool = False)
     """User text kept as given but for control characters (refused) and surrounding blanks."""
     if value is None or not value.strip():
         if required:
-            raise Refused(f"{what} is empty; give a non-empty {what}")
+            raise Refused(f"{what} is empty; give a non-empty {what}", "text")
         return None
     value = unicodedata.normalize("NFC", value.strip())
     if any(unicodedata.category(c) == "Cc" for c in value if c not in "\n\t" or what != "notes"):
-        raise Refused(f"{what} {value[:40]!r} holds control characters; give plain text")
+        raise Refused(f"{what} {value[:40]!r} holds control characters; give plain text", "text")
     if len(value) > limit:
-        raise Refused(f"{what} is {len(value)} characters long; give at most {limit}")
+        raise Refused(f"{what} is {len(value)} characters long; give at most {limit}", "text")
     return value
 
 
@@ -151,7 +157,7 @@ class Store:
             phase = s.scalar(select(Phase).where(Phase.name == name))
             if phase is None:
                 known = ", ".join(s.scalars(select(Phase.name).order_by(Phase.id))) or "none"
-                raise Refused(f"no phase {name!r}; the site's phases: {known}")
+                raise Refused(f"no phase {name!r}; the site's phases: {known}", "phase")
             return phase
 
     def phase_by_id(self, phase_id: int) -> Phase:
@@ -226,12 +232,12 @@ class Store:
         now = self.clock()
         phase = self.phase(phase_name)
         if phase.starts_at is not None and now < phase.starts_at:
-            raise Refused(f"phase {phase.name!r} opens at {_utc(phase.starts_at)}; submit then")
+            raise Refused(f"phase {phase.name!r} opens at {_utc(phase.starts_at)}; submit then", "closed")
         if phase.ends_at is not None and now >= phase.ends_at:
-            raise Refused(f"phase {phase.name!r} closed at {_utc(phase.ends_at)}; it takes no more submissions")
+            raise Refused(f"phase {phase.name!r} closed at {_utc(phase.ends_at)}; it takes no more submissions", "closed")
         cap = self.setting_int("max_upload_bytes")
         if len(data) > cap:
-            raise Refused(f"the file is {len(data)} bytes; this site takes at most {cap}")
+            raise Refused(f"the file is {len(data)} bytes; this site takes at most {cap}", "size")
         method = clean_text(method, "method", MAX_METHOD)
         notes = clean_text(notes, "notes", MAX_NOTES)
         name, suffix = display_name(filename), file_suffix(filename)
@@ -252,10 +258,10 @@ class Store:
                 today, total = self.quota_used(s, team_id, phase, now)
                 if total >= phase.quota_total:
                     raise Refused(f"the team has used all {phase.quota_total} submissions of phase "
-                                  f"{phase.name!r}")
+                                  f"{phase.name!r}", "quota")
                 if today >= phase.quota_per_day:
                     raise Refused(f"the team has used its {phase.quota_per_day} submissions of today "
-                                  f"on phase {phase.name!r}; more from {_utc(now - now % DAY_S + DAY_S)}")
+                                  f"on phase {phase.name!r}; more from {_utc(now - now % DAY_S + DAY_S)}", "quota")
             sub = Submission(team_id=team_id, phase_id=phase.id, sha256=sha, suffix=suffix,
                              filename=name, method=method, notes=notes,
                              status="queued" if problems is None else "invalid",

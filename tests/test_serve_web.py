@@ -1,0 +1,426 @@
+"""``ul14 serve run`` and ``ul14 submit`` over real HTTP on 127.0.0.1 (issue 19, second part): each
+test starts ``python -m ul14tools.cli serve run`` in a subprocess on a free loopback port, for a
+site on SQLite and on the throwaway PostgreSQL of tests/test_serve_store.py."""
+from __future__ import annotations
+
+import json
+import os
+import re
+import socket
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import pytest
+
+if not os.environ.get("CI"):  # CI installs the serve extra: there a missing one fails
+    pytest.importorskip("sqlalchemy")
+    pytest.importorskip("starlette")
+    pytest.importorskip("uvicorn")
+import httpx  # noqa: E402
+
+from test_serve_store import _bad_predictions, _predictions, _set_phase, backend, pg_cluster  # noqa: E402,F401
+from ul14tools.cli import main  # noqa: E402
+from ul14tools.serve.site import init_site  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+XSS = "<script>alert(1)</script>"
+#: the server's Throttle default: this many wrong tokens, then 429
+WRONG_LIMIT = 5
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _env() -> dict:
+    # the subprocess runs this checkout's code, whatever the venv's editable install points at
+    return {**os.environ, "PYTHONPATH": f"{ROOT}{os.pathsep}{os.environ.get('PYTHONPATH', '')}"}
+
+
+class Server:
+    def __init__(self, site, port: int, proc: subprocess.Popen):
+        self.site, self.port, self.proc = site, port, proc
+        self.url = f"http://127.0.0.1:{port}"
+
+    def client(self, token: str | None = None, **kwargs) -> httpx.Client:
+        headers = {"Authorization": f"Bearer {token}"} if token else {}
+        return httpx.Client(base_url=self.url, headers=headers, timeout=60, **kwargs)
+
+    def team(self, name: str) -> str:
+        return self.site.store.add_team(name)[1]
+
+
+def _start(site, *extra) -> Server:
+    port = _free_port()
+    proc = subprocess.Popen([sys.executable, "-m", "ul14tools.cli", "serve", "run", str(site.root),
+                             "--port", str(port), *extra], env=_env(), cwd=ROOT, stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True)
+    deadline = time.time() + 60
+    while True:
+        try:
+            answer = httpx.get(f"http://127.0.0.1:{port}/rules", timeout=5)
+            if answer.status_code == 200:
+                return Server(site, port, proc)
+            proc.kill()
+            pytest.fail(f"serve run answers {answer.status_code}: {proc.communicate(timeout=30)[0][-3000:]}")
+        except httpx.HTTPError:
+            pass
+        if proc.poll() is not None or time.time() > deadline:
+            proc.kill()
+            pytest.fail(f"serve run did not start: {proc.communicate(timeout=30)[0]}")
+        time.sleep(0.1)
+
+
+@pytest.fixture
+def web_site(backend, tmp_path, small_split_dir):
+    made = init_site(tmp_path / "site", small_split_dir, "Web challenge", db_url=backend.url,
+                     quota_per_day=50, quota_total=100)
+    yield made
+    made.store.engine.dispose()
+
+
+def _stop(srv: Server) -> None:
+    srv.proc.terminate()
+    try:
+        srv.proc.wait(30)
+    except subprocess.TimeoutExpired:
+        srv.proc.kill()
+        srv.proc.wait(30)
+
+
+@pytest.fixture
+def server(web_site):
+    srv = _start(web_site)
+    yield srv
+    _stop(srv)
+
+
+def _wait_scored(client: httpx.Client, sid: int, timeout: float = 60) -> dict:
+    deadline = time.time() + timeout
+    while True:
+        body = client.get(f"/api/submissions/{sid}").json()
+        if body["status"] in ("scored", "invalid", "failed") or time.time() > deadline:
+            return body
+        time.sleep(0.1)
+
+
+def _submit_cli(server, token, pred: Path, *extra) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "ul14tools.cli", "submit", "--server", server.url,
+                           "--token", token, str(pred), "--phase", "test", *extra], env=_env(), cwd=ROOT,
+                          capture_output=True, text=True, timeout=120)
+
+
+def _stored_files(site) -> list[Path]:
+    return sorted(p for p in (site.root / "files").rglob("*") if p.is_file())
+
+
+# --- ul14 submit ----------------------------------------------------------------------------------
+
+def test_ul14_submit_prints_and_writes_exactly_what_ul14_score_does(server, small_truth, small_split_dir,
+                                                                     tmp_path, monkeypatch, capsys):
+    token = server.team("Team A")
+    pred = tmp_path / "preds.csv"
+    pred.write_bytes(_predictions(small_truth, offset=8.0))
+    monkeypatch.chdir(tmp_path)
+    assert main(["score", "--data", str(small_split_dir), "--pred", "preds.csv", "--json", "r.json"]) == 0
+    printed = capsys.readouterr().out
+    done = _submit_cli(server, token, pred, "--method", "M", "--json", str(tmp_path / "served.json"))
+    assert done.returncode == 0, done.stderr
+    assert (tmp_path / "served.json").read_bytes() == (tmp_path / "r.json").read_bytes()
+    assert done.stdout == printed and "submission 1: scored" in done.stderr
+    with server.client(token) as c:  # the API's parsed result is the same JSON
+        assert c.get("/api/submissions/1").json()["result"] == json.loads((tmp_path / "r.json").read_text())
+        board = c.get("/api/board/test").json()
+    assert board["fingerprint"] == small_truth.fingerprint and "best scored submission" in board["rule"]
+    (row,) = board["rows"]
+    # aggregates only: nothing per pair
+    assert set(row) == {"rank", "team", "method", "submitted_at", "rds", "rds_ci95", "ma", "median_error_m"}
+    lo, hi = row["rds_ci95"]
+    assert row["team"] == "Team A" and lo <= row["rds"] <= hi and lo < hi
+
+
+def test_ul14_submit_prints_an_invalid_file_s_problems_and_exits_2(server, small_truth, tmp_path):
+    token = server.team("Team A")
+    bad = tmp_path / "bad.csv"
+    bad.write_bytes(_bad_predictions(small_truth))
+    done = _submit_cli(server, token, bad)
+    assert done.returncode == 2 and "is invalid" in done.stderr
+    assert len([line for line in done.stderr.splitlines() if line.startswith("  bad.csv:")]) == 3
+    assert _submit_cli(server, "ul14_000000000000_" + "A" * 43, bad).returncode == 2  # 401
+    no_server = subprocess.run([sys.executable, "-m", "ul14tools.cli", "submit", "--server",
+                                f"http://127.0.0.1:{_free_port()}", "--token", token, str(bad)],
+                               env=_env(), cwd=ROOT, capture_output=True, text=True, timeout=60)
+    assert no_server.returncode == 3 and "cannot be reached" in no_server.stderr
+
+
+def test_without_the_inline_worker_a_separate_worker_scores(web_site, small_truth):
+    srv = _start(web_site, "--no-inline-worker")
+    try:
+        token = srv.team("A")
+        with srv.client(token) as c:
+            sid = c.post("/api/submissions", files={"file": ("p.csv", _predictions(small_truth))}).json()["id"]
+            time.sleep(1.5)  # the inline worker would have scored it by now (it polls every 0.5 s)
+            assert c.get(f"/api/submissions/{sid}").json()["status"] == "queued"
+            assert main(["serve", "worker", str(web_site.root), "--once"]) == 0
+            assert c.get(f"/api/submissions/{sid}").json()["status"] == "scored"
+    finally:
+        _stop(srv)
+
+
+# --- the API's guards -----------------------------------------------------------------------------
+
+def test_a_team_sees_only_its_own_submissions(server, small_truth):
+    a, b = server.team("A"), server.team("B")
+    with server.client(a) as ca, server.client(b) as cb:
+        made = ca.post("/api/submissions", data={"phase": "test"},
+                       files={"file": ("p.csv", _predictions(small_truth))})
+        assert made.status_code == 201 and made.json()["status"] == "queued"
+        sid = made.json()["id"]
+        assert _wait_scored(ca, sid)["status"] == "scored"
+        for path in (f"/api/submissions/{sid}", f"/api/submissions/{sid}/result", "/api/submissions/999"):
+            answer = cb.get(path)
+            assert answer.status_code == 404 and "Team" not in answer.text and "A" not in answer.json()["error"]
+        assert cb.get("/api/submissions").json() == []
+        assert [s["id"] for s in ca.get("/api/submissions").json()] == [sid]
+
+
+def test_a_wrong_token_is_401_then_the_address_is_slowed(server):
+    good = server.team("A")
+    unknown_team = "ul14_000000000000_" + "A" * 43
+    wrong_secret = good[:-1] + ("B" if good[-1] != "B" else "C")
+    answers = []
+    for i, token in enumerate([unknown_team, wrong_secret, "garbage", unknown_team, wrong_secret]):
+        with server.client(token) as c:  # a forwarded address is not believed (no --behind-proxy)
+            answers.append(c.get("/api/submissions", headers={"X-Forwarded-For": f"10.0.0.{i}"}))
+    assert [a.status_code for a in answers] == [401] * WRONG_LIMIT
+    assert len({a.text for a in answers}) == 1  # the same words whether the team exists or not
+    with server.client(unknown_team) as c:
+        slowed = c.get("/api/submissions", headers={"X-Forwarded-For": "10.9.9.9"})
+    assert slowed.status_code == 429 and int(slowed.headers["Retry-After"]) > 0
+    with server.client(good) as c:  # the address waits, whatever token it sends now
+        assert c.get("/api/submissions").status_code == 429
+    login = httpx.post(f"{server.url}/login", data={"token": good})  # the login form too
+    assert login.status_code == 429 and "too many wrong tokens" in login.text
+
+
+def test_the_throttle_counts_wrong_tokens_per_address_within_its_window():
+    from ul14tools.serve.web import Throttle
+
+    now = [100.0]
+    throttle = Throttle(limit=3, window_s=60, clock=lambda: now[0])
+    for _ in range(3):
+        assert throttle.wait_s("1.2.3.4") == 0
+        throttle.failed("1.2.3.4")
+        now[0] += 1
+    assert throttle.wait_s("1.2.3.4") == pytest.approx(57)  # the first failure leaves the window at 160
+    assert throttle.wait_s("5.6.7.8") == 0  # another address is not slowed
+    now[0] = 160.5
+    assert throttle.wait_s("1.2.3.4") == 0
+
+
+def test_an_upload_over_the_cap_is_413_and_nothing_is_stored(web_site, small_truth):
+    web_site.store.set_settings({"max_upload_bytes": "2000"})
+    srv = _start(web_site)
+    try:
+        token = srv.team("A")
+        big = _predictions(small_truth) * 40  # ~ 150 kB
+        with srv.client(token) as c:
+            assert c.post("/api/submissions", data={"phase": "test"},
+                          files={"file": ("p.csv", big)}).status_code == 413
+
+            def chunks():  # no Content-Length: the cap is met while streaming
+                for i in range(0, len(big), 1000):
+                    yield big[i:i + 1000]
+
+            streamed = c.post("/api/submissions", content=chunks(),
+                              headers={"Content-Type": "multipart/form-data; boundary=x"})
+            assert streamed.status_code == 413
+            small = "query,satellite,row,col\n".encode() * 10  # under the cap: taken (and found invalid)
+            assert c.post("/api/submissions", files={"file": ("s.csv", small)}).status_code == 422
+        assert [v.filename for v in web_site.store.submissions_of(web_site.store.team_for_token(token).id)] \
+            == ["s.csv"]
+        assert len(_stored_files(web_site)) == 1
+    finally:
+        _stop(srv)
+
+
+def test_a_path_in_the_uploaded_name_never_reaches_the_disk(server, small_truth, tmp_path):
+    token = server.team("A")
+    data = _predictions(small_truth)
+    with server.client(token) as c:
+        made = c.post("/api/submissions", files={"file": ("../../etc/passwd.csv", data)})
+        assert made.status_code == 201
+        assert _wait_scored(c, made.json()["id"])["filename"] == "passwd.csv"
+    import hashlib
+
+    sha = hashlib.sha256(data).hexdigest()
+    assert _stored_files(server.site) == [server.site.root / "files" / sha[:2] / f"{sha}.csv"]
+    assert not list(tmp_path.rglob("passwd.csv"))
+    assert not any(server.site.root.parent.parent.rglob("passwd*"))
+
+
+def test_20_parallel_http_submits_at_the_quota_s_edge_accept_exactly_the_quota(server, web_site, small_truth):
+    _set_phase(web_site, quota_per_day=100, quota_total=7)
+    token = server.team("A")
+    team_id = web_site.store.team_for_token(token).id
+    for i in range(4):
+        web_site.store.submit(team_id, "test", _predictions(small_truth, seed=i), "p.csv")
+    go = threading.Barrier(20)
+    codes = []
+
+    def submit(i):
+        with server.client(token) as c:
+            go.wait()
+            codes.append(c.post("/api/submissions", data={"phase": "test"},
+                                files={"file": ("p.csv", _predictions(small_truth, seed=100 + i))}).status_code)
+
+    threads = [threading.Thread(target=submit, args=(i,)) for i in range(20)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join(120)
+    assert sorted(codes) == [201] * 3 + [429] * 17
+    assert len(web_site.store.submissions_of(team_id)) == 7
+    assert web_site.store.quota_left(team_id, "test") == (93, 0)
+
+
+# --- the pages ------------------------------------------------------------------------------------
+
+def _log_in(server, token) -> httpx.Client:
+    c = server.client()
+    answer = c.post("/login", data={"token": token}, follow_redirects=False)
+    assert answer.status_code == 303
+    cookie = answer.headers["set-cookie"].lower()
+    assert "httponly" in cookie and "samesite=strict" in cookie and token.lower() not in cookie
+    return c
+
+
+def _csrf(page: str) -> str:
+    return re.search(r'name="csrf" value="([^"]+)"', page).group(1)
+
+
+def test_user_strings_are_escaped_on_the_board_and_the_team_page(server, small_truth):
+    token = server.team(XSS)
+    with server.client(token) as c:
+        made = c.post("/api/submissions", data={"method": XSS, "notes": "javascript:alert(1) <b>x</b>"},
+                      files={"file": ("<u>p.csv", _predictions(small_truth))})
+        assert _wait_scored(c, made.json()["id"])["status"] == "scored"
+    board = httpx.get(f"{server.url}/board/test").text
+    team = _log_in(server, token).get("/team").text
+    for page in (board, team):
+        assert "<script>alert" not in page and "&lt;script&gt;alert(1)&lt;/script&gt;" in page
+    assert "<b>x" not in team and "&lt;b&gt;x&lt;/b&gt;" in team and 'href="javascript' not in team
+    assert "<u>p" not in team and "&lt;u&gt;p.csv" in team
+    assert "best scored submission" in board and small_truth.fingerprint in board
+
+
+def test_the_submit_form_needs_its_csrf_token(server, small_truth):
+    token = server.team("A")
+    c = _log_in(server, token)
+    form = c.get("/submit")
+    assert form.status_code == 200
+    good = _csrf(form.text)
+    upload = {"file": ("p.csv", _predictions(small_truth))}
+    assert c.post("/submit", data={"phase": "test"}, files=upload).status_code == 403
+    assert c.post("/submit", data={"phase": "test", "csrf": good[:-1] + "x"}, files=upload).status_code == 403
+    other = _log_in(server, server.team("B"))  # another session's token does not do either
+    assert c.post("/submit", data={"phase": "test", "csrf": _csrf(other.get("/submit").text)},
+                  files=upload).status_code == 403
+    assert c.post("/submit", data={"phase": "test", "csrf": good}, files=upload,
+                  headers={"Origin": "https://evil.example"}).status_code == 403
+    assert server.site.store.submissions_of(server.site.store.team_for_token(token).id) == []
+    done = c.post("/submit", data={"phase": "test", "csrf": good, "method": "form"}, files=upload)
+    assert done.status_code == 201 and "submission 1 queued" in done.text
+    assert httpx.post(f"{server.url}/submit", data={"csrf": good}, files=upload).status_code == 403  # no session
+    page = c.get("/team").text
+    assert "form" in page and "submissions left today" in page
+
+
+# --- in a browser ---------------------------------------------------------------------------------
+
+def _chromium() -> str:
+    import shutil
+
+    exe = shutil.which("chromium") or shutil.which("chromium-browser")
+    if exe is None:
+        if os.environ.get("CI"):
+            pytest.fail("CI must install Debian's chromium for the browser test")
+        pytest.skip("chromium is not installed here (.ci/run installs it)")
+    return exe
+
+
+def _browse(exe, profile: Path, url: str, shot: Path | None = None) -> str:
+    """Chromium's DOM of ``url`` after loading it (and a screenshot); loopback only."""
+    flags = [exe, "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+             "--disable-background-networking", "--disable-component-update", "--disable-sync",
+             f"--user-data-dir={profile}", "--virtual-time-budget=10000"]
+    if shot is not None:
+        subprocess.run(flags + ["--window-size=1400,1100", f"--screenshot={shot}", url],
+                       capture_output=True, timeout=180)
+    return subprocess.run(flags + ["--dump-dom", url], capture_output=True, text=True, timeout=180).stdout
+
+
+class _LoggedIn:
+    """A loopback relay that shows Chromium the pages as a logged-in team sees them: it forwards
+    each GET with the team's session cookie (Chromium cannot be handed a cookie on its command
+    line)."""
+
+    def __init__(self, client: httpx.Client):
+        from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
+
+        class Relay(BaseHTTPRequestHandler):
+            def do_GET(self):  # noqa: N802 (http.server's name)
+                answer = client.get(self.path)
+                self.send_response(answer.status_code)
+                self.send_header("Content-Type", answer.headers.get("content-type", "text/html"))
+                self.end_headers()
+                self.wfile.write(answer.content)
+
+            def log_message(self, *args):
+                pass
+
+        self.httpd = ThreadingHTTPServer(("127.0.0.1", 0), Relay)
+        self.url = f"http://127.0.0.1:{self.httpd.server_address[1]}"
+        threading.Thread(target=self.httpd.serve_forever, daemon=True).start()
+
+    def close(self):
+        self.httpd.shutdown()
+        self.httpd.server_close()
+
+
+def test_chromium_shows_the_board_and_the_team_page(server, small_truth, tmp_path):
+    import html
+
+    exe = _chromium()
+    teams = [("Near", 1.0), (XSS, 6.0), ("Far", 20.0)]
+    tokens = {}
+    for i, (name, offset) in enumerate(teams):
+        tokens[name] = server.team(name)
+        with server.client(tokens[name]) as c:
+            sid = c.post("/api/submissions", data={"method": f"m{i}", "notes": f"notes of {name}"},
+                         files={"file": ("p.csv", _predictions(small_truth, offset=offset, seed=i))}).json()["id"]
+            assert _wait_scored(c, sid)["status"] == "scored"
+    shots = Path(os.environ.get("UL14_SCREENSHOT_DIR", tmp_path))
+    shots.mkdir(parents=True, exist_ok=True)
+    dom = _browse(exe, tmp_path / "profile", f"{server.url}/board/test", shots / "serve-board.png")
+    rows = re.findall(r'<td class="rank num">(\d+)</td><td>(.*?)</td>', dom)
+    assert [(int(r), html.unescape(t)) for r, t in rows] == [(1, "Near"), (2, XSS), (3, "Far")]
+    assert "<script" not in dom and small_truth.fingerprint in dom and "best scored submission" in dom
+    cis = re.findall(r'<td class="num ci">\[([\d.]+), ([\d.]+)\]</td>', dom)
+    assert len(cis) == 3 and all(float(lo) < float(hi) for lo, hi in cis)
+    relay = _LoggedIn(_log_in(server, tokens[XSS]))
+    try:
+        dom = _browse(exe, tmp_path / "profile", f"{relay.url}/team", shots / "serve-team.png")
+    finally:
+        relay.close()
+    assert "<script" not in dom and html.escape(XSS, quote=False) in dom
+    assert "notes of" in dom and "Near" not in dom  # its own submissions only
+    assert "4 submissions left today" not in dom and "49 submissions left today, 99 in all" in dom
+    assert "## UL14 scores" in dom  # its result, as ul14 score prints it
+    for shot in ("serve-board.png", "serve-team.png"):
+        assert (shots / shot).stat().st_size > 20_000

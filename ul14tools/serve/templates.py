@@ -1,0 +1,110 @@
+"""The server's pages (Jinja2, autoescape on: every value put in a page is escaped; links are
+made only from http(s) URLs by :func:`ul14tools.leaderboard.tables.safe_url`). The style is
+the static leaderboard's, so that the server and an archived board look alike."""
+from __future__ import annotations
+
+from jinja2 import DictLoader, Environment, StrictUndefined
+from markupsafe import Markup, escape
+
+from ..leaderboard.pages import _STYLE
+from ..leaderboard.tables import safe_url
+
+BASE = """<!doctype html>
+<html lang="en"><head><meta charset="utf-8">
+<meta name="viewport" content="width=device-width, initial-scale=1">
+<title>{{ title }} - {{ site_name }}</title><style>{{ style|safe }}
+form.inline { display: inline; } label { display: block; margin: 8px 0 2px; font-weight: 600; }
+input[type=text], input[type=password], textarea, select { font: inherit; padding: 4px 6px; min-width: 28em; }
+button { font: inherit; padding: 4px 14px; margin-top: 10px; }
+.problems { color: #8a1c1c; white-space: pre-wrap; }
+pre.result { background: var(--paper); border: 1px solid var(--line); border-radius: 10px; padding: 10px; overflow-x: auto; }
+</style></head><body><main>
+<nav class="toc crumbs"><b>{{ site_name }}</b> &nbsp;
+{% for p in phases %}<a href="/board/{{ p|urlencode }}">board: {{ p }}</a>{% endfor %}
+<a href="/team">team page</a><a href="/submit">submit</a><a href="/rules">rules</a></nav>
+{% block body %}{% endblock %}
+</main></body></html>
+"""
+
+BOARD = """{% extends "base.html" %}{% block body %}
+<h1>{{ phase.name }}</h1>
+<p class="lead">{{ rule }}</p>
+<p class="meta">Split fingerprint <code>{{ phase.fingerprint }}</code>{% if phase.labels_hidden %};
+labels hidden: only aggregates are shown{% endif %}. {{ interval_note }}.</p>
+<div class="scroll"><table class="entries"><thead><tr>
+<th class="num">#</th><th>Team</th><th>Method</th>
+{% for c in columns %}<th class="num" title="{{ c.hint }}">{{ c.heading }}</th>{% if loop.first %}<th class="num">{{ ci_heading }}</th>{% endif %}{% endfor %}
+<th>Submitted</th></tr></thead><tbody>
+{% for r in rows %}<tr><td class="rank num">{{ r.rank }}</td><td>{{ r.team }}</td><td class="method">{{ r.method }}</td>
+{% for v in r.cells %}<td class="num">{{ v }}</td>{% if loop.first %}<td class="num ci">{{ r.interval }}</td>{% endif %}{% endfor %}
+<td>{{ r.submitted }}</td></tr>
+{% else %}<tr><td colspan="{{ columns|length + 5 }}" class="na">no scored submission yet</td></tr>{% endfor %}
+</tbody></table></div>
+{% endblock %}"""
+
+LOGIN = """{% extends "base.html" %}{% block body %}
+<h1>Team page</h1>
+{% if error %}<p class="problems">{{ error }}</p>{% endif %}
+<form method="post" action="/login" class="box"><label for="token">Team token</label>
+<input type="password" id="token" name="token" autocomplete="off">
+<br><button type="submit">Log in</button></form>
+<p class="meta">The token is checked once; the browser then holds a session cookie (HttpOnly, SameSite=Strict).</p>
+{% endblock %}"""
+
+TEAM = """{% extends "base.html" %}{% block body %}
+<h1>{{ team.name }}</h1>
+<form method="post" action="/logout" class="inline"><input type="hidden" name="csrf" value="{{ csrf }}">
+<button type="submit">Log out</button></form>
+{% for q in quotas %}<p class="meta">Phase {{ q.phase }}: {{ q.today }} submissions left today, {{ q.total }} in all.</p>{% endfor %}
+<div class="scroll"><table><thead><tr><th class="num">id</th><th>Phase</th><th>File</th><th>Method</th><th>Notes</th>
+<th>Status</th><th class="num">RDS</th><th>Submitted</th></tr></thead><tbody>
+{% for s in submissions %}<tr><td class="num">{{ s.id }}</td><td>{{ s.phase }}</td><td>{{ s.filename }}</td>
+<td class="method">{{ s.method or "" }}</td><td class="notes">{{ s.notes|link }}</td><td>{{ s.status }}</td>
+<td class="num">{{ s.rds }}</td><td>{{ s.submitted }}</td></tr>
+{% if s.problems %}<tr><td></td><td colspan="7" class="problems">{{ s.problems }}</td></tr>{% endif %}
+{% else %}<tr><td colspan="8" class="na">no submissions yet</td></tr>{% endfor %}
+</tbody></table></div>
+{% for s in submissions if s.result %}<h3>Submission {{ s.id }}</h3><pre class="result">{{ s.result }}</pre>{% endfor %}
+{% endblock %}"""
+
+SUBMIT = """{% extends "base.html" %}{% block body %}
+<h1>Submit</h1>
+{% if message %}<p class="{{ 'problems' if failed else 'lead' }}">{{ message }}</p>{% endif %}
+<form method="post" action="/submit" enctype="multipart/form-data" class="box">
+<input type="hidden" name="csrf" value="{{ csrf }}">
+<label for="phase">Phase</label><select id="phase" name="phase">{% for p in phases %}<option>{{ p }}</option>{% endfor %}</select>
+<label for="file">Predictions (CSV, JSON Lines or the authors' JSON; at most {{ cap }})</label>
+<input type="file" id="file" name="file">
+<label for="method">Method</label><input type="text" id="method" name="method" maxlength="200">
+<label for="notes">Notes</label><textarea id="notes" name="notes" rows="3" maxlength="2000"></textarea>
+<br><button type="submit">Submit</button></form>
+{% endblock %}"""
+
+RULES = """{% extends "base.html" %}{% block body %}
+<h1>Rules</h1>
+{% for p in phase_rows %}<div class="box"><h3>{{ p.name }}</h3><dl class="facts">
+<dt>open</dt><dd>{{ p.window }}</dd><dt>quota</dt><dd>{{ p.quota_per_day }} a UTC day, {{ p.quota_total }} in all</dd>
+<dt>which submission counts</dt><dd>{{ rule }}</dd><dt>labels</dt><dd>{{ "hidden: results show only aggregates" if p.labels_hidden else "public" }}</dd>
+<dt>split fingerprint</dt><dd><code>{{ p.fingerprint }}</code></dd>
+<dt>invalid files</dt><dd>{{ invalid }}</dd></dl></div>{% endfor %}
+<p>Every result is what <code>ul14 score</code> prints for the same file on the phase's split.</p>
+{% endblock %}"""
+
+
+def link(text) -> Markup:
+    """A link for a plain http(s) URL (the whole text), anything else as escaped text."""
+    if not text:
+        return Markup("")
+    url = safe_url(text)
+    if url is None:
+        return escape(text)
+    return Markup('<a href="{}" rel="noopener noreferrer nofollow">{}</a>').format(url, text)
+
+
+def environment() -> Environment:
+    env = Environment(loader=DictLoader({"base.html": BASE, "board.html": BOARD, "login.html": LOGIN,
+                                         "team.html": TEAM, "submit.html": SUBMIT, "rules.html": RULES}),
+                      autoescape=True, undefined=StrictUndefined)
+    env.globals["style"] = _STYLE  # our own constant, put in unescaped (|safe)
+    env.filters["link"] = link
+    return env

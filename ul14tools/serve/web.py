@@ -1,0 +1,510 @@
+"""The web server of ``ul14 serve run`` (Starlette under uvicorn): the JSON API that ``ul14
+submit`` uses and the pages (board, team page, submit form, rules), on the :class:`Store`.
+
+What it guards, and how (docs/serve.md says it plainly):
+
+- a team is its token (``Authorization: Bearer``) or a server-side session made from it (cookie
+  HttpOnly, SameSite=Strict); a wrong token is 401, never saying whether the team exists, and
+  after ``Throttle.limit`` wrong tokens from one address within a window every attempt from it
+  is 429 until the window has passed;
+- a team sees only its own submissions (another team's id is 404, as an unknown one);
+- an upload is read in chunks and dropped at the site's cap (413, nothing stored);
+- the pages' forms carry a session-bound CSRF token; every value in a page is escaped;
+- no request names a file: files are stored and found by their sha256 only."""
+from __future__ import annotations
+
+import hmac
+import json
+import secrets
+import sys
+import threading
+import time
+from collections import OrderedDict
+from dataclasses import dataclass
+
+from starlette.applications import Starlette
+from starlette.concurrency import run_in_threadpool
+from starlette.datastructures import UploadFile
+from starlette.requests import Request
+from starlette.responses import HTMLResponse, JSONResponse, PlainTextResponse, RedirectResponse, Response
+from starlette.routing import Route
+
+from . import scorer as scoring
+from .store import Refused
+
+#: What decides a phase's ranking, printed on its board and rules page.
+RULE_TEXT = ("each team's best scored submission on this phase, the highest overall RDS (the "
+             "earliest of equal ones). Invalid and failed submissions never count.")
+RULE = f"Which submission counts: {RULE_TEXT}"
+FINAL = ("scored", "invalid", "failed")
+SESSION_COOKIE = "ul14_session"
+SESSION_S = 12 * 3600
+#: multipart boundaries, part headers and the small fields above the file's own cap
+MULTIPART_SLACK = 64 * 1024
+REFUSED_STATUS = {"quota": 429, "closed": 403, "size": 413, "phase": 404, "text": 422, "refused": 422}
+
+
+class Throttle:
+    """Wrong tokens per client address: ``limit`` of them within ``window_s`` and every further
+    attempt from that address is refused (429) until the oldest has left the window. In memory,
+    per server process; at most ``max_addresses`` remembered (the oldest forgotten first)."""
+
+    def __init__(self, limit: int = 5, window_s: float = 60.0, clock=time.monotonic,
+                 max_addresses: int = 10000):
+        self.limit, self.window_s, self.clock, self.max_addresses = limit, window_s, clock, max_addresses
+        self._failures: OrderedDict[str, list[float]] = OrderedDict()
+        self._lock = threading.Lock()
+
+    def _recent(self, addr: str, now: float) -> list[float]:
+        kept = [t for t in self._failures.get(addr, ()) if t > now - self.window_s]
+        if kept:
+            self._failures[addr] = kept
+        else:
+            self._failures.pop(addr, None)
+        return kept
+
+    def wait_s(self, addr: str) -> float:
+        """Seconds this address must wait before its next try; 0 when it may try now."""
+        with self._lock:
+            now = self.clock()
+            recent = self._recent(addr, now)
+            return 0.0 if len(recent) < self.limit else recent[-self.limit] + self.window_s - now
+
+    def failed(self, addr: str) -> None:
+        with self._lock:
+            self._failures.setdefault(addr, []).append(self.clock())
+            self._failures.move_to_end(addr)
+            while len(self._failures) > self.max_addresses:
+                self._failures.popitem(last=False)
+
+
+@dataclass
+class Session:
+    team_id: int
+    csrf: str
+    expires: float
+
+
+class Sessions:
+    """Server-side sessions: the cookie holds a random id only (never the token)."""
+
+    def __init__(self, clock=time.time):
+        self.clock = clock
+        self._by_id: dict[str, Session] = {}
+        self._lock = threading.Lock()
+
+    def new(self, team_id: int) -> tuple[str, Session]:
+        sid = secrets.token_urlsafe(32)
+        session = Session(team_id, secrets.token_urlsafe(32), self.clock() + SESSION_S)
+        with self._lock:
+            now = self.clock()
+            self._by_id = {k: v for k, v in self._by_id.items() if v.expires > now}
+            self._by_id[sid] = session
+        return sid, session
+
+    def get(self, sid: str | None) -> Session | None:
+        with self._lock:
+            session = self._by_id.get(sid or "")
+        return session if session is not None and session.expires > self.clock() else None
+
+    def drop(self, sid: str | None) -> None:
+        with self._lock:
+            self._by_id.pop(sid or "", None)
+
+
+class TooLarge(Exception):
+    pass
+
+
+class Intervals:
+    """The 95 % query-bootstrap interval of a scored submission's RDS, computed with the
+    leaderboard's own :func:`~ul14tools.leaderboard.tables.rds_interval` from the per-pair
+    table of a re-score of the stored file, once per submission and server process (the result
+    JSON, byte for byte ``ul14 score``'s, holds no per-pair table)."""
+
+    def __init__(self, store, scorer: scoring.Scorer):
+        self.store, self.scorer = store, scorer
+        self._done: dict[int, tuple[float, float] | None] = {}
+        self._lock = threading.Lock()
+
+    def of(self, submission_id: int) -> tuple[float, float] | None:
+        with self._lock:
+            if submission_id in self._done:
+                return self._done[submission_id]
+        from ..leaderboard.tables import rds_interval
+        from ..scoring import api
+
+        sub = self.store.submission(submission_id)
+        try:
+            truth = self.scorer.truth(self.store.phase_by_id(sub.phase_id))
+            _, report = api.score(truth, self.store.file_path(sub.sha256, sub.suffix))
+            interval = tuple(float(v) for v in rds_interval(report.per_pair))
+        except Exception:  # the split is not on this machine: the board shows '-'
+            interval = None
+        with self._lock:
+            self._done[submission_id] = interval
+        return interval
+
+
+def _utc(t: float | None) -> str:
+    return "" if t is None else time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime(t))
+
+
+def _client(request: Request) -> str:
+    return request.client.host if request.client else "unknown"
+
+
+def _secure_headers(response: Response) -> Response:
+    response.headers["X-Content-Type-Options"] = "nosniff"
+    response.headers["Referrer-Policy"] = "no-referrer"
+    response.headers["X-Frame-Options"] = "DENY"
+    if response.media_type == "text/html":
+        response.headers["Content-Security-Policy"] = ("default-src 'none'; style-src 'unsafe-inline'; "
+                                                       "form-action 'self'; frame-ancestors 'none'")
+    return response
+
+
+def _error(status: int, message: str, headers: dict | None = None) -> JSONResponse:
+    return _secure_headers(JSONResponse({"error": message}, status_code=status, headers=headers))
+
+
+def create_app(site, inline_worker: bool = False, throttle: Throttle | None = None,
+               poll_s: float = 0.5) -> Starlette:
+    """The app for ``site`` (:func:`~ul14tools.serve.site.open_site`). ``inline_worker``: a
+    background thread runs the worker loop while the app runs (one command on a laptop; the
+    leases make it safe beside other workers)."""
+    from .templates import environment
+
+    store = site.store
+    scorer = scoring.Scorer()
+    throttle = throttle or Throttle()
+    sessions = Sessions()
+    intervals = Intervals(store, scorer)
+    env = environment()
+    stop = threading.Event()
+    threads: list[threading.Thread] = []
+
+    def phase_names() -> list[str]:
+        from sqlalchemy import select
+
+        from .models import Phase
+
+        with store.Session() as s:
+            return list(s.scalars(select(Phase.name).order_by(Phase.id)))
+
+    def render(name: str, status: int = 200, **values) -> HTMLResponse:
+        page = env.get_template(name).render(site_name=store.settings()["name"], phases=phase_names(),
+                                             **values)
+        return _secure_headers(HTMLResponse(page, status_code=status))
+
+    async def team_of_token(request: Request, token: str | None):
+        """(team, None) or (None, the refusal)."""
+        addr = _client(request)
+        wait = throttle.wait_s(addr)
+        if wait > 0:
+            return None, _error(429, f"too many wrong tokens from this address; try again in {wait:.0f} s",
+                                headers={"Retry-After": str(int(wait) + 1)})
+        team = await run_in_threadpool(store.team_for_token, token or "")
+        if team is None:
+            throttle.failed(addr)
+            return None, _error(401, "the token is not valid", headers={"WWW-Authenticate": "Bearer"})
+        return team, None
+
+    async def api_team(request: Request):
+        header = request.headers.get("authorization", "")
+        scheme, _, token = header.partition(" ")
+        return await team_of_token(request, token.strip() if scheme.lower() == "bearer" else None)
+
+    async def read_capped(request: Request, cap: int) -> None:
+        """The body, in chunks, dropped as soon as it passes the cap (413, nothing kept)."""
+        limit = cap + MULTIPART_SLACK
+        length = request.headers.get("content-length")
+        if length is not None and (not length.isdigit() or int(length) > limit):
+            raise TooLarge
+        chunks, size = [], 0
+        async for chunk in request.stream():
+            size += len(chunk)
+            if size > limit:
+                raise TooLarge
+            chunks.append(chunk)
+        request._body = b"".join(chunks)  # Starlette's own cache: form() parses these bytes
+
+    async def upload(request: Request, team, fields=None):
+        """(status, JSON body) of a submission from a multipart form: file, phase, method, notes."""
+        cap = store.setting_int("max_upload_bytes")
+        too_large = (413, {"error": f"the upload is larger than this site takes ({cap} bytes)"})
+        if fields is None:
+            try:
+                fields = await form_of(request, cap)
+            except TooLarge:
+                return too_large
+            except ValueError as exc:
+                return 400, {"error": f"not a multipart form: {exc}"}
+        file = fields.get("file")
+        if not isinstance(file, UploadFile):
+            return 422, {"error": "no file: send the predictions as the multipart field 'file'"}
+        data = await file.read()
+        if len(data) > cap:
+            return too_large
+        text = {k: fields.get(k) if isinstance(fields.get(k), str) else None for k in ("phase", "method", "notes")}
+        try:
+            done = await run_in_threadpool(store.submit, team.id, text["phase"] or "test", data,
+                                           file.filename or "submission.csv", text["method"], text["notes"],
+                                           scorer)
+        except Refused as exc:
+            return REFUSED_STATUS.get(exc.kind, 422), {"error": str(exc)}
+        if done.status == "invalid":
+            return 422, {"id": done.id, "status": done.status, "problems": list(done.problems)}
+        return 201, {"id": done.id, "status": done.status}
+
+    async def form_of(request: Request, cap: int):
+        await read_capped(request, cap)
+        return await request.form(max_files=1, max_fields=8)
+
+    def submission_json(view) -> dict:
+        result = store.result_json(view.id)
+        return {"id": view.id, "phase": view.phase, "status": view.status, "filename": view.filename,
+                "method": view.method, "notes": view.notes, "problems": list(view.problems),
+                "counts_against_quota": view.counts_against_quota, "created_at": view.created_at,
+                "rds": view.rds, "result": json.loads(result) if result else None}
+
+    def own(team, submission_id: int):
+        return next((v for v in store.submissions_of(team.id) if v.id == submission_id), None)
+
+    # --- the API ------------------------------------------------------------------------------
+    async def api_submit(request: Request):
+        team, refusal = await api_team(request)
+        if refusal:
+            return refusal
+        status, body = await upload(request, team)
+        return _secure_headers(JSONResponse(body, status_code=status))
+
+    async def api_list(request: Request):
+        team, refusal = await api_team(request)
+        if refusal:
+            return refusal
+        phase = request.query_params.get("phase")
+        views = await run_in_threadpool(store.submissions_of, team.id, phase)
+        return _secure_headers(JSONResponse([{k: v for k, v in submission_json(s).items() if k != "result"}
+                                             for s in views]))
+
+    async def api_one(request: Request):
+        team, refusal = await api_team(request)
+        if refusal:
+            return refusal
+        view = await run_in_threadpool(own, team, request.path_params["id"])
+        if view is None:  # another team's and an unknown id read the same
+            return _error(404, "no such submission of this team")
+        return _secure_headers(JSONResponse(submission_json(view)))
+
+    async def api_result(request: Request):
+        """The stored result JSON as ``ul14 score --json`` wrote it, byte for byte."""
+        team, refusal = await api_team(request)
+        if refusal:
+            return refusal
+        view = await run_in_threadpool(own, team, request.path_params["id"])
+        text = view and store.result_json(view.id)
+        if not text:
+            return _error(404, "no result of this team's submission")
+        return _secure_headers(Response(text.encode("utf-8"), media_type="application/json"))
+
+    def board_rows(phase_name: str) -> tuple[object, list[dict]]:
+        from ..leaderboard.tables import metric_columns
+        from ..scoring.report import read_result
+
+        phase = store.phase(phase_name)
+        rows = []
+        for rank, row in enumerate(store.board(phase_name), 1):
+            report = read_result(json.loads(store.result_json(row.submission_id)), "result")
+            rows.append({"rank": rank, "team": row.team, "method": row.method, "submitted_at": row.created_at,
+                         "interval": intervals.of(row.submission_id), "summary": report.overall,
+                         "columns": metric_columns(report.thresholds)})
+        return phase, rows
+
+    async def api_board(request: Request):
+        try:
+            phase, rows = await run_in_threadpool(board_rows, request.path_params["phase"])
+        except Refused as exc:
+            return _error(404, str(exc))
+        return _secure_headers(JSONResponse({
+            "phase": phase.name, "fingerprint": phase.fingerprint, "rule": RULE,
+            "rows": [{"rank": r["rank"], "team": r["team"], "method": r["method"],
+                      "submitted_at": r["submitted_at"], "rds": r["summary"].rds_fraction,
+                      "rds_ci95": r["interval"], "ma": {str(k): v for k, v in r["summary"].ma_fraction.items()},
+                      "median_error_m": r["summary"].median_error_m
+                      if r["summary"].median_error_m != float("inf") else None} for r in rows]}))
+
+    # --- the pages ----------------------------------------------------------------------------
+    def session_of(request: Request):
+        session = sessions.get(request.cookies.get(SESSION_COOKIE))
+        team = None
+        if session is not None:
+            team = next((t for t in store.teams() if t.id == session.team_id), None)
+        return session, team
+
+    def same_origin(request: Request) -> bool:
+        """A browser's cross-site POST says where it came from; refuse one from elsewhere."""
+        origin = request.headers.get("origin")
+        return origin is None or origin == f"{request.url.scheme}://{request.url.netloc}"
+
+    async def index(request: Request):
+        names = phase_names()
+        return RedirectResponse(f"/board/{names[0]}" if names else "/rules", status_code=303)
+
+    async def board_page(request: Request):
+        from ..leaderboard.tables import CI_HEADING, INTERVAL_NOTE, interval_text, metric_columns
+
+        try:
+            phase, rows = await run_in_threadpool(board_rows, request.path_params["phase"])
+        except Refused as exc:
+            return PlainTextResponse(str(exc), status_code=404)
+        columns = rows[0]["columns"] if rows else metric_columns()
+        shown = [{"rank": r["rank"], "team": r["team"], "method": r["method"] or "",
+                  "submitted": _utc(r["submitted_at"]), "interval": interval_text(r["interval"]),
+                  "cells": [c.text(c.value(r["summary"])) for c in r["columns"]]} for r in rows]
+        return render("board.html", title=f"board: {phase.name}", phase=phase, rule=RULE, rows=shown, columns=columns,
+                      ci_heading=CI_HEADING, interval_note=INTERVAL_NOTE.split(", from")[0])
+
+    async def rules_page(request: Request):
+        from sqlalchemy import select
+
+        from .models import Phase
+
+        with store.Session() as s:
+            phases = list(s.scalars(select(Phase).order_by(Phase.id)))
+        rows = [{"name": p.name, "quota_per_day": p.quota_per_day, "quota_total": p.quota_total,
+                 "labels_hidden": p.labels_hidden, "fingerprint": p.fingerprint,
+                 "window": f"{_utc(p.starts_at) or 'now'} to {_utc(p.ends_at) or 'no end set'}"} for p in phases]
+        invalid = ("an invalid file uses up a submission" if store.setting_bool("invalid_counts_against_quota")
+                   else "an invalid file is answered at once with its problems and does not use up a submission")
+        return render("rules.html", title="rules", phase_rows=rows, rule=RULE_TEXT, invalid=invalid)
+
+    def team_page_values(team, session) -> dict:
+        from ..scoring.report import read_result, to_markdown
+
+        views = store.submissions_of(team.id)
+        subs = []
+        for v in reversed(views):
+            text = store.result_json(v.id) if v.status == "scored" else None
+            subs.append({"id": v.id, "phase": v.phase, "filename": v.filename, "method": v.method,
+                         "notes": v.notes, "status": v.status, "problems": "\n".join(v.problems),
+                         "rds": "" if v.rds is None else f"{100 * v.rds:.2f}", "submitted": _utc(v.created_at),
+                         "result": to_markdown(read_result(json.loads(text), "result")) if text else None})
+        quotas = [{"phase": p, "today": left[0], "total": left[1]}
+                  for p in phase_names() for left in [store.quota_left(team.id, p)]]
+        return {"team": team, "submissions": subs, "quotas": quotas, "csrf": session.csrf}
+
+    async def team_page(request: Request):
+        session, team = session_of(request)
+        if team is None:
+            return render("login.html", title="team page", error=None)
+        return render("team.html", title="team page", **await run_in_threadpool(team_page_values, team, session))
+
+    async def login(request: Request):
+        if not same_origin(request):
+            return PlainTextResponse("cross-site form refused", status_code=403)
+        try:
+            await read_capped(request, 0)
+            form = await request.form(max_files=0, max_fields=4)
+        except (TooLarge, ValueError):
+            return PlainTextResponse("not a login form", status_code=400)
+        team, refusal = await team_of_token(request, form.get("token") if isinstance(form.get("token"), str) else "")
+        if refusal is not None:
+            return render("login.html", title="team page", status=refusal.status_code,
+                          error=json.loads(refusal.body)["error"])
+        sid, _ = sessions.new(team.id)
+        response = RedirectResponse("/team", status_code=303)
+        response.set_cookie(SESSION_COOKIE, sid, max_age=SESSION_S, httponly=True, samesite="strict",
+                            secure=request.url.scheme == "https", path="/")
+        return _secure_headers(response)
+
+    def csrf_ok(session, form) -> bool:
+        sent = form.get("csrf")
+        return isinstance(sent, str) and hmac.compare_digest(sent.encode(), session.csrf.encode())
+
+    async def logout(request: Request):
+        session, _ = session_of(request)
+        try:
+            await read_capped(request, 0)
+            form = await request.form(max_files=0, max_fields=4)
+        except (TooLarge, ValueError):
+            form = {}
+        if session is None or not same_origin(request) or not csrf_ok(session, form):
+            return PlainTextResponse("missing or wrong CSRF token", status_code=403)
+        sessions.drop(request.cookies.get(SESSION_COOKIE))
+        response = RedirectResponse("/team", status_code=303)
+        response.delete_cookie(SESSION_COOKIE, path="/")
+        return response
+
+    def submit_form(session, status=200, message=None, failed=False):
+        return render("submit.html", title="submit", status=status, csrf=session.csrf, message=message, failed=failed,
+                      cap=f"{store.setting_int('max_upload_bytes') / 2 ** 20:g} MiB")
+
+    async def submit_page(request: Request):
+        session, team = session_of(request)
+        if team is None:
+            return RedirectResponse("/team", status_code=303)
+        return submit_form(session)
+
+    async def submit_post(request: Request):
+        session, team = session_of(request)
+        if team is None or not same_origin(request):
+            return PlainTextResponse("log in on the team page first", status_code=403)
+        cap = store.setting_int("max_upload_bytes")
+        try:
+            form = await form_of(request, cap)
+        except TooLarge:
+            return submit_form(session, 413, f"the upload is larger than this site takes ({cap} bytes)", True)
+        except ValueError:
+            return PlainTextResponse("not a multipart form", status_code=400)
+        if not csrf_ok(session, form):
+            return PlainTextResponse("missing or wrong CSRF token", status_code=403)
+        status, body = await upload(request, team, form)
+        if status == 201:
+            return submit_form(session, 201, f"submission {body['id']} {body['status']}; its result "
+                                             "appears on the team page")
+        message = "\n".join(body.get("problems") or [body.get("error", "")])
+        return submit_form(session, status, message, True)
+
+    def inline_work():
+        """The worker loop until the server stops; a fault it does not handle (a database error
+        other than a lost connection) is said on stderr and the loop started again."""
+        while not stop.is_set():
+            try:
+                scoring.work(store, scorer, poll_s=poll_s, stop=stop)
+            except Exception as exc:
+                print(f"ul14 serve run: the inline worker stopped ({type(exc).__name__}: "
+                      f"{str(exc).splitlines()[0] if str(exc) else ''}); starting it again in 5 s",
+                      file=sys.stderr, flush=True)
+                stop.wait(5)
+
+    def lifespan(app):
+        from contextlib import asynccontextmanager
+
+        @asynccontextmanager
+        async def span(app):
+            if inline_worker:
+                worker = threading.Thread(target=inline_work, name="ul14-inline-worker", daemon=True)
+                worker.start()
+                threads.append(worker)
+            yield
+            stop.set()
+            for t in threads:
+                t.join(30)
+
+        return span(app)
+
+    routes = [
+        Route("/api/submissions", api_submit, methods=["POST"]),
+        Route("/api/submissions", api_list, methods=["GET"]),
+        Route("/api/submissions/{id:int}", api_one, methods=["GET"]),
+        Route("/api/submissions/{id:int}/result", api_result, methods=["GET"]),
+        Route("/api/board/{phase}", api_board, methods=["GET"]),
+        Route("/", index), Route("/board/{phase}", board_page), Route("/rules", rules_page),
+        Route("/team", team_page), Route("/login", login, methods=["POST"]),
+        Route("/logout", logout, methods=["POST"]),
+        Route("/submit", submit_page, methods=["GET"]), Route("/submit", submit_post, methods=["POST"]),
+    ]
+    app = Starlette(routes=routes, lifespan=lifespan)
+    app.state.throttle, app.state.stop = throttle, stop
+    return app
