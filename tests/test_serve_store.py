@@ -34,6 +34,11 @@ from ul14tools.serve.scorer import Scorer, work  # noqa: E402
 from ul14tools.serve.site import init_site, open_site  # noqa: E402
 from ul14tools.serve.store import Refused  # noqa: E402
 
+# a connection, pipe or socket a test leaves open is a failure here, not a warning that a later
+# test (one that checks for warnings) trips over
+pytestmark = pytest.mark.filterwarnings("error::ResourceWarning",
+                                        "error::pytest.PytestUnraisableExceptionWarning")
+
 ROOT = Path(__file__).resolve().parents[1]
 
 
@@ -204,7 +209,8 @@ def test_init_creates_the_schema_at_head_as_the_models_declare(site, backend):
     config = (site.root / "site.toml").read_text()
     assert 'name = "Test challenge"' in config and (site.root / "files").is_dir()
     assert (site.root / "site.db").exists() == (backend.name == "sqlite")
-    assert open_site(site.root).store.phase("test").quota_per_day == 5
+    with open_site(site.root) as opened:
+        assert opened.store.phase("test").quota_per_day == 5
 
 
 def test_a_second_init_refuses_and_keeps_every_row(site, backend, small_split_dir, tmp_path, capsys):
@@ -222,7 +228,8 @@ def test_a_second_init_refuses_and_keeps_every_row(site, backend, small_split_di
     err = capsys.readouterr().err.strip()
     assert code == 2 and len(err.splitlines()) == 1 and "already holds tables" in err, err
     assert not (tmp_path / "other").exists()
-    assert [t.id for t in open_site(site.root).store.teams()] == [team]
+    with open_site(site.root) as opened:
+        assert [t.id for t in opened.store.teams()] == [team]
 
 
 @pytest.mark.parametrize("bad, says", [
@@ -248,7 +255,11 @@ def test_init_refuses_a_folder_that_is_not_a_split(backend, tmp_path, capsys):
     assert code == 2 and "invalid UL14 data" in capsys.readouterr().err
     assert not (tmp_path / "s").exists()
     if backend.url:
-        assert db.tables(db.make_engine(backend.url)) == []
+        engine = db.make_engine(backend.url)
+        try:
+            assert db.tables(engine) == []
+        finally:
+            engine.dispose()
 
 
 # --- tokens -------------------------------------------------------------------------------------
@@ -384,6 +395,7 @@ def test_a_worker_killed_mid_scoring_has_its_job_scored_once_by_another(site, sm
         if worker.poll() is None:
             worker.kill()
             worker.wait(30)
+        worker.stderr.close()
     _set_phase(site, split_path=str(small_split_dir))  # the other machine reads the split
     time.sleep(max(0.0, _lease_expiry(site) - time.time()) + 0.2)
     assert work(site.store, Scorer(), worker_id="other", once=True) == 1

@@ -3,6 +3,7 @@ test starts ``python -m ul14tools.cli serve run`` in a subprocess on a free loop
 site on SQLite and on the throwaway PostgreSQL of tests/test_serve_store.py."""
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import re
@@ -23,7 +24,13 @@ import httpx  # noqa: E402
 
 from test_serve_store import _bad_predictions, _predictions, _set_phase, backend, pg_cluster  # noqa: E402,F401
 from ul14tools.cli import main  # noqa: E402
+from ul14tools.scoring.report import read_result, to_markdown  # noqa: E402
 from ul14tools.serve.site import init_site  # noqa: E402
+
+# a connection, pipe or socket a test leaves open is a failure here, not a warning that a later
+# test (one that checks for warnings) trips over
+pytestmark = pytest.mark.filterwarnings("error::ResourceWarning",
+                                        "error::pytest.PytestUnraisableExceptionWarning")
 
 ROOT = Path(__file__).resolve().parents[1]
 XSS = "<script>alert(1)</script>"
@@ -87,10 +94,10 @@ def web_site(backend, tmp_path, small_split_dir):
 def _stop(srv: Server) -> None:
     srv.proc.terminate()
     try:
-        srv.proc.wait(30)
+        srv.proc.communicate(timeout=30)  # reads and closes the output pipe
     except subprocess.TimeoutExpired:
         srv.proc.kill()
-        srv.proc.wait(30)
+        srv.proc.communicate(timeout=30)
 
 
 @pytest.fixture
@@ -291,13 +298,15 @@ def test_20_parallel_http_submits_at_the_quota_s_edge_accept_exactly_the_quota(s
 
 # --- the pages ------------------------------------------------------------------------------------
 
-def _log_in(server, token) -> httpx.Client:
-    c = server.client()
-    answer = c.post("/login", data={"token": token}, follow_redirects=False)
-    assert answer.status_code == 303
-    cookie = answer.headers["set-cookie"].lower()
-    assert "httponly" in cookie and "samesite=strict" in cookie and token.lower() not in cookie
-    return c
+@contextlib.contextmanager
+def _log_in(server, token):
+    """A client holding a team's session cookie, closed at the end of the ``with``."""
+    with server.client() as c:
+        answer = c.post("/login", data={"token": token}, follow_redirects=False)
+        assert answer.status_code == 303
+        cookie = answer.headers["set-cookie"].lower()
+        assert "httponly" in cookie and "samesite=strict" in cookie and token.lower() not in cookie
+        yield c
 
 
 def _csrf(page: str) -> str:
@@ -311,7 +320,8 @@ def test_user_strings_are_escaped_on_the_board_and_the_team_page(server, small_t
                       files={"file": ("<u>p.csv", _predictions(small_truth))})
         assert _wait_scored(c, made.json()["id"])["status"] == "scored"
     board = httpx.get(f"{server.url}/board/test").text
-    team = _log_in(server, token).get("/team").text
+    with _log_in(server, token) as c:
+        team = c.get("/team").text
     for page in (board, team):
         assert "<script>alert" not in page and "&lt;script&gt;alert(1)&lt;/script&gt;" in page
     assert "<b>x" not in team and "&lt;b&gt;x&lt;/b&gt;" in team and 'href="javascript' not in team
@@ -321,24 +331,24 @@ def test_user_strings_are_escaped_on_the_board_and_the_team_page(server, small_t
 
 def test_the_submit_form_needs_its_csrf_token(server, small_truth):
     token = server.team("A")
-    c = _log_in(server, token)
-    form = c.get("/submit")
-    assert form.status_code == 200
-    good = _csrf(form.text)
-    upload = {"file": ("p.csv", _predictions(small_truth))}
-    assert c.post("/submit", data={"phase": "test"}, files=upload).status_code == 403
-    assert c.post("/submit", data={"phase": "test", "csrf": good[:-1] + "x"}, files=upload).status_code == 403
-    other = _log_in(server, server.team("B"))  # another session's token does not do either
-    assert c.post("/submit", data={"phase": "test", "csrf": _csrf(other.get("/submit").text)},
-                  files=upload).status_code == 403
-    assert c.post("/submit", data={"phase": "test", "csrf": good}, files=upload,
-                  headers={"Origin": "https://evil.example"}).status_code == 403
-    assert server.site.store.submissions_of(server.site.store.team_for_token(token).id) == []
-    done = c.post("/submit", data={"phase": "test", "csrf": good, "method": "form"}, files=upload)
-    assert done.status_code == 201 and "submission 1 queued" in done.text
-    assert httpx.post(f"{server.url}/submit", data={"csrf": good}, files=upload).status_code == 403  # no session
-    page = c.get("/team").text
-    assert "form" in page and "submissions left today" in page
+    with _log_in(server, token) as c, _log_in(server, server.team("B")) as other:
+        form = c.get("/submit")
+        assert form.status_code == 200
+        good = _csrf(form.text)
+        upload = {"file": ("p.csv", _predictions(small_truth))}
+        assert c.post("/submit", data={"phase": "test"}, files=upload).status_code == 403
+        assert c.post("/submit", data={"phase": "test", "csrf": good[:-1] + "x"}, files=upload).status_code == 403
+        # another session's token does not do either
+        assert c.post("/submit", data={"phase": "test", "csrf": _csrf(other.get("/submit").text)},
+                      files=upload).status_code == 403
+        assert c.post("/submit", data={"phase": "test", "csrf": good}, files=upload,
+                      headers={"Origin": "https://evil.example"}).status_code == 403
+        assert server.site.store.submissions_of(server.site.store.team_for_token(token).id) == []
+        done = c.post("/submit", data={"phase": "test", "csrf": good, "method": "form"}, files=upload)
+        assert done.status_code == 201 and "submission 1 queued" in done.text
+        assert httpx.post(f"{server.url}/submit", data={"csrf": good}, files=upload).status_code == 403  # no session
+        page = c.get("/team").text
+        assert "form" in page and "submissions left today" in page
 
 
 # --- in a browser ---------------------------------------------------------------------------------
@@ -398,13 +408,14 @@ def test_chromium_shows_the_board_and_the_team_page(server, small_truth, tmp_pat
 
     exe = _chromium()
     teams = [("Near", 1.0), (XSS, 6.0), ("Far", 20.0)]
-    tokens = {}
+    tokens, ids = {}, {}
     for i, (name, offset) in enumerate(teams):
         tokens[name] = server.team(name)
         with server.client(tokens[name]) as c:
             sid = c.post("/api/submissions", data={"method": f"m{i}", "notes": f"notes of {name}"},
                          files={"file": ("p.csv", _predictions(small_truth, offset=offset, seed=i))}).json()["id"]
             assert _wait_scored(c, sid)["status"] == "scored"
+            ids[name] = sid
     shots = Path(os.environ.get("UL14_SCREENSHOT_DIR", tmp_path))
     shots.mkdir(parents=True, exist_ok=True)
     dom = _browse(exe, tmp_path / "profile", f"{server.url}/board/test", shots / "serve-board.png")
@@ -413,14 +424,26 @@ def test_chromium_shows_the_board_and_the_team_page(server, small_truth, tmp_pat
     assert "<script" not in dom and small_truth.fingerprint in dom and "best scored submission" in dom
     cis = re.findall(r'<td class="num ci">\[([\d.]+), ([\d.]+)\]</td>', dom)
     assert len(cis) == 3 and all(float(lo) < float(hi) for lo, hi in cis)
-    relay = _LoggedIn(_log_in(server, tokens[XSS]))
-    try:
-        dom = _browse(exe, tmp_path / "profile", f"{relay.url}/team", shots / "serve-team.png")
-    finally:
-        relay.close()
+    with _log_in(server, tokens[XSS]) as client:
+        relay = _LoggedIn(client)
+        try:
+            dom = _browse(exe, tmp_path / "profile", f"{relay.url}/team", shots / "serve-team.png")
+        finally:
+            relay.close()
     assert "<script" not in dom and html.escape(XSS, quote=False) in dom
     assert "notes of" in dom and "Near" not in dom  # its own submissions only
     assert "4 submissions left today" not in dom and "49 submissions left today, 99 in all" in dom
-    assert "## UL14 scores" in dom  # its result, as ul14 score prints it
+    # its result: every table row ul14 score prints, cell by cell, as an HTML table row
+    with server.client(tokens[XSS]) as c:
+        result = c.get(f"/api/submissions/{ids[XSS]}/result").json()
+    markdown = to_markdown(read_result(result, "result"))
+    table_rows = [line.strip("| ").split(" | ") for line in markdown.splitlines()
+                  if line.startswith("| ") and not line.startswith(("|  |", "| map size", "| place", "| UAV"))]
+    assert len(table_rows) == 1 + sum(len(result[g]) for g in ("by_map_size", "by_place", "by_height")) > 13
+    shown = [[html.unescape(re.sub(r"<[^>]+>", "", cell)) for cell in re.findall(r"<td[^>]*>.*?</td>", tr)]
+             for tr in re.findall(r"<tr>(.*?)</tr>", dom, flags=re.S)]
+    for cells in table_rows:
+        assert cells in shown, cells
+    assert "## UL14 scores" not in dom and "|---|" not in dom  # tables, not Markdown text
     for shot in ("serve-board.png", "serve-team.png"):
         assert (shots / shot).stat().st_size > 20_000

@@ -73,7 +73,8 @@ def run_init(args) -> int:
     made = site.init_site(args.site, args.split, args.name, db_url=args.db,
                           quota_per_day=args.quota_per_day, quota_total=args.quota_total,
                           invalid_counts=args.invalid_counts)
-    phase = made.store.phase("test")
+    with made:
+        phase = made.store.phase("test")
     print(f"created site {made.root}: phase 'test' on {phase.split_path} ({phase.fingerprint}), "
           f"{phase.quota_per_day} submissions a day, {phase.quota_total} in all")
     return 0
@@ -87,7 +88,8 @@ def fill_team_add(p) -> None:
 
 def run_team_add(args) -> int:
     site, _ = _serve()
-    team_id, token = site.open_site(args.site).store.add_team(args.name)
+    with site.open_site(args.site) as opened:
+        team_id, token = opened.store.add_team(args.name)
     print(f"team {team_id} {args.name!r}: token (shown only now; the site keeps only its hash):")
     print(token)
     return 0
@@ -111,8 +113,8 @@ def fill_worker(p) -> None:
 
 def run_worker(args) -> int:
     site, scorer = _serve()
-    store = site.open_site(args.site).store
-    done = scorer.work(store, once=args.once, poll_s=args.poll, log=print)
+    with site.open_site(args.site) as opened:
+        done = scorer.work(opened.store, once=args.once, poll_s=args.poll, log=print)
     if args.once:
         print(f"no queued jobs left; this worker finished {done}")
     return 0
@@ -139,15 +141,19 @@ def run_run(args) -> int:
 
     from ..serve.web import create_app
 
-    app = create_app(site.open_site(args.site), inline_worker=not args.no_inline_worker)
+    opened = site.open_site(args.site)
+    app = create_app(opened, inline_worker=not args.no_inline_worker)
     print(f"serving {args.site} on http://{args.host}:{args.port}/ "
           f"({'no inline worker' if args.no_inline_worker else 'scoring in this process too'}); "
           "Ctrl-C stops", flush=True)
     # no access log: it would hold every client address and path, and nothing is gained by it
     # forwarded headers only on request: trusted by default, a loopback client could name any
     # address and so step around the wrong-token limit
-    uvicorn.run(app, host=args.host, port=args.port, log_level="warning", access_log=False,
-                proxy_headers=args.behind_proxy, forwarded_allow_ips="127.0.0.1")
+    try:
+        uvicorn.run(app, host=args.host, port=args.port, log_level="warning", access_log=False,
+                    proxy_headers=args.behind_proxy, forwarded_allow_ips="127.0.0.1")
+    finally:
+        opened.close()
     return 0
 
 

@@ -63,16 +63,23 @@ def csv_metrics(thresholds) -> list[Metric]:
     return [RDS, *(ma(k) for k in thresholds), MEDIAN_ERROR, SIDE]
 
 
-def _table(title: str, label: str, rows: dict, thresholds) -> list[str]:
-    columns = markdown_metrics(thresholds)
-    head = [label, "pairs"] + [m.label for m in columns]
-    lines = [f"### {title}", "", "| " + " | ".join(head) + " |",
-             "|" + "---|" * len(head)]
-    for name, s in rows.items():
+def tables(report: Report) -> list[tuple[str, list[str], list[list[str]]]]:
+    """The tables ``ul14 score`` prints, as (title, header, rows of cell texts): overall, then
+    one per group. The Markdown and the server's team page are both drawn from these."""
+    columns = markdown_metrics(report.thresholds)
+
+    def table(title, label, rows):
+        head = [label, "pairs"] + [m.label for m in columns]
         # an infinite median (more than half the pairs unpredicted) prints as such
-        cells = [str(name), str(s.count)] + [m.text(m.shown(s), missing="inf") for m in columns]
-        lines.append("| " + " | ".join(cells) + " |")
-    return lines + [""]
+        return title, head, [[str(name), str(s.count)] + [m.text(m.shown(s), missing="inf") for m in columns]
+                             for name, s in rows.items()]
+
+    out = [table("Overall", "", {"all": report.overall})]
+    for attr, label in GROUPS:
+        if attr == "by_map_size":
+            label = f"{label} ({report.map_size_unit})"
+        out.append(table(f"By {label}", label, getattr(report, attr)))
+    return out
 
 
 def to_markdown(report: Report) -> str:
@@ -95,11 +102,9 @@ def to_markdown(report: Report) -> str:
         lines.append(f"- ground truth consistent: every label lies within "
                      f"{report.tolerance_px:g} px of the UAV's GPS")
     lines.append("")
-    lines += _table("Overall", "", {"all": report.overall}, report.thresholds)
-    for attr, label in GROUPS:
-        if attr == "by_map_size":
-            label = f"{label} ({report.map_size_unit})"
-        lines += _table(f"By {label}", label, getattr(report, attr), report.thresholds)
+    for title, head, rows in tables(report):
+        lines += [f"### {title}", "", "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+        lines += ["| " + " | ".join(cells) + " |" for cells in rows] + [""]
     return "\n".join(lines)
 
 

@@ -25,6 +25,16 @@ class Site:
     config: dict
     store: Store
 
+    def close(self) -> None:
+        """Close the database connections; a command ends with this (``with open_site(...)``)."""
+        self.store.engine.dispose()
+
+    def __enter__(self) -> "Site":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
 
 def _db_url(root: Path, url: str) -> str:
     """A relative SQLite path is relative to the site folder, wherever the command runs."""
@@ -100,8 +110,13 @@ def open_site(root) -> Site:
     if config.get("format") != FORMAT or not isinstance(config.get("db"), str):
         raise ValueError(f"{path}: not a ul14 serve site config (format {FORMAT!r} with a db URL)")
     engine = db.make_engine(_db_url(root, config["db"]))
-    revision, head = db.current_revision(engine), db.head_revision()
+    try:
+        revision, head = db.current_revision(engine), db.head_revision()
+    except BaseException:
+        engine.dispose()
+        raise
     if revision != head:
+        engine.dispose()
         raise ValueError(f"{path}: the database is at schema revision {revision}, this ul14tools "
                          f"expects {head}; {'init the site' if revision is None else 'upgrade ul14tools'}")
     return Site(root, config, Store(engine, root / "files"))

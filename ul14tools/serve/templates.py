@@ -17,7 +17,7 @@ form.inline { display: inline; } label { display: block; margin: 8px 0 2px; font
 input[type=text], input[type=password], textarea, select { font: inherit; padding: 4px 6px; min-width: 28em; }
 button { font: inherit; padding: 4px 14px; margin-top: 10px; }
 .problems { color: #8a1c1c; white-space: pre-wrap; }
-pre.result { background: var(--paper); border: 1px solid var(--line); border-radius: 10px; padding: 10px; overflow-x: auto; }
+section.result { margin-top: 28px; } section.result h4 { margin: 16px 0 6px; }
 </style></head><body><main>
 <nav class="toc crumbs"><b>{{ site_name }}</b> &nbsp;
 {% for p in phases %}<a href="/board/{{ p|urlencode }}">board: {{ p }}</a>{% endfor %}
@@ -34,7 +34,7 @@ labels hidden: only aggregates are shown{% endif %}. {{ interval_note }}.</p>
 <div class="scroll"><table class="entries"><thead><tr>
 <th class="num">#</th><th>Team</th><th>Method</th>
 {% for c in columns %}<th class="num" title="{{ c.hint }}">{{ c.heading }}</th>{% if loop.first %}<th class="num">{{ ci_heading }}</th>{% endif %}{% endfor %}
-<th>Submitted</th></tr></thead><tbody>
+<th>Submitted (UTC)</th></tr></thead><tbody>
 {% for r in rows %}<tr><td class="rank num">{{ r.rank }}</td><td>{{ r.team }}</td><td class="method">{{ r.method }}</td>
 {% for v in r.cells %}<td class="num">{{ v }}</td>{% if loop.first %}<td class="num ci">{{ r.interval }}</td>{% endif %}{% endfor %}
 <td>{{ r.submitted }}</td></tr>
@@ -57,14 +57,19 @@ TEAM = """{% extends "base.html" %}{% block body %}
 <button type="submit">Log out</button></form>
 {% for q in quotas %}<p class="meta">Phase {{ q.phase }}: {{ q.today }} submissions left today, {{ q.total }} in all.</p>{% endfor %}
 <div class="scroll"><table><thead><tr><th class="num">id</th><th>Phase</th><th>File</th><th>Method</th><th>Notes</th>
-<th>Status</th><th class="num">RDS</th><th>Submitted</th></tr></thead><tbody>
+<th>Status</th><th class="num">RDS</th><th>Submitted (UTC)</th></tr></thead><tbody>
 {% for s in submissions %}<tr><td class="num">{{ s.id }}</td><td>{{ s.phase }}</td><td>{{ s.filename }}</td>
 <td class="method">{{ s.method or "" }}</td><td class="notes">{{ s.notes|link }}</td><td>{{ s.status }}</td>
 <td class="num">{{ s.rds }}</td><td>{{ s.submitted }}</td></tr>
 {% if s.problems %}<tr><td></td><td colspan="7" class="problems">{{ s.problems }}</td></tr>{% endif %}
 {% else %}<tr><td colspan="8" class="na">no submissions yet</td></tr>{% endfor %}
 </tbody></table></div>
-{% for s in submissions if s.result %}<h3>Submission {{ s.id }}</h3><pre class="result">{{ s.result }}</pre>{% endfor %}
+{% for s in submissions if s.result %}<section class="result"><h3>Submission {{ s.id }}{% if s.method %}: {{ s.method }}{% endif %}</h3>
+<dl class="facts">{% for k, v in s.result.facts %}<dt>{{ k }}</dt><dd>{{ v }}</dd>{% endfor %}</dl>
+{% for t in s.result.tables %}<h4>{{ t.title }}</h4><div class="scroll"><table><thead><tr>
+{% for h in t.head %}<th{% if not loop.first %} class="num"{% endif %}>{{ h }}</th>{% endfor %}</tr></thead><tbody>
+{% for row in t.rows %}<tr>{% for c in row %}<td{% if not loop.first %} class="num"{% endif %}>{{ c }}</td>{% endfor %}</tr>{% endfor %}
+</tbody></table></div>{% endfor %}</section>{% endfor %}
 {% endblock %}"""
 
 SUBMIT = """{% extends "base.html" %}{% block body %}

@@ -146,8 +146,21 @@ class Intervals:
         return interval
 
 
-def _utc(t: float | None) -> str:
-    return "" if t is None else time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime(t))
+def _utc(t: float | None, unit: bool = True) -> str:
+    """A time as UTC text; ``unit=False`` where the column's heading says UTC."""
+    return "" if t is None else time.strftime("%Y-%m-%d %H:%M" + (" UTC" if unit else ""), time.gmtime(t))
+
+
+def result_view(report) -> dict:
+    """What the team page shows of a scored result: the facts ``ul14 score`` prints above its
+    tables, and the tables themselves (the same cells, as HTML tables, not Markdown text)."""
+    from ..scoring.report import tables
+
+    p = report.protocol
+    facts = [("protocol", f"{p.name}: {p.description}"),
+             ("data set", f"{report.fingerprint}, {report.queries} queries, {report.pairs} pairs"),
+             ("units", f"RDS x 100; MA@K = % of pairs with error {'<=' if p.inclusive else '<'} K metres")]
+    return {"facts": facts, "tables": [{"title": t, "head": h, "rows": r} for t, h, r in tables(report)]}
 
 
 def _client(request: Request) -> str:
@@ -360,7 +373,7 @@ def create_app(site, inline_worker: bool = False, throttle: Throttle | None = No
             return PlainTextResponse(str(exc), status_code=404)
         columns = rows[0]["columns"] if rows else metric_columns()
         shown = [{"rank": r["rank"], "team": r["team"], "method": r["method"] or "",
-                  "submitted": _utc(r["submitted_at"]), "interval": interval_text(r["interval"]),
+                  "submitted": _utc(r["submitted_at"], unit=False), "interval": interval_text(r["interval"]),
                   "cells": [c.text(c.value(r["summary"])) for c in r["columns"]]} for r in rows]
         return render("board.html", title=f"board: {phase.name}", phase=phase, rule=RULE, rows=shown, columns=columns,
                       ci_heading=CI_HEADING, interval_note=INTERVAL_NOTE.split(", from")[0])
@@ -380,7 +393,7 @@ def create_app(site, inline_worker: bool = False, throttle: Throttle | None = No
         return render("rules.html", title="rules", phase_rows=rows, rule=RULE_TEXT, invalid=invalid)
 
     def team_page_values(team, session) -> dict:
-        from ..scoring.report import read_result, to_markdown
+        from ..scoring.report import read_result
 
         views = store.submissions_of(team.id)
         subs = []
@@ -388,8 +401,8 @@ def create_app(site, inline_worker: bool = False, throttle: Throttle | None = No
             text = store.result_json(v.id) if v.status == "scored" else None
             subs.append({"id": v.id, "phase": v.phase, "filename": v.filename, "method": v.method,
                          "notes": v.notes, "status": v.status, "problems": "\n".join(v.problems),
-                         "rds": "" if v.rds is None else f"{100 * v.rds:.2f}", "submitted": _utc(v.created_at),
-                         "result": to_markdown(read_result(json.loads(text), "result")) if text else None})
+                         "rds": "" if v.rds is None else f"{100 * v.rds:.2f}", "submitted": _utc(v.created_at, unit=False),
+                         "result": result_view(read_result(json.loads(text), "result")) if text else None})
         quotas = [{"phase": p, "today": left[0], "total": left[1]}
                   for p in phase_names() for left in [store.quota_left(team.id, p)]]
         return {"team": team, "submissions": subs, "quotas": quotas, "csrf": session.csrf}
