@@ -83,14 +83,24 @@ class BoardRow:
 
 
 def clean_text(value: str | None, what: str, limit: int, required: bool = False) -> str | None:
-    """User text kept as given but for control characters (refused) and surrounding blanks."""
-    if value is None or not value.strip():
-        if required:
-            raise Refused(f"{what} is empty; give a non-empty {what}", "text")
-        return None
-    value = unicodedata.normalize("NFC", value.strip())
-    if any(unicodedata.category(c) == "Cc" for c in value if c not in "\n\t" or what != "notes"):
+    """User text as the site keeps it, by the static board's rule (leaderboard/text.py): names
+    that look the same are the same (invisible characters such as a bidi override or a zero
+    width space dropped, white space collapsed, NFC), so two teams or methods cannot pass for
+    one another. Control characters are refused (notes keep their newlines and tabs)."""
+    from ..leaderboard.text import invisible
+
+    multiline = what == "notes"
+    if value is not None and any(unicodedata.category(c) == "Cc" and not (multiline and c in "\n\t")
+                                 for c in value):
         raise Refused(f"{what} {value[:40]!r} holds control characters; give plain text", "text")
+    if value is not None:
+        value = "".join(c for c in value if not invisible(c) or (multiline and c in "\n\t"))
+        value = value.strip() if multiline else " ".join(value.split())
+        value = unicodedata.normalize("NFC", value)
+    if not value:
+        if required:
+            raise Refused(f"{what} is empty or invisible; give a non-empty {what}", "text")
+        return None
     if len(value) > limit:
         raise Refused(f"{what} is {len(value)} characters long; give at most {limit}", "text")
     return value

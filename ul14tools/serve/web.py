@@ -25,6 +25,7 @@ from dataclasses import dataclass
 from starlette.applications import Starlette
 from starlette.concurrency import run_in_threadpool
 from starlette.datastructures import UploadFile
+from starlette.exceptions import HTTPException
 from starlette.requests import Request
 from starlette.responses import HTMLResponse, JSONResponse, PlainTextResponse, RedirectResponse, Response
 from starlette.routing import Route
@@ -251,8 +252,8 @@ def create_app(site, inline_worker: bool = False, throttle: Throttle | None = No
                 fields = await form_of(request, cap)
             except TooLarge:
                 return too_large
-            except ValueError as exc:
-                return 400, {"error": f"not a multipart form: {exc}"}
+            except (ValueError, HTTPException) as exc:  # Starlette's 400 of a malformed form
+                return 400, {"error": f"not a multipart form: {getattr(exc, 'detail', exc)}"}
         file = fields.get("file")
         if not isinstance(file, UploadFile):
             return 422, {"error": "no file: send the predictions as the multipart field 'file'"}
@@ -419,7 +420,7 @@ def create_app(site, inline_worker: bool = False, throttle: Throttle | None = No
         try:
             await read_capped(request, 0)
             form = await request.form(max_files=0, max_fields=4)
-        except (TooLarge, ValueError):
+        except (TooLarge, ValueError, HTTPException):
             return PlainTextResponse("not a login form", status_code=400)
         team, refusal = await team_of_token(request, form.get("token") if isinstance(form.get("token"), str) else "")
         if refusal is not None:
@@ -440,7 +441,7 @@ def create_app(site, inline_worker: bool = False, throttle: Throttle | None = No
         try:
             await read_capped(request, 0)
             form = await request.form(max_files=0, max_fields=4)
-        except (TooLarge, ValueError):
+        except (TooLarge, ValueError, HTTPException):
             form = {}
         if session is None or not same_origin(request) or not csrf_ok(session, form):
             return PlainTextResponse("missing or wrong CSRF token", status_code=403)
@@ -468,7 +469,7 @@ def create_app(site, inline_worker: bool = False, throttle: Throttle | None = No
             form = await form_of(request, cap)
         except TooLarge:
             return submit_form(session, 413, f"the upload is larger than this site takes ({cap} bytes)", True)
-        except ValueError:
+        except (ValueError, HTTPException):
             return PlainTextResponse("not a multipart form", status_code=400)
         if not csrf_ok(session, form):
             return PlainTextResponse("missing or wrong CSRF token", status_code=403)
