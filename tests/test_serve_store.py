@@ -199,7 +199,7 @@ def _all_text(engine) -> str:
 
 def test_init_creates_the_schema_at_head_as_the_models_declare(site, backend):
     engine = site.store.engine
-    assert db.current_revision(engine) == db.head_revision() == "0001"
+    assert db.current_revision(engine) == db.head_revision() == "0002"
     assert set(db.tables(engine)) == set(Base.metadata.tables) | {"alembic_version"}
     from alembic.autogenerate import compare_metadata
     from alembic.migration import MigrationContext
@@ -237,6 +237,7 @@ def test_a_second_init_refuses_and_keeps_every_row(site, backend, small_split_di
     (["--db", "::not a url"], "is not a database URL"),
     (["--quota-per-day", "0"], "from 1 to 1000000"),
     (["--name", "  "], "--name is empty"),
+    (["--public-fraction", "1"], "in (0, 1)"),
     (["--db", "postgresql://nobody@/nodb?host=/nonexistent"], "the database cannot be used"),
 ])
 def test_init_refuses_bad_input_in_one_line_writing_nothing(bad, says, backend, small_split_dir, tmp_path, capsys):
@@ -611,3 +612,170 @@ def test_a_stopped_worker_hands_its_job_back_at_once(site, small_truth, monkeypa
     with site.store.engine.connect() as conn:
         assert conn.execute(text("SELECT attempts, lease_id FROM job")).one() == (0, None)
     assert work(site.store, Scorer(), once=True) == 1
+
+
+# --- the public/private partition and reveal ------------------------------------------------------
+
+def _parts(site, small_truth):
+    from ul14tools.serve.partition import partition
+
+    phase = site.store.phase("test")
+    return partition({q for q, _ in small_truth.keys}, phase.partition_seed, phase.public_fraction)
+
+
+def _by_query(truth, offsets: dict, seed: int = 0) -> bytes:
+    """A valid pixel CSV, each label moved by up to ``offsets[query]`` pixels."""
+    rng = np.random.default_rng(seed)
+    lines = ["query,satellite,row,col"]
+    for (q, s), r, c in zip(truth.keys, truth.label_row, truth.label_col):
+        dr, dc = rng.uniform(-offsets[q], offsets[q], 2)
+        lines.append(f"{q},{s},{min(max(r + dr, 0), 63):.3f},{min(max(c + dc, 0), 63):.3f}")
+    return ("\n".join(lines) + "\n").encode()
+
+
+def _part_folder(split, queries, data: bytes, folder: Path) -> Path:
+    """``folder``/split: a copy of ``split`` with only the query folders of ``queries``;
+    ``folder``/preds.csv: the rows of ``data`` (a pixel CSV) of those queries."""
+    shutil.copytree(split, folder / "split")
+    for d in (folder / "split").iterdir():
+        if d.is_dir() and d.name not in queries:
+            shutil.rmtree(d)
+    assert {d.name for d in (folder / "split").iterdir() if d.is_dir()} == set(queries)
+    lines = data.decode().splitlines(keepends=True)
+    (folder / "preds.csv").write_text(lines[0] + "".join(x for x in lines[1:] if x.split(",")[0] in queries))
+    return folder
+
+
+def test_the_partition_is_by_query_recorded_at_init_and_checked_by_the_worker(site, small_truth):
+    from ul14tools.serve.partition import digest
+
+    parts = _parts(site, small_truth)
+    queries = {q for q, _ in small_truth.keys}
+    assert len(parts.public) == len(parts.private) == len(queries) // 2
+    assert parts.public | parts.private == queries and not parts.public & parts.private
+    assert site.store.phase("test").partition_digest == digest(parts)
+    team = _team(site)
+    sid = site.store.submit(team, "test", _predictions(small_truth), "p.csv").id
+    _set_phase(site, partition_digest="0" * 64)  # another numpy would draw another partition
+    assert work(site.store, Scorer(), once=True) == 1
+    sub = site.store.submission(sid)
+    assert sub.status == "failed" and "another public/private partition" in sub.problems
+
+
+def test_each_part_s_result_is_what_ul14_score_writes_for_a_split_of_only_its_queries(
+        site, small_truth, small_split_dir, tmp_path, monkeypatch):
+    """An independent computation: ``ul14 score`` on a copy of the split holding only the part's
+    query folders, and a file of only their rows."""
+    data = _predictions(small_truth, offset=8.0)
+    team = _team(site)
+    sid = site.store.submit(team, "test", data, "preds.csv").id
+    assert work(site.store, Scorer(), once=True) == 1
+    with site.store.engine.connect() as conn:
+        public_json, private_json, public_rds, private_rds = conn.execute(text(
+            "SELECT public_json, private_json, public_rds, private_rds FROM result")).one()
+    parts = _parts(site, small_truth)
+    for name, stored, rds in (("public", public_json, public_rds), ("private", private_json, private_rds)):
+        queries = parts.part(name)
+        folder = _part_folder(small_split_dir, queries, data, tmp_path / name)
+        monkeypatch.chdir(folder)
+        assert main(["score", "--data", str(folder / "split"), "--pred", "preds.csv", "--json", "r.json"]) == 0
+        assert stored.encode() == (folder / "r.json").read_bytes(), name
+        result = json.loads(stored)
+        assert result["dataset"]["queries"] == len(queries) and result["overall"]["rds"] == rds
+    assert site.store.result_json(sid) != public_json  # the whole split's is kept apart
+
+
+def test_the_board_counts_the_best_public_submission_and_ranks_the_private_part_after_reveal(site, small_truth,
+                                                                                            capsys):
+    parts = _parts(site, small_truth)
+
+    def offsets(public, private):
+        return {q: public if q in parts.public else private for q, _ in small_truth.keys}
+
+    a, b = _team(site, "A"), _team(site, "B")
+    a1 = site.store.submit(a, "test", _by_query(small_truth, offsets(1, 20)), "a1.csv", method="a1").id
+    site.store.submit(a, "test", _by_query(small_truth, offsets(3, 0.5)), "a2.csv", method="a2")
+    b1 = site.store.submit(b, "test", _by_query(small_truth, offsets(2, 5)), "b1.csv", method="b1").id
+    assert work(site.store, Scorer(), once=True) == 3
+    before = site.store.board("test")
+    assert [(r.team, r.submission_id, r.part) for r in before] == [("A", a1, "public"), ("B", b1, "public")]
+    views = {v.id: v for v in site.store.submissions_of(a)}
+    assert views[a1].part == "public" and views[a1].rds == views[a1].public_rds == before[0].rds
+    assert views[a1].private_rds is None  # not before the reveal
+    assert site.store.visible_result(a1)[0] == "public"
+    for hidden in ("private", "whole"):
+        with pytest.raises(Refused, match="is not revealed") as refused:
+            site.store.visible_result(a1, hidden)
+        assert refused.value.kind == "hidden"
+    assert main(["serve", "reveal", str(site.root), "--phase", "test"]) == 0
+    assert "revealed at" in capsys.readouterr().out
+    phase = site.store.phase("test")
+    assert phase.revealed_at is not None and abs(phase.revealed_at - time.time()) < 60
+    after = site.store.board("test")
+    # A's counted submission is still a1 (chosen on the public part), now last on the private part
+    assert [(r.team, r.submission_id, r.part) for r in after] == [("B", b1, "private"), ("A", a1, "private")]
+    assert after[0].rds > after[1].rds
+    views = {v.id: v for v in site.store.submissions_of(a)}
+    assert views[a1].part == "whole" and views[a1].private_rds == after[1].rds
+    assert site.store.visible_result(a1) == ("whole", site.store.result_json(a1))
+    with pytest.raises(Refused, match="closed at"):  # the reveal closed the phase
+        site.store.submit(a, "test", _predictions(small_truth), "late.csv")
+
+
+def test_init_takes_the_public_fraction(backend, small_split_dir, small_truth, tmp_path, capsys):
+    args = ["serve", "init", str(tmp_path / "s"), "--split", str(small_split_dir), "--name", "N",
+            "--public-fraction", "0.25", *(["--db", backend.url] if backend.url else [])]
+    assert main(args) == 0 and "25 % of the queries public" in capsys.readouterr().out
+    with open_site(tmp_path / "s") as opened:
+        parts = _parts(opened, small_truth)
+    assert (len(parts.public), len(parts.private)) == (3, 9)
+
+
+def test_reveal_refuses_an_unknown_phase_and_a_second_reveal_in_one_line(site, capsys):
+    assert main(["serve", "reveal", str(site.root), "--phase", "dev"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "no phase 'dev'; the site's phases: test" in err
+    assert site.store.phase("test").revealed_at is None
+    assert main(["serve", "reveal", str(site.root), "--phase", "test"]) == 0
+    first = site.store.phase("test").revealed_at
+    capsys.readouterr()
+    assert main(["serve", "reveal", str(site.root), "--phase", "test"]) == 2  # refused, not repeated
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "revealed already" in err, err
+    assert site.store.phase("test").revealed_at == first  # the first time is kept
+
+
+def test_the_second_revision_migrates_a_site_of_the_first(backend, small_split_dir):
+    """A site made before the partition: upgraded in place, its old results (no parts) kept but
+    not counted on the board, the schema then equal to the models."""
+    url = db.check_url(backend.fresh_url())
+    engine = db.make_engine(url)
+    try:
+        db.migrate(engine, "0001")
+        with engine.begin() as conn:
+            conn.execute(text("INSERT INTO team (id, name, token_id, token_hash, created_at) "
+                              "VALUES (1, 'T', 'x', 'h', 0)"))
+            conn.execute(text("INSERT INTO phase (id, name, split_path, fingerprint, quota_per_day, quota_total, "
+                              "partition_seed, labels_hidden) VALUES (1, 'test', :p, 'f', 5, 100, 3, :t)"),
+                         {"p": str(small_split_dir), "t": True})
+            conn.execute(text("INSERT INTO submission (id, team_id, phase_id, sha256, suffix, filename, status, "
+                              "counts_against_quota, created_at, updated_at) "
+                              "VALUES (1, 1, 1, :s, '.csv', 'p.csv', 'scored', :t, 0, 0)"),
+                         {"s": "0" * 64, "t": True})
+            conn.execute(text("INSERT INTO result (submission_id, result_json, rds, worker_id, scored_at) "
+                              "VALUES (1, '{}', 0.5, 'w', 0)"))
+        db.migrate(engine)
+        assert db.current_revision(engine) == db.head_revision()
+        from alembic.autogenerate import compare_metadata
+        from alembic.migration import MigrationContext
+
+        with engine.connect() as conn:
+            assert compare_metadata(MigrationContext.configure(conn), Base.metadata) == []
+            assert conn.execute(text("SELECT public_fraction, partition_digest, revealed_at FROM phase")).one() \
+                == (0.5, None, None)
+            assert conn.execute(text("SELECT rds, public_rds FROM result")).one() == (0.5, None)
+        from ul14tools.serve.store import Store
+
+        assert Store(engine, "/nonexistent").board("test") == []
+    finally:
+        engine.dispose()

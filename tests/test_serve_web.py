@@ -21,8 +21,10 @@ if not os.environ.get("CI"):  # CI installs the serve extra: there a missing one
     pytest.importorskip("starlette")
     pytest.importorskip("uvicorn")
 import httpx  # noqa: E402
+from sqlalchemy import text  # noqa: E402
 
-from test_serve_store import _bad_predictions, _predictions, _set_phase, backend, pg_cluster  # noqa: E402,F401
+from test_serve_store import (_bad_predictions, _part_folder, _parts, _predictions, _set_phase,  # noqa: E402,F401
+                              backend, pg_cluster)
 from ul14tools.cli import main  # noqa: E402
 from ul14tools.scoring.report import read_result, to_markdown  # noqa: E402
 from ul14tools.serve.site import init_site  # noqa: E402
@@ -130,25 +132,42 @@ def _stored_files(site) -> list[Path]:
 
 def test_ul14_submit_prints_and_writes_exactly_what_ul14_score_does(server, small_truth, small_split_dir,
                                                                      tmp_path, monkeypatch, capsys):
+    """Before the reveal: what ``ul14 score`` prints and writes for a split of only the public
+    queries (and the file's rows of them); after it, the whole split's result."""
     token = server.team("Team A")
+    data = _predictions(small_truth, offset=8.0)
     pred = tmp_path / "preds.csv"
-    pred.write_bytes(_predictions(small_truth, offset=8.0))
+    pred.write_bytes(data)
+    public = _part_folder(small_split_dir, _parts(server.site, small_truth).public, data, tmp_path / "public")
+    monkeypatch.chdir(public)
+    assert main(["score", "--data", str(public / "split"), "--pred", "preds.csv", "--json", "r.json"]) == 0
+    printed = capsys.readouterr().out
     monkeypatch.chdir(tmp_path)
     assert main(["score", "--data", str(small_split_dir), "--pred", "preds.csv", "--json", "r.json"]) == 0
-    printed = capsys.readouterr().out
+    capsys.readouterr()
     done = _submit_cli(server, token, pred, "--method", "M", "--json", str(tmp_path / "served.json"))
     assert done.returncode == 0, done.stderr
-    assert (tmp_path / "served.json").read_bytes() == (tmp_path / "r.json").read_bytes()
+    assert (tmp_path / "served.json").read_bytes() == (public / "r.json").read_bytes()
     assert done.stdout == printed and "submission 1: scored" in done.stderr
     with server.client(token) as c:  # the API's parsed result is the same JSON
-        assert c.get("/api/submissions/1").json()["result"] == json.loads((tmp_path / "r.json").read_text())
+        one = c.get("/api/submissions/1").json()
+        assert one["result"] == json.loads((public / "r.json").read_text()) and one["part"] == "public"
+        assert one["rds"] == one["public_rds"] == one["result"]["overall"]["rds"] and one["private_rds"] is None
         board = c.get("/api/board/test").json()
+        assert main(["serve", "reveal", str(server.site.root), "--phase", "test"]) == 0
+        whole = c.get("/api/submissions/1/result")
+        assert whole.content == (tmp_path / "r.json").read_bytes() and whole.headers["x-ul14-part"] == "whole"
+        private = c.get("/api/submissions/1/result", params={"part": "private"})
+        assert private.status_code == 200 and json.loads(private.content)["dataset"]["queries"] == 6
+        assert c.get("/api/board/test").json()["part"] == "private"
     assert board["fingerprint"] == small_truth.fingerprint and "best scored submission" in board["rule"]
+    assert board["part"] == "public" and board["revealed_at"] is None
     (row,) = board["rows"]
     # aggregates only: nothing per pair
     assert set(row) == {"rank", "team", "method", "submitted_at", "rds", "rds_ci95", "ma", "median_error_m"}
     lo, hi = row["rds_ci95"]
     assert row["team"] == "Team A" and lo <= row["rds"] <= hi and lo < hi
+    assert row["rds"] == one["public_rds"]
 
 
 def test_ul14_submit_prints_an_invalid_file_s_problems_and_exits_2(server, small_truth, tmp_path):
@@ -177,6 +196,73 @@ def test_without_the_inline_worker_a_separate_worker_scores(web_site, small_trut
             assert c.get(f"/api/submissions/{sid}").json()["status"] == "scored"
     finally:
         _stop(srv)
+
+
+def test_before_the_reveal_no_answer_holds_a_private_figure_or_the_partition(server, small_truth):
+    """Every page and API answer a team or a visitor can get, before the reveal: none holds a
+    figure of the private part or of the whole split (which would give the private part away),
+    any query's name, or the partition's seed; after the reveal the private figures are shown."""
+    from ul14tools.serve.partition import digest, partition
+
+    site = server.site
+    seed = 918273645  # fixed: the figures below, and so this test, are the same on every run
+    _set_phase(site, partition_seed=seed, partition_digest=digest(partition({q for q, _ in small_truth.keys}, seed)))
+    tokens = {name: server.team(name) for name in ("A", "B")}
+    with server.client(tokens["A"]) as c:
+        sid = c.post("/api/submissions", data={"method": "m"},
+                     files={"file": ("p.csv", _predictions(small_truth, offset=6.0, seed=4))}).json()["id"]
+        assert _wait_scored(c, sid)["status"] == "scored"
+    with site.store.engine.connect() as conn:
+        rds, public_rds, private_json = conn.execute(text("SELECT rds, public_rds, private_json FROM result")).one()
+    private = json.loads(private_json)
+    whole = json.loads(site.store.result_json(sid))
+    secrets = {json.dumps(private["overall"]["rds"]), json.dumps(private["overall"]["median_error_m"]),
+               json.dumps(whole["overall"]["rds"]), json.dumps(whole["overall"]["median_error_m"]),
+               f"{100 * private['overall']['rds']:.2f}", f"{100 * rds:.2f}",
+               private["dataset"]["fingerprint"],
+               str(seed)} | {q for q, _ in small_truth.keys}
+    assert f"{100 * public_rds:.2f}" not in secrets and private["overall"]["rds"] != public_rds
+    from ul14tools.leaderboard.tables import rds_interval
+    from ul14tools.scoring import api
+    from ul14tools.serve.scorer import Scorer
+
+    scorer, sub = Scorer(), site.store.submission(sid)
+    truths, path = scorer.truths(site.store.phase("test")), site.store.file_path(sub.sha256, sub.suffix)
+    for per_pair in (scorer.part_report(truths, path, "private").per_pair, api.score(truths.whole, path)[1].per_pair):
+        secrets |= {json.dumps(float(v)) for v in rds_interval(per_pair)}  # the board's 95 % interval
+    # a median can be one pair's error in two parts alike: a figure equal to a public one tells nothing
+    public = json.loads(site.store.visible_result(sid)[1])["overall"]
+    secrets -= {json.dumps(public[k]) for k in ("rds", "median_error_m")}
+    assert {json.dumps(private["overall"]["rds"]), json.dumps(rds)} <= secrets
+
+    def every_answer() -> list[str]:
+        texts = []
+        with server.client() as anyone:
+            texts += [anyone.get(path, follow_redirects=True).text
+                      for path in ("/", "/board/test", "/api/board/test", "/rules", "/team", "/submit")]
+        with server.client(tokens["A"]) as c:
+            texts += [c.get(path).text for path in (
+                "/api/submissions", f"/api/submissions/{sid}", f"/api/submissions/{sid}/result",
+                f"/api/submissions/{sid}/result?part=private", f"/api/submissions/{sid}/result?part=whole",
+                f"/api/submissions/{sid}/result?part=public")]
+        with server.client(tokens["B"]) as c:
+            texts += [c.get(path).text for path in ("/api/submissions", f"/api/submissions/{sid}/result")]
+        for name in ("A", "B"):
+            with _log_in(server, tokens[name]) as c:
+                texts += [c.get("/team").text, c.get("/submit").text]
+        return texts
+
+    texts = every_answer()
+    assert any(f"{100 * public_rds:.2f}" in t for t in texts)  # the public part is shown
+    for t in texts:
+        for secret in secrets:
+            assert secret not in t, (secret, t[:300])
+    with server.client(tokens["A"]) as c:
+        assert c.get(f"/api/submissions/{sid}/result", params={"part": "private"}).status_code == 403
+    assert main(["serve", "reveal", str(site.root), "--phase", "test"]) == 0
+    texts = "\n".join(every_answer())
+    assert json.dumps(private["overall"]["rds"]) in texts and f"{100 * rds:.2f}" in texts
+    assert "revealed at" in httpx.get(f"{server.url}/board/test").text
 
 
 # --- the API's guards -----------------------------------------------------------------------------

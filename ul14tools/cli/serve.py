@@ -1,4 +1,4 @@
-"""``ul14 serve init|team add|worker``: the store and scoring workers of a challenge with hidden
+"""``ul14 serve init|team add|worker|run|reveal``: the store and scoring workers of a challenge with hidden
 labels (docs/serve.md). Needs the serve extra; the parser itself imports nothing of it."""
 from __future__ import annotations
 
@@ -12,6 +12,7 @@ QUOTA = Range(1, 10 ** 6)
 POLL_S = Range(0.01, 3600, integer=False)
 PORT = Range(1, 65535)
 WAIT_S = Range(1, 7 * 86400, integer=False)
+FRACTION = Range(0, 1, low_open=True, high_open=True, integer=False)
 
 #: ``ul14 submit``'s exit codes (docs/serve.md)
 EXIT_SCORED, EXIT_FAILED, EXIT_REFUSED, EXIT_UNREACHABLE = 0, 1, 2, 3
@@ -65,6 +66,9 @@ def fill_init(p) -> None:
                    help=f"submissions per team in all, {QUOTA.phrase()}")
     p.add_argument("--invalid-counts", action="store_true",
                    help="an invalid file uses up a submission (default: it does not)")
+    p.add_argument("--public-fraction", type=ranged(FRACTION), default=0.5,
+                   help=f"the share of the test queries in the public part that ranks until the reveal, "
+                        f"{FRACTION.phrase()}; docs/serve.md has the rule (default: 0.5)")
     p.set_defaults(func=_database_errors_in_one_line(run_init))
 
 
@@ -72,11 +76,12 @@ def run_init(args) -> int:
     site, _ = _serve()
     made = site.init_site(args.site, args.split, args.name, db_url=args.db,
                           quota_per_day=args.quota_per_day, quota_total=args.quota_total,
-                          invalid_counts=args.invalid_counts)
+                          invalid_counts=args.invalid_counts, public_fraction=args.public_fraction)
     with made:
         phase = made.store.phase("test")
     print(f"created site {made.root}: phase 'test' on {phase.split_path} ({phase.fingerprint}), "
-          f"{phase.quota_per_day} submissions a day, {phase.quota_total} in all")
+          f"{phase.quota_per_day} submissions a day, {phase.quota_total} in all, "
+          f"{100 * phase.public_fraction:g} % of the queries public")
     return 0
 
 
@@ -157,6 +162,24 @@ def run_run(args) -> int:
     return 0
 
 
+def fill_reveal(p) -> None:
+    _site_arg(p)
+    p.add_argument("--phase", required=True, help="the phase whose private part the board shows from now on")
+    p.set_defaults(func=_database_errors_in_one_line(run_reveal))
+
+
+def run_reveal(args) -> int:
+    site, _ = _serve()
+    with site.open_site(args.site) as opened:
+        at = opened.store.reveal(args.phase)
+    import time
+
+    print(f"phase {args.phase!r} revealed at {time.strftime('%Y-%m-%d %H:%M:%S UTC', time.gmtime(at))}: "
+          "the board ranks each team's counted submission by its private part; the phase takes no "
+          "more submissions")
+    return 0
+
+
 def fill_serve(p) -> None:
     fill_group(p, "A scoring server with hidden labels: the site, teams, scoring workers and the "
                   "web server. See docs/serve.md.", "serve_command", "COMMAND",
@@ -167,7 +190,10 @@ def fill_serve(p) -> None:
                 "API of 'ul14 submit' (uvicorn); scores in-process unless --no-inline-worker.", fill_run),
                ("worker", "score queued submissions", "Claim queued submissions with a lease and "
                 "score them with the code of 'ul14 score'; run several, here or on other machines "
-                "sharing a PostgreSQL site.", fill_worker))
+                "sharing a PostgreSQL site.", fill_worker),
+               ("reveal", "show a phase's private part", "Mark a phase revealed (the time is recorded): "
+                "its board then ranks by the private part and teams see their whole results; the "
+                "phase takes no more submissions. Once only: a second reveal is refused.", fill_reveal))
 
 
 COMMAND = Command("serve", "a scoring server with hidden labels: site, teams, workers, web server",

@@ -4,7 +4,8 @@ What exists: the database (SQLAlchemy 2, Alembic migrations; SQLite by default, 
 URL), content-addressed submission files, teams with hashed tokens, phases with quotas, the job
 queue with leases, workers that score with the same code as ``ul14 score``, and the web server
 (:mod:`~ul14tools.serve.web`: pages and the JSON API of ``ul14 submit``) on the
-:class:`~ul14tools.serve.store.Store` API. ``export`` and ``reveal`` come next.
+:class:`~ul14tools.serve.store.Store` API, the seeded public/private partition of the test
+queries (:mod:`~ul14tools.serve.partition`) and ``reveal``. ``export`` comes next.
 
 Needs the ``serve`` extra (``pip install 'ul14tools[serve]'``); nothing outside this package
 imports it, so the core install stays light.

@@ -79,11 +79,12 @@ def heartbeat(store, lease: Lease, lease_s: float | None = None) -> None:
 
 
 def finish(store, lease: Lease, status: str, result_json: str | None = None, rds: float | None = None,
-           problems: str | None = None) -> None:
+           problems: str | None = None, parts: dict | None = None) -> None:
     """Record the outcome of a held job, atomically with ending the lease.
 
-    ``scored``: the result row; ``invalid``: the file's problems (counted against the quota
-    as the site says); ``failed``: not the file's fault, the quota is given back; ``retry``: a
+    ``scored``: the result row (``parts``: part name -> (result JSON, RDS), stored beside the
+    whole split's); ``invalid``: the file's problems (counted against the quota as the site
+    says); ``failed``: not the file's fault, the quota is given back; ``retry``: a
     failure worth another try (the job is queued again, the attempt is kept); ``release``: the
     worker stops (Ctrl-C) and hands the job back at once, the attempt not counted."""
     assert status in ("scored", "invalid", "failed", "retry", "release")
@@ -102,8 +103,10 @@ def finish(store, lease: Lease, status: str, result_json: str | None = None, rds
             raise LeaseLost(f"submission {lease.submission_id}: the lease of {lease.worker_id} was "
                             "lost; its outcome was not recorded")
         if status == "scored":
+            part = {f"{name}_{k}": v for name, (j, r) in (parts or {}).items()
+                    for k, v in (("json", j), ("rds", r))}
             s.add(Result(submission_id=lease.submission_id, result_json=result_json, rds=rds,
-                         worker_id=lease.worker_id, scored_at=now))
+                         worker_id=lease.worker_id, scored_at=now, **part))
         counts = {"scored": None, "retry": None, "release": None, "failed": False,
                   "invalid": counts_invalid}[status]
         if status == "release":

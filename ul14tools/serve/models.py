@@ -43,6 +43,12 @@ class Phase(Base):
     quota_total: Mapped[int] = mapped_column(Integer)
     partition_seed: Mapped[int] = mapped_column(Integer)
     labels_hidden: Mapped[bool] = mapped_column(Boolean)
+    #: the share of the queries in the public part (partition.py has the rule)
+    public_fraction: Mapped[float] = mapped_column(Float, server_default="0.5")
+    #: partition.digest of the partition drawn at init; a worker drawing another one refuses
+    partition_digest: Mapped[str | None] = mapped_column(String(64), nullable=True)
+    #: when ``ul14 serve reveal`` showed the private part; None: not revealed
+    revealed_at: Mapped[float | None] = mapped_column(Float, nullable=True)
 
 
 class Submission(Base):
@@ -82,13 +88,19 @@ class Job(Base):
 
 
 class Result(Base):
-    """The result JSON, exactly as ``ul14 score --json`` writes it; one per submission."""
+    """The result JSON, exactly as ``ul14 score --json`` writes it, on the whole split and on
+    each part of the partition (as it writes it for a split of only that part's queries); one
+    per submission. The parts are None only for results stored before they existed."""
 
     __tablename__ = "result"
     id: Mapped[int] = mapped_column(Integer, primary_key=True)
     submission_id: Mapped[int] = mapped_column(ForeignKey("submission.id"))
     result_json: Mapped[str] = mapped_column(Text)
     rds: Mapped[float] = mapped_column(Float)  # overall RDS fraction, for ordering boards in SQL
+    public_json: Mapped[str | None] = mapped_column(Text, nullable=True)
+    public_rds: Mapped[float | None] = mapped_column(Float, nullable=True)
+    private_json: Mapped[str | None] = mapped_column(Text, nullable=True)
+    private_rds: Mapped[float | None] = mapped_column(Float, nullable=True)
     worker_id: Mapped[str] = mapped_column(String(128))
     scored_at: Mapped[float] = mapped_column(Float)
     __table_args__ = (UniqueConstraint("submission_id", name="uq_result_submission"),)

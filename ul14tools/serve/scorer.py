@@ -2,61 +2,114 @@
 is scored by the same calls as ``ul14 score --data SPLIT --pred FILE --json R.json``
 (:func:`ul14tools.scoring.api.score` with its defaults, then
 :func:`ul14tools.scoring.report.to_json` with the uploaded file's name as ``submission``), so the
-stored result is byte for byte the JSON that command writes for a file of that name."""
+stored result is byte for byte the JSON that command writes for a file of that name.
+
+Each part of the phase's partition (:mod:`~ul14tools.serve.partition`) is scored as ``ul14
+score`` scores a split folder holding only that part's queries and a file holding only their
+rows: a :class:`GroundTruth` of the part's queries, and the file's rows of those queries (the
+whole file was validated first, so each part is covered exactly)."""
 from __future__ import annotations
 
 import os
 import socket
 import threading
 import time
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 from ..errors import SubmissionError
 from ..layout import read_finished_split
 from ..scoring import api, report as reporting
 from ..scoring.truth import GroundTruth
-from . import jobs
+from . import jobs, partition
 
 
 class PhaseUnavailable(RuntimeError):
     """The phase's split cannot be read or is not the one recorded: not the file's fault."""
 
 
+@dataclass(frozen=True)
+class Scored:
+    """A scored file: (result JSON, overall RDS fraction) on the whole split and on each part."""
+
+    whole: tuple[str, float]
+    public: tuple[str, float]
+    private: tuple[str, float]
+
+
+@dataclass(frozen=True)
+class Truths:
+    whole: GroundTruth
+    parts: dict[str, GroundTruth]
+
+
+def phase_partition(phase, split) -> partition.Partition:
+    """The phase's partition of ``split``; PhaseUnavailable if it is not the one recorded."""
+    drawn = partition.partition([q.name for q in split.queries], phase.partition_seed, phase.public_fraction)
+    if phase.partition_digest is not None and partition.digest(drawn) != phase.partition_digest:
+        raise PhaseUnavailable(f"phase {phase.name!r}: this machine draws another public/private partition "
+                               "than the site recorded (another numpy?); score on the machine that made the site")
+    return drawn
+
+
 class Scorer:
     def __init__(self):
-        self._truths: dict[int, GroundTruth] = {}
+        self._truths: dict[int, Truths] = {}
         self._lock = threading.Lock()
 
-    def truth(self, phase) -> GroundTruth:
+    def truths(self, phase) -> Truths:
         with self._lock:
-            truth = self._truths.get(phase.id)
-            if truth is None:
+            truths = self._truths.get(phase.id)
+            if truths is None:
                 try:
-                    truth = GroundTruth.from_split(read_finished_split(phase.split_path))
+                    split = read_finished_split(phase.split_path)
+                    truth = GroundTruth.from_split(split)
                 except (OSError, ValueError) as exc:
                     raise PhaseUnavailable(f"phase {phase.name!r}: its split {phase.split_path} "
                                            f"cannot be read: {str(exc).splitlines()[0]}") from None
                 if truth.fingerprint != phase.fingerprint:
                     raise PhaseUnavailable(f"phase {phase.name!r}: the split at {phase.split_path} is "
                                            f"{truth.fingerprint}, the site recorded {phase.fingerprint}")
-                self._truths[phase.id] = truth
-            return truth
+                drawn = phase_partition(phase, split)
+                parts = {name: GroundTruth.from_split(replace(split, queries=tuple(
+                    q for q in split.queries if q.name in drawn.part(name)))) for name in partition.PARTS}
+                truths = self._truths[phase.id] = Truths(truth, parts)
+            return truths
 
-    def score(self, phase, path: Path, filename: str) -> tuple[str, float]:
-        """(result JSON, overall RDS fraction); :class:`SubmissionError` naming ``filename``."""
-        truth = self.truth(phase)
+    def truth(self, phase) -> GroundTruth:
+        return self.truths(phase).whole
+
+    def score(self, phase, path: Path, filename: str) -> Scored:
+        """The file on the whole split and on each part; :class:`SubmissionError` naming ``filename``."""
+        truths = self.truths(phase)
         try:
-            _, report = api.score(truth, path)
+            _, report = api.score(truths.whole, path)
         except SubmissionError as exc:
             raise SubmissionError(_renamed(exc.problems, path, filename), counts=exc.counts) from None
-        return reporting.to_json(report, submission=filename), report.overall.rds_fraction
+        parts = {name: self.part_report(truths, path, name) for name in partition.PARTS}
+        return Scored(*((reporting.to_json(r, submission=filename), r.overall.rds_fraction)
+                        for r in (report, parts["public"], parts["private"])))
+
+    def part_report(self, truths: Truths, path: Path, part: str):
+        """The report (with its per-pair table) of a valid file on one part."""
+        from ..scoring.submission import read_predictions
+
+        truth = truths.parts[part]
+        raw = read_predictions(path)
+        queries = {q for q, _ in truth.keys}
+        keep = [i for i, (q, _) in enumerate(raw.keys) if q in queries]
+        columns = ("row", "col") if raw.kind == "pixel" else ("lat", "lon")
+        return api.score_predictions(truth, {"query": [raw.keys[i][0] for i in keep],
+                                             "satellite": [raw.keys[i][1] for i in keep],
+                                             columns[0]: raw.a[keep], columns[1]: raw.b[keep]},
+                                     name=path.name)
 
     def problems(self, phase, path: Path, filename: str) -> list[str] | None:
-        """The one-line problems of an invalid file, None for a valid one."""
+        """The one-line problems of an invalid file, None for a valid one (the whole split decides)."""
         try:
-            self.score(phase, path, filename)
+            api.score(self.truth(phase), path)
         except SubmissionError as exc:
-            return exc.problems
+            return _renamed(exc.problems, path, filename)
         return None
 
 
@@ -93,8 +146,9 @@ def process(store, scorer: Scorer, lease: jobs.Lease, lease_s: float | None = No
     beater.start()
     try:
         try:
-            result, rds = scorer.score(phase, store.file_path(sub.sha256, sub.suffix), sub.filename)
-            outcome = dict(status="scored", result_json=result, rds=rds)
+            scored = scorer.score(phase, store.file_path(sub.sha256, sub.suffix), sub.filename)
+            outcome = dict(status="scored", result_json=scored.whole[0], rds=scored.whole[1],
+                           parts={"public": scored.public, "private": scored.private})
         except SubmissionError as exc:
             outcome = dict(status="invalid", problems="\n".join(exc.problems))
         except PhaseUnavailable as exc:

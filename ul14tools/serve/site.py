@@ -52,11 +52,13 @@ def _toml_config(name: str, url: str) -> str:
 
 
 def init_site(root, split, name: str, db_url: str | None = None, quota_per_day: int = 5,
-              quota_total: int = 100, phase: str = "test", invalid_counts: bool = False) -> Site:
+              quota_total: int = 100, phase: str = "test", invalid_counts: bool = False,
+              public_fraction: float = 0.5) -> Site:
     """Create a site for ``split`` with one phase of hidden labels. Refused (ValueError, nothing
     written) when ``root`` holds anything or the database already has tables."""
     from ..layout import read_finished_split
     from ..scoring.truth import GroundTruth
+    from .partition import partition
     from .store import MAX_NAME, clean_text
 
     root = Path(root).absolute()
@@ -68,7 +70,10 @@ def init_site(root, split, name: str, db_url: str | None = None, quota_per_day: 
         raise ValueError("--quota-per-day and --quota-total must be at least 1")
     url = db.check_url(db_url) if db_url else f"sqlite:///{SQLITE_FILE}"
     split = Path(split).absolute()
-    truth = GroundTruth.from_split(read_finished_split(split))  # a bad split is refused here
+    test_split = read_finished_split(split)  # a bad split is refused here
+    truth = GroundTruth.from_split(test_split)
+    names = [q.name for q in test_split.queries]
+    partition(names, 0, public_fraction)  # a split too small or a bad fraction: refused before writing
     engine = db.make_engine(_db_url(root, url))
     made = not root.exists()
     try:
@@ -81,7 +86,8 @@ def init_site(root, split, name: str, db_url: str | None = None, quota_per_day: 
         db.migrate(engine)
         store = Store(engine, root / "files")
         store.set_settings({"name": name, "invalid_counts_against_quota": str(invalid_counts).lower()})
-        store.add_phase(phase, str(split), truth.fingerprint, quota_per_day, quota_total)
+        store.add_phase(phase, str(split), truth.fingerprint, quota_per_day, quota_total,
+                        query_names=names, public_fraction=public_fraction)
         (root / "files").mkdir()
         tmp = root / f".{CONFIG}.partial"
         tmp.write_text(_toml_config(name, url), encoding="utf-8")

@@ -5,7 +5,12 @@ content-addressed under ``SITE/files``. What the web server and ``ul14 submit`` 
 - :meth:`Store.submit` -> :class:`Submitted` (an id, or the one-line problems of an invalid file),
   or :class:`Refused` (quota, phase closed, too large) before anything is counted;
 - :meth:`Store.submissions_of` (a team's submissions), :meth:`Store.board` (rows per phase),
-  :meth:`Store.result_json`, :meth:`Store.quota_left`.
+  :meth:`Store.visible_result` (what a team may see of its result), :meth:`Store.quota_left`;
+- :meth:`Store.reveal`: the private part of a phase is shown from then on.
+
+Before a phase is revealed nothing this API hands the web server holds a figure of the private
+part or of the whole split (the whole less the public part would give the private part away):
+the views and the board carry the public part's figures only.
 
 Quotas are checked and the submission inserted in one transaction holding the team's row lock
 (PostgreSQL ``FOR UPDATE``; SQLite ``BEGIN IMMEDIATE``), so parallel submits at the quota's edge
@@ -21,12 +26,13 @@ import unicodedata
 from dataclasses import dataclass
 from pathlib import Path
 
-from sqlalchemy import func, select
+from sqlalchemy import func, select, update
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import sessionmaker
 
 from . import tokens
 from .models import Job, Phase, Result, Setting, Submission, Team
+from .partition import DEFAULT_PUBLIC_FRACTION, digest, partition
 
 DAY_S = 86400
 #: Settings every site has, with their defaults (stored as text in ``site_setting``).
@@ -70,7 +76,12 @@ class SubmissionView:
     problems: tuple[str, ...]
     counts_against_quota: bool
     created_at: float
-    rds: float | None  # overall RDS fraction once scored
+    #: once scored: the overall RDS fraction of ``part``, what the team may see: "public" before
+    #: the phase is revealed, "whole" (the whole split) after
+    rds: float | None
+    part: str
+    public_rds: float | None
+    private_rds: float | None  # None until the phase is revealed
 
 
 @dataclass(frozen=True)
@@ -78,8 +89,9 @@ class BoardRow:
     team: str
     submission_id: int
     method: str | None
-    rds: float
+    rds: float  # of ``part``
     created_at: float
+    part: str  # what ranks: "public" before the phase is revealed, "private" after
 
 
 def clean_text(value: str | None, what: str, limit: int, required: bool = False) -> str | None:
@@ -141,13 +153,17 @@ class Store:
     # --- phases -----------------------------------------------------------------------------
     def add_phase(self, name: str, split_path: str, fingerprint: str, quota_per_day: int,
                   quota_total: int, starts_at=None, ends_at=None, labels_hidden=True,
-                  partition_seed: int | None = None) -> int:
+                  partition_seed: int | None = None, query_names=None,
+                  public_fraction: float = DEFAULT_PUBLIC_FRACTION) -> int:
+        """``query_names`` (the split's): the partition is drawn now and its digest recorded, so
+        that a bad fraction or a split too small is refused here, not by every worker."""
+        seed = secrets.randbelow(2 ** 31) if partition_seed is None else partition_seed
+        drawn = None if query_names is None else digest(partition(query_names, seed, public_fraction))
         with self.Session.begin() as s:
             phase = Phase(name=name, split_path=str(split_path), fingerprint=fingerprint,
                           quota_per_day=quota_per_day, quota_total=quota_total, starts_at=starts_at,
-                          ends_at=ends_at, labels_hidden=labels_hidden,
-                          partition_seed=secrets.randbelow(2 ** 31) if partition_seed is None
-                          else partition_seed)
+                          ends_at=ends_at, labels_hidden=labels_hidden, partition_seed=seed,
+                          public_fraction=public_fraction, partition_digest=drawn)
             s.add(phase)
             s.flush()
             return phase.id
@@ -279,36 +295,90 @@ class Store:
 
     def submissions_of(self, team_id: int, phase_name: str | None = None) -> list[SubmissionView]:
         with self.Session() as s:
-            q = (select(Submission, Phase.name, Result.rds).join(Phase, Phase.id == Submission.phase_id)
+            q = (select(Submission, Phase.name, Phase.revealed_at, Result.rds, Result.public_rds,
+                        Result.private_rds).join(Phase, Phase.id == Submission.phase_id)
                  .outerjoin(Result, Result.submission_id == Submission.id)
                  .where(Submission.team_id == team_id).order_by(Submission.id))
             if phase_name is not None:
                 q = q.where(Phase.name == phase_name)
-            return [SubmissionView(sub.id, phase, sub.status, sub.filename, sub.method, sub.notes,
-                                   tuple(sub.problems.split("\n")) if sub.problems else (),
-                                   sub.counts_against_quota, sub.created_at, rds)
-                    for sub, phase, rds in s.execute(q)]
+            views = []
+            for sub, phase, revealed_at, rds, public_rds, private_rds in s.execute(q):
+                revealed = revealed_at is not None
+                views.append(SubmissionView(
+                    sub.id, phase, sub.status, sub.filename, sub.method, sub.notes,
+                    tuple(sub.problems.split("\n")) if sub.problems else (), sub.counts_against_quota,
+                    sub.created_at, rds if revealed else public_rds, "whole" if revealed else "public",
+                    public_rds, private_rds if revealed else None))
+            return views
 
     def result_json(self, submission_id: int) -> str | None:
         with self.Session() as s:
             return s.scalar(select(Result.result_json).where(Result.submission_id == submission_id))
 
+    def visible_result(self, submission_id: int, part: str | None = None) -> tuple[str, str] | None:
+        """(part, result JSON) of a scored submission as its team may see it: ``part`` None is
+        the public part before the phase is revealed and the whole split after; "public",
+        "private" or "whole" asks for one, and the last two are :class:`Refused` (kind
+        ``hidden``) before the reveal. None when there is no such result."""
+        if part not in (None, "public", "private", "whole"):
+            raise Refused(f"part {part!r}: give public, private or whole", "text")
+        with self.Session() as s:
+            row = s.execute(select(Result, Phase.name, Phase.revealed_at)
+                            .join(Submission, Submission.id == Result.submission_id)
+                            .join(Phase, Phase.id == Submission.phase_id)
+                            .where(Result.submission_id == submission_id)).first()
+        if row is None:
+            return None
+        result, phase, revealed_at = row
+        part = part or ("public" if revealed_at is None else "whole")
+        if part != "public" and revealed_at is None:
+            raise Refused(f"phase {phase!r} is not revealed: only the public part's result is shown", "hidden")
+        text = {"public": result.public_json, "private": result.private_json, "whole": result.result_json}[part]
+        return None if text is None else (part, text)
+
+    def part_json(self, submission_id: int, part: str) -> str | None:
+        """The stored result JSON of one part, for the board's rows (no check of the reveal)."""
+        column = {"public": Result.public_json, "private": Result.private_json}[part]
+        with self.Session() as s:
+            return s.scalar(select(column).where(Result.submission_id == submission_id))
+
     def board(self, phase_name: str) -> list[BoardRow]:
-        """Each team's best scored submission on the phase (the earliest of equal RDS), best
-        first. The final-selection rule of issue 19 (chosen or best on the public part) and the
-        public/private partition come with the web server."""
+        """Each team's counted submission on the phase, best first. The one that counts is the
+        team's best on the public part (the highest public RDS, the earliest of equal ones):
+        chosen without the private part, as a team could. Before the reveal it ranks by its
+        public RDS; after, by its private RDS. Results without parts (stored before the
+        partition existed) do not count."""
         phase = self.phase(phase_name)
         with self.Session() as s:
-            rows = s.execute(select(Team.name, Submission.id, Submission.method, Result.rds,
-                                    Submission.created_at)
+            rows = s.execute(select(Team.name, Submission.id, Submission.method, Result.public_rds,
+                                    Submission.created_at, Result.private_rds)
                              .join(Submission, Submission.team_id == Team.id)
                              .join(Result, Result.submission_id == Submission.id)
-                             .where(Submission.phase_id == phase.id)
-                             .order_by(Result.rds.desc(), Submission.created_at, Submission.id)).all()
-        best: dict[str, BoardRow] = {}
+                             .where(Submission.phase_id == phase.id, Result.public_rds.is_not(None))
+                             .order_by(Result.public_rds.desc(), Submission.created_at, Submission.id)).all()
+        chosen: dict[str, tuple] = {}
         for row in rows:
-            best.setdefault(row[0], BoardRow(*row))
-        return list(best.values())
+            chosen.setdefault(row[0], row)
+        if phase.revealed_at is None:
+            return [BoardRow(t, sid, m, public, at, "public") for t, sid, m, public, at, _ in chosen.values()]
+        ranked = sorted(chosen.values(), key=lambda r: (-r[5], r[4], r[1]))
+        return [BoardRow(t, sid, m, private, at, "private") for t, sid, m, _, at, private in ranked]
+
+    def reveal(self, phase_name: str) -> float:
+        """Show the phase's private part from now on, and close it to submissions (a team must
+        not tune on the private figures); returns the time recorded. Refused (one line) for an
+        unknown phase and for one revealed already: a reveal happens once."""
+        phase = self.phase(phase_name)
+        now = self.clock()
+        ends_at = now if phase.ends_at is None or phase.ends_at > now else phase.ends_at
+        with self.Session.begin() as s:
+            done = s.execute(update(Phase).where(Phase.id == phase.id, Phase.revealed_at.is_(None))
+                             .values(revealed_at=now, ends_at=ends_at))
+            if done.rowcount != 1:
+                at = s.scalar(select(Phase.revealed_at).where(Phase.id == phase.id))
+                raise Refused(f"phase {phase.name!r} was revealed already, at {_utc(at)}; a reveal happens once",
+                              "refused")
+        return now
 
 
 def _utc(t: float) -> str:

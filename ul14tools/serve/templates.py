@@ -30,7 +30,7 @@ BOARD = """{% extends "base.html" %}{% block body %}
 <h1>{{ phase.name }}</h1>
 <p class="lead">{{ rule }}</p>
 <p class="meta">Split fingerprint <code>{{ phase.fingerprint }}</code>{% if phase.labels_hidden %};
-labels hidden: only aggregates are shown{% endif %}. {{ interval_note }}.</p>
+labels hidden: only aggregates are shown{% endif %}. The figures are of {{ part }}. {{ interval_note }}.</p>
 <div class="scroll"><table class="entries"><thead><tr>
 <th class="num">#</th><th>Team</th><th>Method</th>
 {% for c in columns %}<th class="num" title="{{ c.hint }}">{{ c.heading }}</th>{% if loop.first %}<th class="num">{{ ci_heading }}</th>{% endif %}{% endfor %}
@@ -57,14 +57,14 @@ TEAM = """{% extends "base.html" %}{% block body %}
 <button type="submit">Log out</button></form>
 {% for q in quotas %}<p class="meta">Phase {{ q.phase }}: {{ q.today }} submissions left today, {{ q.total }} in all.</p>{% endfor %}
 <div class="scroll"><table><thead><tr><th class="num">id</th><th>Phase</th><th>File</th><th>Method</th><th>Notes</th>
-<th>Status</th><th class="num">RDS</th><th>Submitted (UTC)</th></tr></thead><tbody>
+<th>Status</th><th class="num">RDS</th><th>Scored on</th><th>Submitted (UTC)</th></tr></thead><tbody>
 {% for s in submissions %}<tr><td class="num">{{ s.id }}</td><td>{{ s.phase }}</td><td>{{ s.filename }}</td>
 <td class="method">{{ s.method or "" }}</td><td class="notes">{{ s.notes|link }}</td><td>{{ s.status }}</td>
-<td class="num">{{ s.rds }}</td><td>{{ s.submitted }}</td></tr>
-{% if s.problems %}<tr><td></td><td colspan="7" class="problems">{{ s.problems }}</td></tr>{% endif %}
-{% else %}<tr><td colspan="8" class="na">no submissions yet</td></tr>{% endfor %}
+<td class="num">{{ s.rds }}</td><td>{{ s.part }}</td><td>{{ s.submitted }}</td></tr>
+{% if s.problems %}<tr><td></td><td colspan="8" class="problems">{{ s.problems }}</td></tr>{% endif %}
+{% else %}<tr><td colspan="9" class="na">no submissions yet</td></tr>{% endfor %}
 </tbody></table></div>
-{% for s in submissions if s.result %}<section class="result"><h3>Submission {{ s.id }}{% if s.method %}: {{ s.method }}{% endif %}</h3>
+{% for s in submissions if s.result %}<section class="result"><h3>Submission {{ s.id }}{% if s.method %}: {{ s.method }}{% endif %}, on {{ s.part }}</h3>
 <dl class="facts">{% for k, v in s.result.facts %}<dt>{{ k }}</dt><dd>{{ v }}</dd>{% endfor %}</dl>
 {% for t in s.result.tables %}<h4>{{ t.title }}</h4><div class="scroll"><table><thead><tr>
 {% for h in t.head %}<th{% if not loop.first %} class="num"{% endif %}>{{ h }}</th>{% endfor %}</tr></thead><tbody>
@@ -89,10 +89,12 @@ RULES = """{% extends "base.html" %}{% block body %}
 <h1>Rules</h1>
 {% for p in phase_rows %}<div class="box"><h3>{{ p.name }}</h3><dl class="facts">
 <dt>open</dt><dd>{{ p.window }}</dd><dt>quota</dt><dd>{{ p.quota_per_day }} a UTC day, {{ p.quota_total }} in all</dd>
-<dt>which submission counts</dt><dd>{{ rule }}</dd><dt>labels</dt><dd>{{ "hidden: results show only aggregates" if p.labels_hidden else "public" }}</dd>
+<dt>which submission counts</dt><dd>{{ p.rule }}</dd><dt>labels</dt><dd>{{ "hidden: results show only aggregates" if p.labels_hidden else "public" }}</dd>
 <dt>split fingerprint</dt><dd><code>{{ p.fingerprint }}</code></dd>
 <dt>invalid files</dt><dd>{{ invalid }}</dd></dl></div>{% endfor %}
-<p>Every result is what <code>ul14 score</code> prints for the same file on the phase's split.</p>
+<p>Every result is what <code>ul14 score</code> prints for the same file on the phase's split, or, for a
+part, on a split of only that part's queries (and the file's rows of them). Until a phase is revealed a
+team sees only its public part's results.</p>
 {% endblock %}"""
 
 

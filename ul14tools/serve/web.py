@@ -32,16 +32,34 @@ from starlette.routing import Route
 from . import scorer as scoring
 from .store import Refused
 
-#: What decides a phase's ranking, printed on its board and rules page.
-RULE_TEXT = ("each team's best scored submission on this phase, the highest overall RDS (the "
-             "earliest of equal ones). Invalid and failed submissions never count.")
-RULE = f"Which submission counts: {RULE_TEXT}"
+
+def rule_text(phase) -> str:
+    """What decides a phase's ranking, printed on its board and rules page (Store.board's rule)."""
+    pct = f"{100 * phase.public_fraction:g} %"
+    counts = (f"each team's best scored submission on the public part of the test queries ({pct} of "
+              "them, drawn by a seeded rule), the highest public-part RDS (the earliest of equal ones)")
+    if phase.revealed_at is None:
+        ranks = ("Until the phase is revealed the board ranks it by its public part and shows only "
+                 "the public part's figures; at the reveal it is ranked by the private part (the other queries).")
+    else:
+        ranks = (f"The phase was revealed at {_utc(phase.revealed_at)}: the board ranks that submission "
+                 "by its private part (the other queries) and shows the private part's figures.")
+    return f"{counts}. {ranks} Invalid and failed submissions never count."
+
+
+def rule(phase) -> str:
+    return f"Which submission counts: {rule_text(phase)}"
+
+
+#: what each part is called on the pages
+PART_NAMES = {"public": "the public part", "private": "the private part", "whole": "the whole split"}
 FINAL = ("scored", "invalid", "failed")
 SESSION_COOKIE = "ul14_session"
 SESSION_S = 12 * 3600
 #: multipart boundaries, part headers and the small fields above the file's own cap
 MULTIPART_SLACK = 64 * 1024
-REFUSED_STATUS = {"quota": 429, "closed": 403, "size": 413, "phase": 404, "text": 422, "refused": 422}
+REFUSED_STATUS = {"quota": 429, "closed": 403, "size": 413, "phase": 404, "text": 422, "refused": 422,
+                  "hidden": 403}
 
 
 class Throttle:
@@ -124,25 +142,26 @@ class Intervals:
 
     def __init__(self, store, scorer: scoring.Scorer):
         self.store, self.scorer = store, scorer
-        self._done: dict[int, tuple[float, float] | None] = {}
+        self._done: dict[tuple[int, str], tuple[float, float] | None] = {}
         self._lock = threading.Lock()
 
-    def of(self, submission_id: int) -> tuple[float, float] | None:
+    def of(self, submission_id: int, part: str) -> tuple[float, float] | None:
+        """The interval on one part of the partition (the board shows only the ranking part's)."""
+        key = (submission_id, part)
         with self._lock:
-            if submission_id in self._done:
-                return self._done[submission_id]
+            if key in self._done:
+                return self._done[key]
         from ..leaderboard.tables import rds_interval
-        from ..scoring import api
 
         sub = self.store.submission(submission_id)
         try:
-            truth = self.scorer.truth(self.store.phase_by_id(sub.phase_id))
-            _, report = api.score(truth, self.store.file_path(sub.sha256, sub.suffix))
+            truths = self.scorer.truths(self.store.phase_by_id(sub.phase_id))
+            report = self.scorer.part_report(truths, self.store.file_path(sub.sha256, sub.suffix), part)
             interval = tuple(float(v) for v in rds_interval(report.per_pair))
         except Exception:  # the split is not on this machine: the board shows '-'
             interval = None
         with self._lock:
-            self._done[submission_id] = interval
+            self._done[key] = interval
         return interval
 
 
@@ -275,11 +294,14 @@ def create_app(site, inline_worker: bool = False, throttle: Throttle | None = No
         return await request.form(max_files=1, max_fields=8)
 
     def submission_json(view) -> dict:
-        result = store.result_json(view.id)
+        """A team's view of its submission: before the reveal "rds" and "result" are the public
+        part's, and nothing of the private part or the whole split is in it."""
+        visible = store.visible_result(view.id)
         return {"id": view.id, "phase": view.phase, "status": view.status, "filename": view.filename,
                 "method": view.method, "notes": view.notes, "problems": list(view.problems),
                 "counts_against_quota": view.counts_against_quota, "created_at": view.created_at,
-                "rds": view.rds, "result": json.loads(result) if result else None}
+                "part": view.part, "rds": view.rds, "public_rds": view.public_rds,
+                "private_rds": view.private_rds, "result": json.loads(visible[1]) if visible else None}
 
     def own(team, submission_id: int):
         return next((v for v in store.submissions_of(team.id) if v.id == submission_id), None)
@@ -311,15 +333,21 @@ def create_app(site, inline_worker: bool = False, throttle: Throttle | None = No
         return _secure_headers(JSONResponse(submission_json(view)))
 
     async def api_result(request: Request):
-        """The stored result JSON as ``ul14 score --json`` wrote it, byte for byte."""
+        """The stored result JSON as ``ul14 score --json`` wrote it, byte for byte: of the public
+        part before the reveal, of the whole split after (``?part=`` public, private, whole)."""
         team, refusal = await api_team(request)
         if refusal:
             return refusal
         view = await run_in_threadpool(own, team, request.path_params["id"])
-        text = view and store.result_json(view.id)
-        if not text:
+        try:
+            visible = view and await run_in_threadpool(store.visible_result, view.id,
+                                                       request.query_params.get("part"))
+        except Refused as exc:
+            return _error(REFUSED_STATUS.get(exc.kind, 422), str(exc))
+        if not visible:
             return _error(404, "no result of this team's submission")
-        return _secure_headers(Response(text.encode("utf-8"), media_type="application/json"))
+        return _secure_headers(Response(visible[1].encode("utf-8"), media_type="application/json",
+                                        headers={"X-UL14-Part": visible[0]}))
 
     def board_rows(phase_name: str) -> tuple[object, list[dict]]:
         from ..leaderboard.tables import metric_columns
@@ -327,10 +355,10 @@ def create_app(site, inline_worker: bool = False, throttle: Throttle | None = No
 
         phase = store.phase(phase_name)
         rows = []
-        for rank, row in enumerate(store.board(phase_name), 1):
-            report = read_result(json.loads(store.result_json(row.submission_id)), "result")
+        for rank, row in enumerate(store.board(phase_name), 1):  # the ranking part's figures only
+            report = read_result(json.loads(store.part_json(row.submission_id, row.part)), "result")
             rows.append({"rank": rank, "team": row.team, "method": row.method, "submitted_at": row.created_at,
-                         "interval": intervals.of(row.submission_id), "summary": report.overall,
+                         "interval": intervals.of(row.submission_id, row.part), "summary": report.overall,
                          "columns": metric_columns(report.thresholds)})
         return phase, rows
 
@@ -340,7 +368,8 @@ def create_app(site, inline_worker: bool = False, throttle: Throttle | None = No
         except Refused as exc:
             return _error(404, str(exc))
         return _secure_headers(JSONResponse({
-            "phase": phase.name, "fingerprint": phase.fingerprint, "rule": RULE,
+            "phase": phase.name, "fingerprint": phase.fingerprint, "rule": rule(phase),
+            "part": "public" if phase.revealed_at is None else "private", "revealed_at": phase.revealed_at,
             "rows": [{"rank": r["rank"], "team": r["team"], "method": r["method"],
                       "submitted_at": r["submitted_at"], "rds": r["summary"].rds_fraction,
                       "rds_ci95": r["interval"], "ma": {str(k): v for k, v in r["summary"].ma_fraction.items()},
@@ -375,7 +404,9 @@ def create_app(site, inline_worker: bool = False, throttle: Throttle | None = No
         shown = [{"rank": r["rank"], "team": r["team"], "method": r["method"] or "",
                   "submitted": _utc(r["submitted_at"], unit=False), "interval": interval_text(r["interval"]),
                   "cells": [c.text(c.value(r["summary"])) for c in r["columns"]]} for r in rows]
-        return render("board.html", title=f"board: {phase.name}", phase=phase, rule=RULE, rows=shown, columns=columns,
+        part = "public" if phase.revealed_at is None else "private"
+        return render("board.html", title=f"board: {phase.name}", phase=phase, rule=rule(phase), rows=shown,
+                      columns=columns, part=PART_NAMES[part],
                       ci_heading=CI_HEADING, interval_note=INTERVAL_NOTE.split(", from")[0])
 
     async def rules_page(request: Request):
@@ -386,23 +417,24 @@ def create_app(site, inline_worker: bool = False, throttle: Throttle | None = No
         with store.Session() as s:
             phases = list(s.scalars(select(Phase).order_by(Phase.id)))
         rows = [{"name": p.name, "quota_per_day": p.quota_per_day, "quota_total": p.quota_total,
-                 "labels_hidden": p.labels_hidden, "fingerprint": p.fingerprint,
+                 "labels_hidden": p.labels_hidden, "fingerprint": p.fingerprint, "rule": rule_text(p),
                  "window": f"{_utc(p.starts_at) or 'now'} to {_utc(p.ends_at) or 'no end set'}"} for p in phases]
         invalid = ("an invalid file uses up a submission" if store.setting_bool("invalid_counts_against_quota")
                    else "an invalid file is answered at once with its problems and does not use up a submission")
-        return render("rules.html", title="rules", phase_rows=rows, rule=RULE_TEXT, invalid=invalid)
+        return render("rules.html", title="rules", phase_rows=rows, invalid=invalid)
 
     def team_page_values(team, session) -> dict:
         from ..scoring.report import read_result
 
         views = store.submissions_of(team.id)
         subs = []
-        for v in reversed(views):
-            text = store.result_json(v.id) if v.status == "scored" else None
+        for v in reversed(views):  # the public part only before the reveal (Store.visible_result)
+            visible = store.visible_result(v.id) if v.status == "scored" else None
             subs.append({"id": v.id, "phase": v.phase, "filename": v.filename, "method": v.method,
                          "notes": v.notes, "status": v.status, "problems": "\n".join(v.problems),
                          "rds": "" if v.rds is None else f"{100 * v.rds:.2f}", "submitted": _utc(v.created_at, unit=False),
-                         "result": result_view(read_result(json.loads(text), "result")) if text else None})
+                         "part": PART_NAMES[v.part] if visible else "",
+                         "result": result_view(read_result(json.loads(visible[1]), "result")) if visible else None})
         quotas = [{"phase": p, "today": left[0], "total": left[1]}
                   for p in phase_names() for left in [store.quota_left(team.id, p)]]
         return {"team": team, "submissions": subs, "quotas": quotas, "csrf": session.csrf}
