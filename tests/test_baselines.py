@@ -83,3 +83,14 @@ def test_random_is_seeded(synth_split, tmp_path, capsys):
                      "--seed", seed, "--no-progress"]) == 0
     assert a.read_text() == b.read_text() != c.read_text()
     assert f"wrote {c}: 18 predictions" in capsys.readouterr().out
+
+
+def test_the_meta_file_names_the_split_as_the_caller_says(small_split_dir, tmp_path):
+    # ul14 demo predicts in a staging folder renamed into place afterwards: it names the split
+    # as it will be found then (relative to the demo folder), not the staging path
+    pred = tmp_path / "center.csv"
+    predict_split(small_split_dir, "center", pred, show_progress=False)
+    meta = pred.with_name(pred.name + ".meta.json")
+    assert json.loads(meta.read_text())["data"] == str(small_split_dir)  # as given, by default
+    predict_split(small_split_dir, "center", pred, show_progress=False, overwrite=True, data_name="data/test")
+    assert json.loads(meta.read_text())["data"] == "data/test"

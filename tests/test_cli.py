@@ -382,6 +382,36 @@ def test_demo_writes_plots_board_and_replay(demo):
     assert len(list(out.glob("replay-*.mcap"))) == 1
 
 
+def recorded_staging(out):
+    """Every text file under the demo folder ``out`` that names a staging folder (one of
+    ``.<name>.<random>.partial``, which is renamed onto ``out`` at the end), with the line."""
+    found = []
+    for path in sorted(p for p in out.rglob("*") if p.is_file()):
+        try:
+            text = path.read_text(encoding="utf-8")
+        except UnicodeDecodeError:
+            text = path.read_bytes().decode("latin-1")  # a checkpoint's pickle names its config's paths
+        if ".partial" in text:
+            found.append(str(path.relative_to(out)))
+    return found
+
+
+def test_demo_records_the_paths_its_files_have_once_in_place(demo):
+    # The demo writes into a staging folder renamed onto --out at the end: a path into it names
+    # nothing afterwards. What its files record is relative to the demo folder, and is there.
+    out = demo[0]
+    assert recorded_staging(out) == []
+    for method in ("center", "sift"):
+        meta = json.loads((out / "predictions" / f"{method}.csv.meta.json").read_text())
+        assert meta["data"] == "data/test" and (out / meta["data"] / ".ul14tools" / "manifest.json").is_file()
+        result = json.loads((out / "results" / f"{method}.json").read_text())
+        assert result["submission"] == f"predictions/{method}.csv" and (out / result["submission"]).is_file()
+    report = json.loads((out / "data" / "test" / ".ul14tools" / "build-report.json").read_text())
+    for record in report["sizes"]["by_orthophoto"]:  # relative to SRC, as sources.json names them
+        assert not Path(record["orthophoto"]).is_absolute()
+        assert (out / "sources" / record["orthophoto"]).is_file()
+
+
 def test_demo_may_rewrite_its_own_folder(demo):
     from ul14tools.demo import run_demo
 

@@ -115,6 +115,48 @@ def test_the_same_budget_reaches_every_cell():
                           "--max-steps": "2", "--milestones": "1"}
 
 
+# --- the summary ---------------------------------------------------------------------------------
+
+def _summary_of(tmp_path: Path, result: dict, seeds=(0, 1)) -> tuple[dict, str]:
+    """write_summary over baseline cells (no comparison to score) whose score files are ``result``."""
+    from ul14tools.experiment.summary import write_summary
+
+    plan = load_plan(SMOKE)
+    out = tmp_path / "run"
+    records = []
+    for seed in seeds:
+        name = f"{plan.baseline}-seed{seed}"
+        (out / "cells" / name).mkdir(parents=True)
+        for file in ("score.json", "score-authors.json"):
+            (out / "cells" / name / file).write_text(json.dumps(result))
+        records.append({"name": name, "variant": plan.baseline, "model": plan.baseline, "options": {},
+                        "seed": seed, "done": True, "steps": [], "seconds": 1.0})
+    results = write_summary(plan, out, records, {"test": str(tmp_path / "unused")})
+    return results, (out / "summary.md").read_text()
+
+
+@pytest.mark.parametrize("unit", ["px", "m"])
+def test_the_summary_keeps_the_unit_of_the_map_sizes(perfect_result_path, tmp_path, unit):
+    result = json.loads(perfect_result_path.read_text())
+    if unit == "m":  # as a split built with --map-sizes-m is scored; absent means pixels
+        result["map_size_unit"] = "m"
+    results, summary = _summary_of(tmp_path, result)
+    assert [c["map_size_unit"] for c in results["cells"]] == [unit, unit]
+    assert results["summary"]["map_size_unit"] == unit
+    assert set(results["cells"][0]["by_map_size"]) == set(result["by_map_size"])
+    assert ("metres (m)" if unit == "m" else "pixels (px)") in summary
+
+
+def test_a_summary_of_cells_in_two_units_is_refused():
+    from ul14tools.experiment.summary import _map_size_unit
+
+    cells = [{"done": True, "map_size_unit": "px"}, {"done": True, "map_size_unit": "m"},
+             {"done": False}]
+    with pytest.raises(ValueError, match="different units"):
+        _map_size_unit(cells)
+    assert _map_size_unit([{"done": False}]) == "px"
+
+
 # --- running -------------------------------------------------------------------------------------
 
 def digests(root: Path) -> dict[str, tuple[str, int]]:

@@ -85,6 +85,10 @@ def test_views_cover_the_asked_metres_within_half_a_pixel(two_resolutions, tmp_p
     assert "0.173-0.26 m per px after --downsample 2" in out
     report = json.loads(splitmeta.report_path(tmp_path / "test", (1, 1)).read_text())
     per = {Path(r["orthophoto"]).stem: r for r in report["sizes"]["by_orthophoto"]}
+    # each named relative to SRC, as sources.json names its files: SRC may be a folder renamed later
+    assert sorted(r["orthophoto"] for r in report["sizes"]["by_orthophoto"]) == \
+        [f"satellite/{year}/{place}.tif" for year in (2019, 2022) for place in ("Alder", "Birch")]
+    assert all((two_resolutions / r["orthophoto"]).is_file() for r in report["sizes"]["by_orthophoto"])
     assert per["Birch"]["m_per_px"] == pytest.approx(0.26 * WORLD_PX / FINE_PX, rel=1e-3)
     assert per["Birch"]["px"] == [115, 205, 288] and per["Alder"]["m"] == list(asked)
     # The record holds the metres (the pixels differ per orthophoto), and validate reads it.

@@ -1,4 +1,5 @@
 """Training and inference on the CPU: data, checkpoints and resume, predict -> score, DDP."""
+import dataclasses
 import json
 import os
 import socket
@@ -180,6 +181,11 @@ def test_demo_with_the_models(tmp_path):
     for name in ("fpi", "wamf-fpi"):
         assert 0 <= summary[name]["overall"]["rds"] <= 1
         assert (tmp_path / "demo" / "models" / name / "last.pt").is_file()
+        # trained in the demo's staging folder, renamed into place at the end: the checkpoint
+        # records the paths within the demo folder, which are there now
+        config = torch.load(tmp_path / "demo" / "models" / name / "last.pt", weights_only=True)["config"]
+        assert (config["data"], config["out"]) == ("data/train", f"models/{name}")
+        assert (tmp_path / "demo" / config["data"]).is_dir() and (tmp_path / "demo" / config["out"]).is_dir()
     entries = list((tmp_path / "demo" / "leaderboard" / "entries").glob("*.json"))
     assert len(entries) == 6
 
@@ -359,3 +365,14 @@ def test_device_flags_apply_to_a_checkpoint_only(splits, tmp_path, capsys):
     assert _exit_code(["train", "--model", "fpi", "--data", str(test_dir), "--out", str(tmp_path / "r"),
                        "--device", "gpu0"]) == 2
     assert "give auto|cpu|cuda|cuda:N|mps" in capsys.readouterr().err
+
+
+def test_the_recorded_config_may_differ_in_its_paths_only(splits, tmp_path):
+    cfg = _cfg(splits, tmp_path / "run", epochs=1, max_steps=1)
+    with pytest.raises(ValueError, match="only the paths"):
+        train(cfg, show_progress=False, recorded=dataclasses.replace(cfg, seed=2))
+    assert not (tmp_path / "run").exists()  # refused before anything is written
+    train(cfg, show_progress=False, epoch_log=False,
+          recorded=dataclasses.replace(cfg, data="data/train", out="models/run"))
+    config = torch.load(tmp_path / "run" / "last.pt", weights_only=True)["config"]
+    assert (config["data"], config["out"], config["seed"]) == ("data/train", "models/run", cfg.seed)

@@ -43,6 +43,8 @@ def models_available() -> bool:
 
 def _train_models(out: Path, data: Path, seed: int, workers: int, epochs: int) -> dict[str, Path]:
     """A short CPU run of each reference model on the training place; their predictions."""
+    from dataclasses import replace
+
     from .models.infer import predict_with_model
     from .models.train import TrainConfig, load_model, train
 
@@ -52,12 +54,20 @@ def _train_models(out: Path, data: Path, seed: int, workers: int, epochs: int) -
     preds = {}
     for name in REFERENCE_MODELS:
         run = out / "models" / name
-        train(TrainConfig(model=name, data=str(train_split), out=str(run), epochs=epochs, batch_size=8,
-                          sat_size=160, uav_size=64, seed=seed), show_progress=True)
+        cfg = TrainConfig(model=name, data=str(train_split), out=str(run), epochs=epochs, batch_size=8,
+                          sat_size=160, uav_size=64, seed=seed)
+        # the checkpoint records its paths within the demo folder, not in the staging folder
+        train(cfg, show_progress=True, recorded=replace(cfg, data=_within(out, train_split), out=_within(out, run)))
         model, _ = load_model(run / "last.pt")
         preds[name] = predict_with_model(model, data, out / "predictions" / f"{name}.csv",
                                          heatmaps=run / "heatmaps", show_progress=True)
     return preds
+
+
+def _within(out: Path, path: Path) -> str:
+    """``path`` relative to the demo folder ``out`` (POSIX): ``out`` is the staging folder, renamed
+    onto --out at the end, so a path recorded in a file of the demo names its place within it."""
+    return Path(path).relative_to(out).as_posix()
 
 
 def _summary_table(reports: dict, model_epochs: int) -> str:
@@ -125,15 +135,15 @@ def _run_in(out: Path, seed: int, synth: SynthSpec, workers: int, models: bool,
         stage(f"predict {method}")
         pred = out / "predictions" / f"{method}.csv"
         fallback = None if method in trained else \
-            predict_split(split, method, pred, workers=workers, seed=seed, show_progress=True)
+            predict_split(split, method, pred, workers=workers, seed=seed, show_progress=True,
+                          data_name=_within(out, data))
         stage(f"score {method}")
         result_json = out / "results" / f"{method}.json"
         pairs = out / "results" / f"{method}-pairs.csv"
         report = api.score_files(data, pred, json_path=result_json,
                                  csv_path=out / "results" / f"{method}.csv",
                                  plot_path=out / "results" / f"{method}-ma.png", out=None, pairs_path=pairs,
-                                 submission_name=f"predictions/{method}.csv")  # within the demo folder,
-        # which is renamed into place at the end: a path into the staging folder would name nothing
+                                 submission_name=_within(out, pred))  # "predictions/<method>.csv"
         # a model's example shows its heatmaps (normalised per view) under the marks
         heatmaps = out / "models" / method / "heatmaps" if method in trained else None
         example = render_overlay(data, pred, out / "results" / f"{method}-overlay.png", heatmaps=heatmaps)

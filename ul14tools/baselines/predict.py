@@ -97,9 +97,11 @@ def _is_meta(path: Path) -> bool:
 
 def predict_split(split: TestSplit | str | Path, method: str, out: str | Path, workers: int = 1,
                   seed: int = 0, fov_deg: float = 60.0, show_progress: bool = True,
-                  overwrite: bool = False) -> PredictResult:
+                  overwrite: bool = False, data_name: str | None = None) -> PredictResult:
     """Predict every view of a split with ``method`` and write ``out`` (CSV, atomically) and
-    ``out`` + ``.meta.json`` (method, options, fallback count, time)."""
+    ``out`` + ``.meta.json`` (method, options, fallback count, time, and the split as ``data``:
+    ``data_name``, default the split's folder as given). A caller writing into a folder that is
+    renamed into place afterwards (``ul14 demo``) names the split as it will be found then."""
     predict_query = get_predictor(method).predict_query
     out = Path(out)
     meta_path = out.with_name(out.name + ".meta.json")
@@ -134,7 +136,7 @@ def predict_split(split: TestSplit | str | Path, method: str, out: str | Path, w
     result = PredictResult(out, method, len(rows), fallbacks, time.perf_counter() - start)
     meta = {"method": method, "seed": seed, "fov_deg": fov_deg, "pairs": result.pairs,
             "fallbacks": fallbacks, "fallback_share": result.fallback_share,
-            "seconds": result.seconds, "workers": workers, "data": str(split.root),
+            "seconds": result.seconds, "workers": workers, "data": data_name or str(split.root),
             "fingerprint": split.fingerprint()}
     atomic.write_text(meta_path, json.dumps(meta, indent=2) + "\n")
     return result

@@ -80,10 +80,13 @@ def _listed(flag: str, pairs) -> str:
     return f"{flag} {','.join(f'{m:g}' for m, _ in pairs)} = {','.join(str(p) for _, p in pairs)} px"
 
 
-def describe(label: str, sizes_px_of, sizes_m, orthos, downsample: int) -> tuple[str | None, list[dict]]:
+def describe(label: str, sizes_px_of, sizes_m, orthos, downsample: int,
+             name=str) -> tuple[str | None, list[dict]]:
     """(one summary line, a record per orthophoto) of the sizes of a build: ``sizes_px_of(o)``
     gives the pixel sizes on orthophoto ``o``; ``sizes_m`` the asked metres (None: a pixel
-    build, whose metres are shown). Several orthophotos give ranges."""
+    build, whose metres are shown); ``name(path)`` the orthophoto as its record names it (the
+    build gives its path relative to SRC, as ``sources.json`` names it). Several orthophotos
+    give ranges."""
     orthos = sorted(orthos, key=lambda o: str(o.path))
     if not orthos:
         return None, []
@@ -91,7 +94,7 @@ def describe(label: str, sizes_px_of, sizes_m, orthos, downsample: int) -> tuple
     for ortho in orthos:
         res = ground_resolution_m(ortho, downsample)
         px = list(sizes_px_of(ortho))
-        records.append({"orthophoto": str(ortho.path), "m_per_px": res, "px": px,
+        records.append({"orthophoto": name(ortho.path), "m_per_px": res, "px": px,
                         "m": list(sizes_m) if sizes_m is not None else [p * res for p in px]})
     items = []
     for k in range(len(records[0]["px"])):

@@ -508,13 +508,16 @@ def _check_sources(found: Discovery, opts: BuildOptions, src) -> list[str]:
             f"cover: {shown}"]
 
 
-def _sizes(opts: BuildOptions, orthos) -> tuple[str | None, list[dict]]:
-    """Pixels and metres of each view size (of the train window) on the build's orthophotos."""
+def _sizes(opts: BuildOptions, orthos, name) -> tuple[str | None, list[dict]]:
+    """Pixels and metres of each view size (of the train window) on the build's orthophotos,
+    each named by ``name(path)``: relative to SRC (absolute outside it), never as found, which
+    may be a folder renamed afterwards (``ul14 demo`` builds in its staging folder)."""
     mine = [o for o in orthos if opts.covers(o.place)]
     if opts.kind == "test":
-        return metres.describe("map sizes", opts.map_sizes_px, opts.map_sizes_m, mine, opts.downsample)
+        return metres.describe("map sizes", opts.map_sizes_px, opts.map_sizes_m, mine, opts.downsample, name)
     asked = None if opts.train_window_m is None else (opts.train_window_m,)
-    return metres.describe("train window", lambda o: (opts.train_window_px(o),), asked, mine, opts.downsample)
+    return metres.describe("train window", lambda o: (opts.train_window_px(o),), asked, mine,
+                           opts.downsample, name)
 
 
 def _height_counts(plans: list[QueryPlan]) -> dict[int, int]:
@@ -609,7 +612,7 @@ def build_split(src, dest, opts: BuildOptions, workers: int = 1, shard: tuple[in
             result = BuildResult(split_dir, shard, len(plans), len(mine), kept=len(mine) - len(todo),
                                  problems=problems, notes=ignored + shared + _height_notes(plans, opts) + notes,
                                  replaced=replaced, heights=_height_counts(plans))
-            result.sizes, result.sizes_by_orthophoto = _sizes(opts, found.orthos)
+            result.sizes, result.sizes_by_orthophoto = _sizes(opts, found.orthos, cache.key)
             if todo:
                 with _split_lock(split_dir):
                     _drop_manifest(split_dir)

@@ -20,6 +20,7 @@ from .plan import Plan
 RESULTS = "results.json"
 SUMMARY = "summary.md"
 MA_SHOWN = ("3", "5", "10", "20", "50")
+_UNIT_WORDS = {"px": "pixels (px)", "m": "metres (m)"}
 
 
 def _cell_result(out: Path, record: dict) -> dict:
@@ -32,12 +33,23 @@ def _cell_result(out: Path, record: dict) -> dict:
         result = to_dict(report)
         entry["overall"] = {"rds": result["overall"]["rds"], "ma": result["overall"]["ma"]}
         entry["by_map_size"] = {k: {"rds": v["rds"], "ma": v["ma"]} for k, v in result["by_map_size"].items()}
+        entry["map_size_unit"] = report.map_size_unit  # the keys of by_map_size: px, or m on a metre split
         authors = to_dict(read_result(folder / "score-authors.json"))
         entry["overall_authors_decode"] = {"rds": authors["overall"]["rds"], "ma": authors["overall"]["ma"]}
         checkpoint = folder / "run" / "last.pt"
         entry["checkpoint"] = str(checkpoint) if checkpoint.is_file() else None  # may be pruned
         entry["predictions"] = str(folder / "predictions.csv")
     return entry
+
+
+def _map_size_unit(cells: list[dict]) -> str:
+    """The unit of the finished cells' map sizes (``by_map_size`` keys): ``px`` (also with no
+    cell finished) or ``m``; cells of one plan score one test split, so one unit."""
+    units = sorted({c.get("map_size_unit", "px") for c in cells if c.get("done")})
+    if len(units) > 1:
+        raise ValueError(f"the cells' map sizes are in different units ({', '.join(units)}): "
+                         "their by_map_size cannot be summarised together")
+    return units[0] if units else "px"
 
 
 def _mean_sd(values: list[float]) -> dict:
@@ -113,6 +125,7 @@ def to_markdown(plan: Plan, summary: dict, machine: str) -> str:
              f"- plan: `{plan.path.name}` ({plan.digest[:19]}...), seeds {', '.join(map(str, plan.seeds))}, "
              f"budget: " + ", ".join(f"{k} {v}" for k, v in plan.budget.items()),
              f"- machine: {machine}",
+             f"- map sizes (`by_map_size` in {RESULTS}) in {_UNIT_WORDS.get(summary.get('map_size_unit', 'px'), 'px')}",
              "- RDS x 100 and MA@K in %, mean ± standard deviation over seeds; the paper's figure "
              f"(\"reported\", {plan.reported_source or 'no source given'}) was measured on UL14 at "
              "the paper's settings, not on this plan's data", "",
@@ -167,9 +180,11 @@ def _machine() -> str:
 def write_summary(plan: Plan, out: Path, records: list[dict], data: dict) -> dict:
     cells = [_cell_result(out, r) for r in records]
     missing = [c["name"] for c in cells if not c.get("done")]
+    unit = _map_size_unit(cells)  # before any scoring: cells in two units are refused first
     summary = {"variants": _variant_stats(plan, cells),
                "comparisons": _comparisons(plan, cells, Path(data["test"])),
-               "missing": missing, "thresholds_m": [threshold_key(k) for k in DEFAULT_THRESHOLDS_M]}
+               "missing": missing, "thresholds_m": [threshold_key(k) for k in DEFAULT_THRESHOLDS_M],
+               "map_size_unit": unit}
     results = {"format": "ul14tools-experiment/1", "plan": plan.as_dict(), "data": data,
                "cells": cells, "summary": summary}
     atomic.write_text(out / RESULTS, json.dumps(results, indent=2, allow_nan=False) + "\n")

@@ -257,16 +257,23 @@ def epoch_line(cfg: TrainConfig, record: dict[str, Any], lr: float) -> str:
 
 
 def train(cfg: TrainConfig, resume: bool = False, overwrite: bool = False, show_progress: bool = True,
-          epoch_log: bool = True, allow_test_split: bool = False, device: str = DEFAULT_DEVICE) -> dict[str, Any]:
+          epoch_log: bool = True, allow_test_split: bool = False, device: str = DEFAULT_DEVICE,
+          recorded: TrainConfig | None = None) -> dict[str, Any]:
     """Train (or with ``resume`` continue) the run in ``cfg.out``. A run folder that holds an
     earlier run needs ``resume`` or ``overwrite``; every option, input and output is checked
     first (a test split as the training data only with ``allow_test_split``, see
     :func:`check_train_data`). ``show_progress``: a progress bar per epoch; ``epoch_log``: a line
     per epoch on stderr (:func:`epoch_line`), after one naming the device. ``device``: auto,
     cpu, cuda, cuda:N or mps (:mod:`.devices`); a device this machine lacks is refused first.
+    ``recorded``: the config the checkpoints record (default ``cfg``): a caller training in a
+    folder that is renamed into place afterwards (``ul14 demo``) gives ``cfg`` with the paths
+    as they will be found then; it must differ from ``cfg`` in ``data``, ``val`` and ``out`` only.
     Returns the epochs, steps, history and the files written."""
     out = Path(cfg.out)
     ckpt = out / CHECKPOINT
+    if recorded is not None and replace(recorded, data=cfg.data, val=cfg.val, out=cfg.out) != cfg:
+        raise ValueError("recorded: only the paths (data, val, out) may differ from the config trained")
+    recorded = recorded if recorded is not None else cfg
     check_options(cfg)
     choice = choose_train_device(cfg, device)
     device = choice.device
@@ -332,7 +339,7 @@ def train(cfg: TrainConfig, resume: bool = False, overwrite: bool = False, show_
             written += validate_epoch(model, cfg, record, device)
         history.append(record)
         if rank == 0:
-            save_checkpoint(ckpt, model, opt, sched, scaler, epoch + 1, step, cfg, history)
+            save_checkpoint(ckpt, model, opt, sched, scaler, epoch + 1, step, recorded, history)
             atomic.write_text(out / HISTORY, json.dumps(history, indent=2) + "\n")
             written += [ckpt, out / HISTORY]
             if epoch_log:
