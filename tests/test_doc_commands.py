@@ -49,6 +49,7 @@ NOT_RUN = [
     (r"^curl\b", "the scoring server's API (tests/test_serve_web.py drives it over HTTP)"),
     (r"--db postgresql://", "a PostgreSQL server of the reader's (tests/test_serve_store.py runs one)"),
     (r"^ul14 serve worker SITE\s*(#|$)", "keeps scoring until stopped (worker --once runs here)"),
+    (r"^ul14 serve worker SITE --workers", "keeps scoring until stopped (tests/test_serve_workers.py runs it)"),
     (r"^pip install|^\.venv/bin/pip install", "installs packages"),
     (r"\bSURVEY\b", "the reader's own survey (DJI photos with XMP; tests/test_real_survey.py builds one)"),
     (r"^gdalwarp\b", "GDAL, on the reader's own orthophoto"),

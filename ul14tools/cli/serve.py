@@ -12,6 +12,9 @@ QUOTA = Range(1, 10 ** 6)
 POLL_S = Range(0.01, 3600, integer=False)
 PORT = Range(1, 65535)
 WAIT_S = Range(1, 7 * 86400, integer=False)
+WORKERS = Range(1, 64)
+#: seconds a worker child is given to hand its job back before it is killed
+STOP_WAIT_S = 30
 FRACTION = Range(0, 1, low_open=True, high_open=True, integer=False)
 
 #: ``ul14 submit``'s exit codes (docs/serve.md)
@@ -113,16 +116,71 @@ def fill_worker(p) -> None:
                    help="score the queued jobs, then exit (default: keep waiting for jobs)")
     p.add_argument("--poll", type=ranged(POLL_S), default=1.0,
                    help=f"seconds between looks at an empty queue, {POLL_S.phrase()}")
+    p.add_argument("--workers", type=ranged(WORKERS), default=1,
+                   help=f"scoring processes on this machine, {WORKERS.phrase()} (default: 1); each "
+                        "claims its own jobs; Ctrl-C or SIGTERM stops them all, each handing its job back")
     p.set_defaults(func=_database_errors_in_one_line(run_worker))
 
 
 def run_worker(args) -> int:
     site, scorer = _serve()
+    if args.workers > 1:
+        return _run_workers(args)
     with site.open_site(args.site) as opened:
         done = scorer.work(opened.store, once=args.once, poll_s=args.poll, log=print)
     if args.once:
         print(f"no queued jobs left; this worker finished {done}")
     return 0
+
+
+def _run_workers(args) -> int:
+    """``--workers N``: N processes, each a plain ``ul14 serve worker`` (so one scores exactly as
+    a worker on another machine does), watched from here. Processes, not threads: scoring is
+    numpy and Python, and threads would share one interpreter lock. Each child has its own
+    session, so Ctrl-C reaches this process only, which passes one SIGINT to each child (a child
+    hands its job back on SIGINT) and waits for them. Without --once a child that exits is
+    started again after a pause."""
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    command = [sys.executable, "-m", "ul14tools.cli", "serve", "worker", str(args.site), "--poll", str(args.poll),
+               *(["--once"] if args.once else [])]
+
+    def start(k: int) -> subprocess.Popen:
+        child = subprocess.Popen(command, start_new_session=True)
+        print(f"worker {k + 1} of {args.workers}: process {child.pid}", flush=True)
+        return child
+
+    children = [start(k) for k in range(args.workers)]
+    codes: list[int | None] = [None] * args.workers
+    try:
+        while any(c is None for c in codes):
+            for k, child in enumerate(children):
+                if codes[k] is not None or child.poll() is None:
+                    continue
+                if args.once:
+                    codes[k] = child.returncode
+                else:  # a long-running worker died: say so and start another
+                    print(f"worker {k + 1} of {args.workers} (process {child.pid}) exited with "
+                          f"{child.returncode}; starting it again", file=sys.stderr, flush=True)
+                    time.sleep(1.0)
+                    children[k] = start(k)
+            time.sleep(0.2)
+    finally:  # Ctrl-C, SIGTERM or an error here: stop the children, each handing its job back
+        for child in children:
+            if child.poll() is None:
+                child.send_signal(signal.SIGINT)
+        for child in children:
+            try:
+                child.wait(STOP_WAIT_S)
+            except subprocess.TimeoutExpired:
+                child.kill()
+                child.wait()
+    if args.once:
+        print(f"{args.workers} workers finished: no queued jobs left")
+    return max(codes, default=0) if all(c is not None for c in codes) else 1
 
 
 def fill_run(p) -> None:
