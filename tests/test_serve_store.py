@@ -24,7 +24,7 @@ import pytest
 
 if not os.environ.get("CI"):  # CI installs the serve extra (make test): there a missing one fails
     pytest.importorskip("sqlalchemy")
-from sqlalchemy import create_engine, inspect, text  # noqa: E402
+from sqlalchemy import create_engine, inspect, select, text  # noqa: E402
 from sqlalchemy.exc import IntegrityError  # noqa: E402
 
 from ul14tools.cli import main  # noqa: E402
@@ -134,8 +134,12 @@ def backend(request, tmp_path):
     cluster = request.getfixturevalue("pg_cluster") if request.param == "postgresql" else None
     b = Backend(request.param, tmp_path, cluster, [])
     yield b
-    if cluster is not None:
-        engine = cluster.admin()
+    _drop_databases(b)
+
+
+def _drop_databases(b: Backend) -> None:
+    if b.cluster is not None:
+        engine = b.cluster.admin()
         with engine.connect() as conn:
             for url in b.made:
                 conn.execute(text(f'DROP DATABASE IF EXISTS "{url.split("/")[-1].split("?")[0]}" WITH (FORCE)'))
@@ -779,3 +783,148 @@ def test_the_second_revision_migrates_a_site_of_the_first(backend, small_split_d
         assert Store(engine, "/nonexistent").board("test") == []
     finally:
         engine.dispose()
+
+
+# --- export and init --from ---------------------------------------------------------------------
+
+@pytest.fixture(params=["same", "other"])
+def target_url(request, backend, tmp_path):
+    """An empty database for the imported site: of the same back end, or of the other one
+    (SQLite -> PostgreSQL and back)."""
+    if request.param == "same":
+        yield backend.fresh_url()
+    elif backend.cluster is None:
+        other = Backend("postgresql", tmp_path, request.getfixturevalue("pg_cluster"), [])
+        yield other.fresh_url()
+        _drop_databases(other)
+    else:
+        yield f"sqlite:///{tmp_path / 'other.sqlite'}"
+
+
+def _site_state(store) -> dict:
+    """What a site shows and keeps: boards, teams, submissions, results, the open jobs."""
+    from ul14tools.serve.models import Job, Submission
+
+    with store.Session() as s:
+        subs = [{c: getattr(r, c) for c in Submission.__table__.columns.keys()}
+                for r in s.scalars(select(Submission).order_by(Submission.id))]
+        results = [{c: getattr(r, c) for c in Result.__table__.columns.keys()}
+                   for r in s.scalars(select(Result).order_by(Result.id))]
+        open_jobs = [j.submission_id for j in s.scalars(select(Job).where(Job.done.is_(False))
+                                                         .order_by(Job.submission_id))]
+    files = {sub["sha256"]: store.file_path(sub["sha256"], sub["suffix"]).read_bytes() for sub in subs}
+    return {"board": store.board("test"), "settings": store.settings(),
+            "teams": [(t.id, t.name, t.token_id, t.token_hash, t.created_at) for t in store.teams()],
+            "phase": {c: getattr(store.phase("test"), c) for c in ("id", "name", "split_path", "fingerprint",
+                      "partition_seed", "public_fraction", "partition_digest", "revealed_at")},
+            "submissions": subs, "results": results, "open_jobs": open_jobs, "files": files}
+
+
+def _dump_without_time(path: Path) -> dict:
+    doc = json.loads(path.read_text())
+    assert isinstance(doc.pop("exported_at"), float)
+    return doc
+
+
+def test_export_then_init_from_recreates_the_site(site, small_truth, target_url, tmp_path, capsys):
+    team_a, token_a = site.store.add_team("A")
+    team_b, _ = site.store.add_team("B")
+    site.store.submit(team_a, "test", _predictions(small_truth, offset=2, seed=1), "a.csv", method="m", notes="n")
+    site.store.submit(team_b, "test", _predictions(small_truth, offset=6, seed=2), "b.csv")
+    site.store.submit(team_b, "test", _bad_predictions(small_truth), "x.csv", scorer=Scorer())
+    assert work(site.store, Scorer(), once=True) == 2
+    claimed = site.store.submit(team_a, "test", _predictions(small_truth, seed=3), "c.csv").id
+    waiting = site.store.submit(team_b, "test", _predictions(small_truth, seed=4), "w.csv").id
+    assert jobs.claim(site.store, "w1").submission_id == claimed  # mid-scoring: imported as queued
+    public_board = site.store.board("test")
+    site.store.reveal("test")
+    before = _site_state(site.store)
+    assert before["phase"]["revealed_at"] and [r.part for r in before["board"]] == ["private"] * 2
+    dump = tmp_path / "dump.json"
+    assert main(["serve", "export", str(site.root), "--out", str(dump)]) == 0
+    assert "2 teams, 1 phases, 5 submissions" in capsys.readouterr().out
+    assert main(["serve", "init", str(tmp_path / "new"), "--from", str(dump), "--db", target_url]) == 0
+    assert "from" in capsys.readouterr().out
+    with open_site(tmp_path / "new") as new:
+        assert db.current_revision(new.store.engine) == db.head_revision()
+        after = _site_state(new.store)
+        expected = dict(before, open_jobs=[claimed, waiting])
+        assert [sub["status"] for sub in before["submissions"]][-2:] == ["scoring", "queued"]
+        expected["submissions"] = [dict(sub, status="queued") if sub["id"] == claimed else sub
+                                   for sub in before["submissions"]]
+        assert after == expected  # same ids, board, token hashes, results and files byte for byte
+        assert new.store.team_for_token(token_a).id == team_a  # the old token still works
+        with new.store.engine.begin() as conn:  # unrevealed, the public board is the old one too
+            conn.execute(text("UPDATE phase SET revealed_at = NULL"))
+        assert new.store.board("test") == public_board
+        _set_phase(new, revealed_at=before["phase"]["revealed_at"])
+        assert new.store.add_team("C")[0] == team_b + 1  # the ids go on after the imported ones
+        assert main(["serve", "export", str(new.root), "--out", str(dump)]) == 2  # never overwritten
+        assert "exists" in capsys.readouterr().err
+        again = tmp_path / "again.json"
+        with new.store.engine.begin() as conn:  # the team added above, undone
+            conn.execute(text("DELETE FROM team WHERE name = 'C'"))
+        assert main(["serve", "export", str(new.root), "--out", str(again)]) == 0
+        assert _dump_without_time(again) == _dump_without_time(dump)
+        assert work(new.store, Scorer(), once=True) == 2  # the queued jobs are scored there
+    assert main(["serve", "export", str(site.root), "--out", str(dump), "--overwrite"]) == 0
+
+
+@pytest.mark.parametrize("damage, says", [
+    (lambda b: b[: len(b) // 2], "not valid JSON"),
+    (lambda b: b"\xff\xfe garbage", "not a ul14 serve export"),
+    (lambda b: b"[1, 2]", "not a ul14 serve export"),
+    (lambda b: b.replace(b'"ul14tools-serve-export/1"', b'"ul14tools-serve-export/9"'),
+     "format 'ul14tools-serve-export/9'"),
+    (lambda b: b.replace(b'"schema": "0002"', b'"schema": "0001"'), "schema revision '0001'"),
+    (lambda b: b.replace(b'"name": "A"', b'"name": 7'), "tables.team[0]: a column is int where str is stored"),
+    (lambda b: b.replace(b'"token_hash"', b'"token_hush"'), "tables.team[0] must have the columns"),
+    (lambda b: b.replace(b'"name": "B"', b'"name": "A"'), "its rows break the schema"),
+    ("flip", "files[0]: the file's sha256 is"),
+    ("drop", "is not in \"files\""),
+])
+def test_init_from_refuses_a_bad_dump_in_one_line_leaving_nothing(site, small_truth, backend, tmp_path, capsys,
+                                                                   damage, says):
+    import base64
+
+    for name in ("A", "B"):
+        site.store.submit(site.store.add_team(name)[0], "test", _predictions(small_truth), "p.csv")
+    dump = tmp_path / "dump.json"
+    assert main(["serve", "export", str(site.root), "--out", str(dump)]) == 0
+    capsys.readouterr()
+    if callable(damage):
+        dump.write_bytes(damage(dump.read_bytes()))
+    else:
+        doc = json.loads(dump.read_text())
+        if damage == "flip":
+            data = bytearray(base64.b64decode(doc["files"][0]["base64"]))
+            data[0] ^= 1
+            doc["files"][0]["base64"] = base64.b64encode(bytes(data)).decode()
+        else:
+            doc["files"] = []
+        dump.write_text(json.dumps(doc))
+    url = backend.fresh_url()
+    code = main(["serve", "init", str(tmp_path / "new"), "--from", str(dump), "--db", url])
+    err = capsys.readouterr().err.strip()
+    assert code == 2 and len(err.splitlines()) == 1 and says in err and str(dump) in err, err
+    assert not (tmp_path / "new").exists()
+    engine = db.make_engine(url)
+    try:
+        assert db.tables(engine) == []  # not even the schema is left
+    finally:
+        engine.dispose()
+
+
+def test_init_from_refuses_a_site_that_is_not_empty(site, backend, tmp_path, capsys):
+    dump = tmp_path / "dump.json"
+    assert main(["serve", "export", str(site.root), "--out", str(dump)]) == 0
+    capsys.readouterr()
+    assert main(["serve", "init", str(site.root), "--from", str(dump)]) == 2
+    assert "already holds a site" in capsys.readouterr().err
+    url = backend.url or f"sqlite:///{site.root / 'site.db'}"
+    assert main(["serve", "init", str(tmp_path / "o"), "--from", str(dump), "--db", url]) == 2
+    assert "already holds tables" in capsys.readouterr().err and not (tmp_path / "o").exists()
+    assert main(["serve", "init", str(tmp_path / "o"), "--from", str(dump), "--name", "X"]) == 2
+    assert "--name is taken from the dump" in capsys.readouterr().err
+    assert main(["serve", "init", str(tmp_path / "o"), "--from", str(tmp_path / "none.json")]) == 2
+    assert "cannot be read" in capsys.readouterr().err and not (tmp_path / "o").exists()

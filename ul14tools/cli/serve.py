@@ -1,4 +1,4 @@
-"""``ul14 serve init|team add|worker|run|reveal``: the store and scoring workers of a challenge with hidden
+"""``ul14 serve init|team add|worker|run|reveal|export``: the store and scoring workers of a challenge with hidden
 labels (docs/serve.md). Needs the serve extra; the parser itself imports nothing of it."""
 from __future__ import annotations
 
@@ -6,7 +6,7 @@ import json
 from pathlib import Path
 
 from ..bounds import Range
-from .common import Command, fill_group, ranged
+from .common import Command, add_overwrite, fill_group, ranged
 
 QUOTA = Range(1, 10 ** 6)
 POLL_S = Range(0.01, 3600, integer=False)
@@ -55,9 +55,13 @@ def _site_arg(p) -> None:
 
 def fill_init(p) -> None:
     p.add_argument("site", type=Path, help="the new site folder: must not exist or be empty")
-    p.add_argument("--split", required=True, type=Path,
-                   help="the test split whose labels stay on this machine: the phase 'test'")
-    p.add_argument("--name", required=True, help="the challenge's name, as pages show it")
+    source = p.add_mutually_exclusive_group(required=True)
+    source.add_argument("--split", type=Path,
+                        help="the test split whose labels stay on this machine: the phase 'test'")
+    source.add_argument("--from", dest="from_dump", type=Path,
+                        help="a dump of 'ul14 serve export': the new site gets its rows (same ids, "
+                             "teams' tokens still valid) and files; only --db applies with it")
+    p.add_argument("--name", help="the challenge's name, as pages show it (required with --split)")
     p.add_argument("--db", help="a database URL: postgresql://USER@HOST/DB (an empty database) or "
                                 "sqlite:///PATH (default: sqlite, site.db in the site folder)")
     p.add_argument("--quota-per-day", type=ranged(QUOTA), default=5,
@@ -74,6 +78,16 @@ def fill_init(p) -> None:
 
 def run_init(args) -> int:
     site, _ = _serve()
+    if args.from_dump is not None:
+        if args.name is not None:
+            raise ValueError("--name is taken from the dump with --from; leave it out")
+        made = site.import_site(args.site, args.from_dump, db_url=args.db)
+        with made:
+            teams = len(made.store.teams())
+        print(f"created site {made.root} from {args.from_dump}: the same rows ({teams} teams) and files")
+        return 0
+    if args.name is None:
+        raise ValueError("--name is required with --split")
     made = site.init_site(args.site, args.split, args.name, db_url=args.db,
                           quota_per_day=args.quota_per_day, quota_total=args.quota_total,
                           invalid_counts=args.invalid_counts, public_fraction=args.public_fraction)
@@ -180,6 +194,30 @@ def run_reveal(args) -> int:
     return 0
 
 
+def fill_export(p) -> None:
+    _site_arg(p)
+    p.add_argument("--out", required=True, type=Path,
+                   help="the dump to write: one JSON file with every row and the submitted files "
+                        "(base64); 'ul14 serve init NEW --from DUMP' recreates the site")
+    add_overwrite(p, "replace an existing --out (default: refuse)")
+    p.set_defaults(func=_database_errors_in_one_line(run_export))
+
+
+def run_export(args) -> int:
+    site, _ = _serve()
+    from ..outputs import Output, check_outputs
+    from ..serve import export
+
+    check_outputs([Output(args.out, "--out")], inputs=[args.site], overwrite=args.overwrite)
+    with site.open_site(args.site) as opened:
+        doc = export.write(opened, args.out)
+    tables = doc["tables"]
+    print(f"exported {args.site} to {args.out} ({export.FORMAT}): {len(tables['team'])} teams, "
+          f"{len(tables['phase'])} phases, {len(tables['submission'])} submissions, "
+          f"{len(doc['files'])} files")
+    return 0
+
+
 def fill_serve(p) -> None:
     fill_group(p, "A scoring server with hidden labels: the site, teams, scoring workers and the "
                   "web server. See docs/serve.md.", "serve_command", "COMMAND",
@@ -193,7 +231,10 @@ def fill_serve(p) -> None:
                 "sharing a PostgreSQL site.", fill_worker),
                ("reveal", "show a phase's private part", "Mark a phase revealed (the time is recorded): "
                 "its board then ranks by the private part and teams see their whole results; the "
-                "phase takes no more submissions. Once only: a second reveal is refused.", fill_reveal))
+                "phase takes no more submissions. Once only: a second reveal is refused.", fill_reveal),
+               ("export", "write a site to one file", "Write every row of the site and its submitted "
+                "files to one JSON file, for a backup or the archive of a finished challenge; 'ul14 "
+                "serve init NEW --from DUMP' recreates it (docs/serve.md).", fill_export))
 
 
 COMMAND = Command("serve", "a scoring server with hidden labels: site, teams, workers, web server",

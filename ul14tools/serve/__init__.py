@@ -5,7 +5,8 @@ URL), content-addressed submission files, teams with hashed tokens, phases with 
 queue with leases, workers that score with the same code as ``ul14 score``, and the web server
 (:mod:`~ul14tools.serve.web`: pages and the JSON API of ``ul14 submit``) on the
 :class:`~ul14tools.serve.store.Store` API, the seeded public/private partition of the test
-queries (:mod:`~ul14tools.serve.partition`) and ``reveal``. ``export`` comes next.
+queries (:mod:`~ul14tools.serve.partition`), ``reveal``, and ``export`` / ``init --from``
+(:mod:`~ul14tools.serve.export`: a site as one self-contained JSON file).
 
 Needs the ``serve`` extra (``pip install 'ul14tools[serve]'``); nothing outside this package
 imports it, so the core install stays light.

@@ -86,10 +86,13 @@ def tables(engine: Engine) -> list[str]:
     return sorted(inspect(engine).get_table_names())
 
 
-def migrate(engine: Engine, revision: str = "head") -> None:
+def migrate(engine: Engine, revision: str = "head", then=None) -> None:
     """Bring the schema to ``revision``, in one transaction (PostgreSQL's DDL is transactional:
-    a failed upgrade leaves the database as it was)."""
+    a failed upgrade leaves the database as it was); ``then(connection)`` runs in it too (an
+    import whose rows fail leaves no tables behind)."""
     from alembic import command
 
     with engine.begin() as conn:
         command.upgrade(alembic_config(conn), revision)
+        if then is not None:
+            then(conn)

@@ -51,29 +51,16 @@ def _toml_config(name: str, url: str) -> str:
             f"format = {json.dumps(FORMAT)}\nname = {json.dumps(name)}\ndb = {json.dumps(url)}\n")
 
 
-def init_site(root, split, name: str, db_url: str | None = None, quota_per_day: int = 5,
-              quota_total: int = 100, phase: str = "test", invalid_counts: bool = False,
-              public_fraction: float = 0.5) -> Site:
-    """Create a site for ``split`` with one phase of hidden labels. Refused (ValueError, nothing
-    written) when ``root`` holds anything or the database already has tables."""
-    from ..layout import read_finished_split
-    from ..scoring.truth import GroundTruth
-    from .partition import partition
-    from .store import MAX_NAME, clean_text
-
-    root = Path(root).absolute()
+def _refuse_existing(root: Path) -> None:
     if root.exists() and (not root.is_dir() or any(root.iterdir())):
         what = "a site" if (root / CONFIG).exists() else "files"
         raise ValueError(f"{root} already holds {what}; init never overwrites: give a new or empty folder")
-    name = clean_text(name, "--name", MAX_NAME, required=True)
-    if quota_per_day < 1 or quota_total < 1:
-        raise ValueError("--quota-per-day and --quota-total must be at least 1")
-    url = db.check_url(db_url) if db_url else f"sqlite:///{SQLITE_FILE}"
-    split = Path(split).absolute()
-    test_split = read_finished_split(split)  # a bad split is refused here
-    truth = GroundTruth.from_split(test_split)
-    names = [q.name for q in test_split.queries]
-    partition(names, 0, public_fraction)  # a split too small or a bad fraction: refused before writing
+
+
+def _create(root: Path, url: str, name: str, rows=None, fill=None) -> Site:
+    """The site folder and its database at head; ``rows(connection)`` runs in the migration's
+    transaction, ``fill(store)`` after it. On any failure the folder is left as it was found."""
+    _refuse_existing(root)
     engine = db.make_engine(_db_url(root, url))
     made = not root.exists()
     try:
@@ -83,12 +70,11 @@ def init_site(root, split, name: str, db_url: str | None = None, quota_per_day: 
             raise ValueError(f"the database {make_url(url).render_as_string(hide_password=True)} already "
                              f"holds tables ({', '.join(existing[:5])}); init never overwrites: give an "
                              "empty database")
-        db.migrate(engine)
+        db.migrate(engine, then=rows)
         store = Store(engine, root / "files")
-        store.set_settings({"name": name, "invalid_counts_against_quota": str(invalid_counts).lower()})
-        store.add_phase(phase, str(split), truth.fingerprint, quota_per_day, quota_total,
-                        query_names=names, public_fraction=public_fraction)
         (root / "files").mkdir()
+        if fill is not None:
+            fill(store)
         tmp = root / f".{CONFIG}.partial"
         tmp.write_text(_toml_config(name, url), encoding="utf-8")
         os.chmod(tmp, 0o600)  # a PostgreSQL URL may carry a password
@@ -102,6 +88,64 @@ def init_site(root, split, name: str, db_url: str | None = None, quota_per_day: 
                 shutil.rmtree(child) if child.is_dir() else child.unlink()
         raise
     return Site(root, tomllib.loads((root / CONFIG).read_text(encoding="utf-8")), store)
+
+
+def init_site(root, split, name: str, db_url: str | None = None, quota_per_day: int = 5,
+              quota_total: int = 100, phase: str = "test", invalid_counts: bool = False,
+              public_fraction: float = 0.5) -> Site:
+    """Create a site for ``split`` with one phase of hidden labels. Refused (ValueError, nothing
+    written) when ``root`` holds anything or the database already has tables."""
+    from ..layout import read_finished_split
+    from ..scoring.truth import GroundTruth
+    from .partition import partition
+    from .store import MAX_NAME, clean_text
+
+    root = Path(root).absolute()
+    _refuse_existing(root)
+    name = clean_text(name, "--name", MAX_NAME, required=True)
+    if quota_per_day < 1 or quota_total < 1:
+        raise ValueError("--quota-per-day and --quota-total must be at least 1")
+    url = db.check_url(db_url) if db_url else f"sqlite:///{SQLITE_FILE}"
+    split = Path(split).absolute()
+    test_split = read_finished_split(split)  # a bad split is refused here
+    truth = GroundTruth.from_split(test_split)
+    names = [q.name for q in test_split.queries]
+    partition(names, 0, public_fraction)  # a split too small or a bad fraction: refused before writing
+
+    def fill(store: Store) -> None:
+        store.set_settings({"name": name, "invalid_counts_against_quota": str(invalid_counts).lower()})
+        store.add_phase(phase, str(split), truth.fingerprint, quota_per_day, quota_total,
+                        query_names=names, public_fraction=public_fraction)
+
+    return _create(root, url, name, fill=fill)
+
+
+def import_site(root, dump, db_url: str | None = None) -> Site:
+    """A new site with the rows and files of ``dump`` (export.py): the same ids, every file
+    checked against its sha256. Refused (ValueError, nothing written) for a bad dump and as
+    :func:`init_site` refuses."""
+    from sqlalchemy.exc import IntegrityError
+
+    from . import export
+
+    root = Path(root).absolute()
+    _refuse_existing(root)
+    url = db.check_url(db_url) if db_url else f"sqlite:///{SQLITE_FILE}"
+    rows, files = export.read(dump)  # every check of the dump before anything is written
+    name = next(r["value"] for r in rows["site_setting"] if r["key"] == "name")
+
+    def insert(conn) -> None:
+        try:
+            export.insert(conn, rows)
+        except IntegrityError as exc:
+            first = str(exc.orig).strip().splitlines()[0] if exc.orig else "a constraint"
+            raise ValueError(f"{dump}: its rows break the schema ({first}); nothing was created") from None
+
+    def fill(store: Store) -> None:
+        for (_, suffix), data in files.items():  # read() checked each against its sha256
+            store._store_file(data, suffix)
+
+    return _create(root, url, name, rows=insert, fill=fill)
 
 
 def open_site(root) -> Site:
