@@ -842,6 +842,7 @@ def test_export_then_init_from_recreates_the_site(site, small_truth, target_url,
     assert before["phase"]["revealed_at"] and [r.part for r in before["board"]] == ["private"] * 2
     dump = tmp_path / "dump.json"
     assert main(["serve", "export", str(site.root), "--out", str(dump)]) == 0
+    assert dump.stat().st_mode & 0o777 == 0o600  # it holds every file and the token hashes
     assert "2 teams, 1 phases, 5 submissions" in capsys.readouterr().out
     assert main(["serve", "init", str(tmp_path / "new"), "--from", str(dump), "--db", target_url]) == 0
     assert "from" in capsys.readouterr().out

@@ -110,11 +110,12 @@ def _check_replaceable(folder: _Folder, name: str, target) -> None:
 
 
 @contextlib.contextmanager
-def atomic_path(target: str | os.PathLike):
+def atomic_path(target: str | os.PathLike, mode: int | None = None):
     """Yield a temporary path beside ``target``; rename it onto ``target`` only on success.
 
-    The temporary file is made with mode 0600; before the rename it gets the mode the target
-    would have had from a plain ``open()`` (the umask), or the target's own mode if it exists.
+    The temporary file is made with mode 0600; before the rename it gets ``mode`` if given (a
+    private file: 0o600), else the mode the target would have had from a plain ``open()`` (the
+    umask), or the target's own mode if it exists.
     A stream output (see the module) is written to a private temporary file first and sent to
     the stream when whole.
     """
@@ -132,7 +133,7 @@ def atomic_path(target: str | os.PathLike):
         try:
             yield folder.named(tmp)
             _check_replaceable(folder, name, target)  # it may have appeared meanwhile
-            os.chmod(tmp, folder.mode(name), dir_fd=folder.fd)
+            os.chmod(tmp, folder.mode(name) if mode is None else mode, dir_fd=folder.fd)
             os.replace(tmp, name, src_dir_fd=folder.fd, dst_dir_fd=folder.fd)
         except BaseException:
             with contextlib.suppress(FileNotFoundError):

@@ -85,7 +85,8 @@ def write(site, out) -> dict:
     from .. import atomic
 
     doc = dump(site)
-    with atomic.atomic_path(out) as tmp:
+    # 0600, as site.toml: the dump holds every team's file and the token hashes
+    with atomic.atomic_path(out, mode=0o600) as tmp:
         with open(tmp, "w", encoding="utf-8") as f:
             json.dump(doc, f, indent=1, sort_keys=True, allow_nan=False)
             f.write("\n")
