@@ -64,7 +64,8 @@ def fill_init(p) -> None:
     source.add_argument("--from", dest="from_dump", type=Path,
                         help="a dump of 'ul14 serve export': the new site gets its rows (same ids, "
                              "teams' tokens still valid) and files; only --db applies with it")
-    p.add_argument("--name", help="the challenge's name, as pages show it (required with --split)")
+    p.add_argument("--name", help="the challenge's name, as pages show it; required with --split "
+                                  "(default with --from: the dump's)")
     p.add_argument("--db", help="a database URL: postgresql://USER@HOST/DB (an empty database) or "
                                 "sqlite:///PATH (default: sqlite, site.db in the site folder)")
     p.add_argument("--quota-per-day", type=ranged(QUOTA), default=5,
