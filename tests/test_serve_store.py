@@ -618,6 +618,28 @@ def test_a_stopped_worker_hands_its_job_back_at_once(site, small_truth, monkeypa
     assert work(site.store, Scorer(), once=True) == 1
 
 
+
+def test_a_worker_stopped_before_it_starts_scoring_hands_its_job_back_too(site, small_truth, monkeypatch):
+    """Ctrl-C (or the SIGINT of ``--workers``) just after the claim, while the worker still reads
+    the submission and phase: the job must not wait an hour for its lease (found by the SIGTERM
+    test of tests/test_serve_workers.py on a loaded machine)."""
+    site.store.set_settings({"lease_seconds": "3600"})
+    sid = site.store.submit(_team(site), "test", _predictions(small_truth), "p.csv").id
+    real = site.store.phase_by_id
+
+    def interrupted(*args, **kwargs):  # process() reads the phase before its scoring starts
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(site.store, "phase_by_id", interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        work(site.store, Scorer(), worker_id="stopped", once=True)
+    monkeypatch.setattr(site.store, "phase_by_id", real)
+    assert site.store.submission(sid).status == "queued"
+    with site.store.engine.connect() as conn:
+        assert conn.execute(text("SELECT attempts, lease_id FROM job")).one() == (0, None)
+    assert work(site.store, Scorer(), once=True) == 1
+
+
 # --- the public/private partition and reveal ------------------------------------------------------
 
 def _parts(site, small_truth):

@@ -199,7 +199,15 @@ def work(store, scorer: Scorer | None = None, worker_id: str | None = None, once
                 break
             time.sleep(poll_s)
             continue
-        outcome = process(store, scorer, lease, lease_s)
+        try:
+            outcome = process(store, scorer, lease, lease_s)
+        except KeyboardInterrupt:  # stopped before process() could hand the job back itself (its
+            # reads before scoring): hand it back here, so it waits for no lease to expire
+            try:
+                jobs.finish(store, lease, "release")
+            except jobs.LeaseLost:  # process() had handed it back already
+                pass
+            raise
         done += outcome != "lost"
         if log is not None:
             log(f"submission {lease.submission_id}: {outcome}")
