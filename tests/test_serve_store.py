@@ -201,6 +201,16 @@ def _all_text(engine) -> str:
 
 # --- migrations and init ------------------------------------------------------------------------
 
+@pytest.mark.parametrize("name", ["🚁 UAV challenge", 'a "quoted" \\ name', "東京 2027"])
+def test_a_site_named_beyond_ascii_or_with_quotes_opens_again(backend, tmp_path, small_split_dir, name):
+    """site.toml must read back as written: a character beyond the BMP (an emoji) was written as
+    a JSON surrogate pair, which TOML refuses, and the site could never be opened again."""
+    made = init_site(tmp_path / "s", small_split_dir, name, db_url=backend.url)
+    made.close()
+    with open_site(tmp_path / "s") as opened:
+        assert opened.config["name"] == name
+
+
 def test_init_creates_the_schema_at_head_as_the_models_declare(site, backend):
     engine = site.store.engine
     assert db.current_revision(engine) == db.head_revision() == "0002"
@@ -479,6 +489,38 @@ def test_invalid_files_count_where_the_site_says_so(site, small_truth):
     work(site.store, Scorer(), once=True)
     assert [v.status for v in site.store.submissions_of(team)] == ["invalid", "invalid"]
     assert site.store.quota_left(team, "test") == (3, 98)
+
+
+def _files(site) -> list:
+    return sorted(p for p in (site.root / "files").rglob("*") if p.is_file())
+
+
+def test_invalid_files_that_do_not_count_are_bounded_per_day(site, small_truth):
+    """Free invalid files would let a token fill the disk: the site takes max_invalid_per_day of
+    them a UTC day (then 429), and a valid file is still taken after that."""
+    site.store.set_settings({"max_invalid_per_day": "3"})
+    team = _team(site)
+    for i in range(3):
+        bad = _bad_predictions(small_truth) + f"# {i}\n".encode()
+        assert site.store.submit(team, "test", bad, f"bad{i}.csv", scorer=Scorer()).status == "invalid"
+    stored = _files(site)
+    with pytest.raises(Refused, match="3 invalid files today") as refused:
+        site.store.submit(team, "test", _bad_predictions(small_truth) + b"# more\n", "bad.csv", scorer=Scorer())
+    assert refused.value.kind == "quota" and _files(site) == stored and len(stored) == 3
+    assert site.store.submit(team, "test", _predictions(small_truth), "p.csv", scorer=Scorer()).status == "queued"
+    site.store.clock = lambda: time.time() + 86400  # the next UTC day
+    assert site.store.submit(team, "test", _bad_predictions(small_truth) + b"# day 2\n", "b.csv",
+                             scorer=Scorer()).status == "invalid"
+
+
+def test_a_team_at_its_quota_is_refused_before_its_file_is_stored(site, small_truth):
+    _set_phase(site, quota_per_day=1)
+    team = _team(site)
+    site.store.submit(team, "test", _predictions(small_truth), "p.csv")
+    stored = _files(site)
+    with pytest.raises(Refused, match="submissions of today"):
+        site.store.submit(team, "test", _predictions(small_truth, seed=9), "q.csv")
+    assert _files(site) == stored  # nothing written for the refused one
 
 
 def test_a_job_failing_through_no_fault_of_the_file_gives_the_quota_back(site, small_truth, tmp_path):
@@ -854,6 +896,9 @@ def test_export_then_init_from_recreates_the_site(site, small_truth, target_url,
         expected["submissions"] = [dict(sub, status="queued") if sub["id"] == claimed else sub
                                    for sub in before["submissions"]]
         assert after == expected  # same ids, board, token hashes, results and files byte for byte
+        with new.store.engine.connect() as conn:  # handed back as a stopped worker does: not an attempt
+            assert conn.execute(text("SELECT attempts, lease_id FROM job WHERE submission_id = :s"),
+                                {"s": claimed}).one() == (0, None)
         assert new.store.team_for_token(token_a).id == team_a  # the old token still works
         with new.store.engine.begin() as conn:  # unrevealed, the public board is the old one too
             conn.execute(text("UPDATE phase SET revealed_at = NULL"))

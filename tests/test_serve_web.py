@@ -533,3 +533,19 @@ def test_chromium_shows_the_board_and_the_team_page(server, small_truth, tmp_pat
     assert "## UL14 scores" not in dom and "|---|" not in dom  # tables, not Markdown text
     for shot in ("serve-board.png", "serve-team.png"):
         assert (shots / shot).stat().st_size > 20_000
+
+
+def test_every_answer_carries_the_security_headers(server):
+    """Plain-text refusals, redirects and Starlette's own 404 too, not only the rendered pages."""
+    answers = [httpx.get(f"{server.url}/board/nope"), httpx.get(f"{server.url}/no/such/path"),
+               httpx.post(f"{server.url}/login", content=b"\x00garbage",
+                          headers={"Content-Type": "multipart/form-data; boundary=x"}),
+               httpx.post(f"{server.url}/submit"), httpx.get(f"{server.url}/submit"),
+               httpx.get(f"{server.url}/rules"), httpx.get(f"{server.url}/api/board/test")]
+    assert [a.status_code for a in answers] == [404, 404, 400, 403, 303, 200, 200]
+    for answer in answers:
+        assert answer.headers["x-content-type-options"] == "nosniff", answer.url
+        assert answer.headers["x-frame-options"] == "DENY", answer.url
+        if answer.headers.get("content-type", "").startswith("text/html"):
+            assert "script-src" not in answer.headers["content-security-policy"]
+            assert answer.headers["content-security-policy"].startswith("default-src 'none'")

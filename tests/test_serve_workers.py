@@ -115,3 +115,88 @@ def test_workers_out_of_range_are_refused(site, capsys):
         with pytest.raises(SystemExit) as exc:
             main(["serve", "worker", str(site.root), "--workers", bad])
         assert exc.value.code == 2 and "--workers" in capsys.readouterr().err
+
+
+def test_a_folder_that_is_not_a_site_is_refused_before_any_worker_starts(tmp_path):
+    done = subprocess.run(_worker(type("S", (), {"root": tmp_path})(), "--workers", "3"), env=ENV, cwd=ROOT,
+                          capture_output=True, text=True, timeout=120)
+    assert done.returncode == 2 and "is not a site" in done.stderr and len(done.stderr.splitlines()) == 1
+    assert "worker 1 of 3" not in done.stdout
+
+
+def test_workers_that_keep_failing_at_once_end_the_command(site):
+    """The children are killed and the site.toml removed: every restart fails at once; after
+    five such exits in a row (pauses 1, 2, 4, 8 s) the command ends with one line, exit 2."""
+    parent = subprocess.Popen(_worker(site, "--workers", "2"), env=ENV, cwd=ROOT, stdout=subprocess.PIPE,
+                              stderr=subprocess.PIPE, text=True, preexec_fn=_die_with_pytest)
+    try:
+        deadline = time.time() + 120
+        while len(_children(parent.pid)) < 2:
+            assert time.time() < deadline and parent.poll() is None
+            time.sleep(0.1)
+        time.sleep(1.0)  # their imports done, polling
+        (site.root / "site.toml").unlink()
+        for child in _children(parent.pid):
+            os.kill(child, signal.SIGKILL)
+        out, err = parent.communicate(timeout=180)
+    finally:
+        if parent.poll() is None:
+            parent.kill()
+            parent.communicate(timeout=30)
+    assert parent.returncode == 2 and "in a row exited within" in err.splitlines()[-1]
+    assert err.count("starting it again") == 4 and not _children(parent.pid)
+
+
+def test_a_worker_killed_by_a_signal_makes_the_command_fail(site, small_truth, small_split_dir, tmp_path):
+    """--once: one child is stuck scoring (a FIFO in the split) and killed with SIGKILL; its job
+    stays leased, so the command must not say all went well."""
+    stuck = tmp_path / "stuck-split"
+    shutil.copytree(small_split_dir, stuck)
+    first = sorted(stuck.glob("*/labels.json"))[0]
+    first.unlink()
+    os.mkfifo(first)
+    _set_phase(site, split_path=str(stuck))
+    sid = site.store.submit(_team(site), "test", _predictions(small_truth), "p.csv").id
+    parent = subprocess.Popen(_worker(site, "--once", "--workers", "2"), env=ENV, cwd=ROOT,
+                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, preexec_fn=_die_with_pytest)
+    try:
+        deadline = time.time() + 120
+        while site.store.submission(sid).status != "scoring":
+            assert time.time() < deadline and parent.poll() is None
+            time.sleep(0.1)
+        with site.store.engine.connect() as conn:
+            holder = conn.execute(text("SELECT worker_id FROM job")).scalar()
+        os.kill(int(holder.split(":")[1]), signal.SIGKILL)  # worker ids are host:pid:thread
+        out, err = parent.communicate(timeout=120)
+    finally:
+        if parent.poll() is None:
+            parent.kill()
+            parent.communicate(timeout=30)
+    assert parent.returncode == 1 and "1 of 2 workers failed (exit -9)" in err
+    assert "workers finished: no queued jobs left" not in out
+
+
+def test_children_stop_and_hand_back_when_the_parent_is_killed(site, small_truth, small_split_dir, tmp_path):
+    """SIGKILL of the parent (no chance to pass anything on): Linux sends each child SIGINT, so
+    the stuck job is queued again at once, not after its hour-long lease."""
+    site.store.set_settings({"lease_seconds": "3600"})
+    stuck = tmp_path / "stuck-split"
+    shutil.copytree(small_split_dir, stuck)
+    first = sorted(stuck.glob("*/labels.json"))[0]
+    first.unlink()
+    os.mkfifo(first)
+    _set_phase(site, split_path=str(stuck))
+    sid = site.store.submit(_team(site), "test", _predictions(small_truth), "p.csv").id
+    parent = subprocess.Popen(_worker(site, "--workers", "2"), env=ENV, cwd=ROOT, stdout=subprocess.DEVNULL,
+                              stderr=subprocess.DEVNULL, preexec_fn=_die_with_pytest)
+    deadline = time.time() + 120
+    while site.store.submission(sid).status != "scoring":
+        assert time.time() < deadline and parent.poll() is None
+        time.sleep(0.1)
+    children = _children(parent.pid)
+    parent.kill()
+    parent.wait(30)
+    while any(_alive(c) for c in children):
+        assert time.time() < deadline
+        time.sleep(0.1)
+    assert site.store.submission(sid).status == "queued"

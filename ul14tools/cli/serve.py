@@ -15,6 +15,9 @@ WAIT_S = Range(1, 7 * 86400, integer=False)
 WORKERS = Range(1, 64)
 #: seconds a worker child is given to hand its job back before it is killed
 STOP_WAIT_S = 30
+#: ``--workers``: a child ending within QUICK_S of its start is a quick exit; QUICK_EXITS in a row
+#: end the command; between restarts RESTART_PAUSE_S, doubled while they keep failing
+QUICK_S, QUICK_EXITS, RESTART_PAUSE_S, MAX_RESTART_PAUSE_S = 10.0, 5, 1.0, 30.0
 FRACTION = Range(0, 1, low_open=True, high_open=True, integer=False)
 
 #: ``ul14 submit``'s exit codes (docs/serve.md)
@@ -153,49 +156,82 @@ def _run_workers(args) -> int:
     a worker on another machine does), watched from here. Processes, not threads: scoring is
     numpy and Python, and threads would share one interpreter lock. Each child has its own
     session, so Ctrl-C reaches this process only, which passes one SIGINT to each child (a child
-    hands its job back on SIGINT) and waits for them. Without --once a child that exits is
-    started again after a pause."""
+    hands its job back on SIGINT) and waits for them; should this process die without doing so
+    (SIGKILL, a lost terminal), Linux sends each child that SIGINT itself. Without --once a
+    child that exits is started again, after a pause that doubles while children keep failing
+    at once; QUICK_EXITS failures in a row, each within QUICK_S of its start, end the command
+    (exit 1): a site that cannot be worked on is said once, not retried for ever."""
     import signal
     import subprocess
     import sys
     import time
 
+    site, _ = _serve()
+    with site.open_site(args.site):  # a bad site is refused here, in one line, before any child
+        pass
     command = [sys.executable, "-m", "ul14tools.cli", "serve", "worker", str(args.site), "--poll", str(args.poll),
                *(["--once"] if args.once else [])]
+    children: list = [None] * args.workers
+    started = [0.0] * args.workers
 
-    def start(k: int) -> subprocess.Popen:
-        child = subprocess.Popen(command, start_new_session=True)
-        print(f"worker {k + 1} of {args.workers}: process {child.pid}", flush=True)
-        return child
+    def start(k: int) -> None:
+        children[k] = subprocess.Popen(command, start_new_session=True, preexec_fn=_interrupt_when_orphaned)
+        started[k] = time.monotonic()
+        print(f"worker {k + 1} of {args.workers}: process {children[k].pid}", flush=True)
 
-    children = [start(k) for k in range(args.workers)]
     codes: list[int | None] = [None] * args.workers
+    quick, pause = 0, RESTART_PAUSE_S
     try:
+        for k in range(args.workers):
+            start(k)
         while any(c is None for c in codes):
             for k, child in enumerate(children):
                 if codes[k] is not None or child.poll() is None:
                     continue
                 if args.once:
                     codes[k] = child.returncode
-                else:  # a long-running worker died: say so and start another
-                    print(f"worker {k + 1} of {args.workers} (process {child.pid}) exited with "
-                          f"{child.returncode}; starting it again", file=sys.stderr, flush=True)
-                    time.sleep(1.0)
-                    children[k] = start(k)
+                    continue
+                # a long-running worker ended: say so, and start another unless they keep failing
+                quick = quick + 1 if time.monotonic() - started[k] < QUICK_S else 0
+                if quick >= QUICK_EXITS:
+                    raise ValueError(f"{quick} workers in a row exited within {QUICK_S:g} s of their start "
+                                     f"(the last with {child.returncode}); see their messages above")
+                print(f"worker {k + 1} of {args.workers} (process {child.pid}) exited with "
+                      f"{child.returncode}; starting it again in {pause:g} s", file=sys.stderr, flush=True)
+                time.sleep(pause)
+                pause = min(pause * 2, MAX_RESTART_PAUSE_S) if quick else RESTART_PAUSE_S
+                start(k)
             time.sleep(0.2)
     finally:  # Ctrl-C, SIGTERM or an error here: stop the children, each handing its job back
         for child in children:
-            if child.poll() is None:
+            if child is not None and child.poll() is None:
                 child.send_signal(signal.SIGINT)
         for child in children:
+            if child is None:
+                continue
             try:
                 child.wait(STOP_WAIT_S)
             except subprocess.TimeoutExpired:
                 child.kill()
                 child.wait()
-    if args.once:
-        print(f"{args.workers} workers finished: no queued jobs left")
-    return max(codes, default=0) if all(c is not None for c in codes) else 1
+    failed = [c for c in codes if c]  # a code > 0, or < 0: killed by a signal (its job leased still)
+    if failed:
+        print(f"{len(failed)} of {args.workers} workers failed (exit {', '.join(map(str, failed))})",
+              file=sys.stderr)
+        return 1
+    print(f"{args.workers} workers finished: no queued jobs left")
+    return 0
+
+
+def _interrupt_when_orphaned() -> None:
+    """In a worker child: SIGINT (hand the job back, stop) when its parent dies (Linux)."""
+    import signal
+
+    try:
+        import ctypes
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGINT)  # PR_SET_PDEATHSIG
+    except (OSError, AttributeError):
+        pass
 
 
 def fill_run(p) -> None:

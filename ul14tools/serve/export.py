@@ -40,8 +40,11 @@ def _snapshot_rows(conn) -> dict[str, list[dict]]:
         rows = [dict(r._mapping) for r in conn.execute(select(table).order_by(*pk))]
         tables[table.name] = rows
     for job in tables["job"]:  # an open lease belongs to a worker of this site, not the new one
-        if not job["done"]:
-            job.update(worker_id=None, lease_id=None, lease_expires_at=None)
+        if not job["done"] and job["lease_id"] is not None:
+            # handed back, as a stopped worker hands it back: the claim's attempt not counted, so
+            # that exports taken mid-scoring cannot use up a good file's attempts
+            job.update(worker_id=None, lease_id=None, lease_expires_at=None,
+                       attempts=max(job["attempts"] - 1, 0))
     for sub in tables["submission"]:
         if sub["status"] == "scoring":
             sub["status"] = "queued"

@@ -2,7 +2,8 @@
 one query are alike, so splitting them would let the public part tell about the private one).
 
 The rule, fixed so that anyone holding the split and the seed can recompute it: take the query
-names in Python's sorted order; the public part has ``round_half_up(fraction * n)`` of them,
+names in Python's sorted order; the public part has ``floor(fraction * n + 0.5)`` of them
+(computed in floating point, as written),
 clamped to 1 .. n - 1 so that neither part is empty; they are the names at the indices
 ``numpy.random.default_rng(seed).choice(n, n_public, replace=False)``; the other queries are the
 private part. :func:`digest` names a partition, recorded at init so that a worker whose numpy

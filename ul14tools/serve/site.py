@@ -2,7 +2,6 @@
 database is SQLite). ``init`` creates one and never touches an existing site or database."""
 from __future__ import annotations
 
-import json
 import os
 import shutil
 import tomllib
@@ -44,11 +43,25 @@ def _db_url(root: Path, url: str) -> str:
     return url
 
 
+def _toml_string(text: str) -> str:
+    """``text`` as a TOML basic string. By hand: tomllib only reads, and json.dumps would write
+    a character beyond the BMP as a surrogate pair, which TOML refuses. Backslash, quote and the
+    control characters TOML forbids raw are escaped; everything else is kept as it is."""
+    out = []
+    for char in text:
+        if char in '"\\':
+            out.append("\\" + char)
+        elif ord(char) < 0x20 or ord(char) == 0x7F:
+            out.append(f"\\u{ord(char):04X}")
+        else:
+            out.append(char)
+    return '"' + "".join(out) + '"'
+
+
 def _toml_config(name: str, url: str) -> str:
-    # json.dumps of a str is a valid TOML basic string (TOML takes the same escapes)
     return ("# ul14 serve site, written by 'ul14 serve init'. Teams, phases, submissions and\n"
             "# settings live in the database named here; files/ holds the submitted files.\n"
-            f"format = {json.dumps(FORMAT)}\nname = {json.dumps(name)}\ndb = {json.dumps(url)}\n")
+            f"format = {_toml_string(FORMAT)}\nname = {_toml_string(name)}\ndb = {_toml_string(url)}\n")
 
 
 def _refuse_existing(root: Path) -> None:
@@ -78,6 +91,7 @@ def _create(root: Path, url: str, name: str, rows=None, fill=None) -> Site:
         tmp = root / f".{CONFIG}.partial"
         tmp.write_text(_toml_config(name, url), encoding="utf-8")
         os.chmod(tmp, 0o600)  # a PostgreSQL URL may carry a password
+        config = tomllib.loads(tmp.read_text(encoding="utf-8"))  # read back before it counts
         os.replace(tmp, root / CONFIG)
     except BaseException:
         engine.dispose()
@@ -87,7 +101,7 @@ def _create(root: Path, url: str, name: str, rows=None, fill=None) -> Site:
             for child in root.iterdir():
                 shutil.rmtree(child) if child.is_dir() else child.unlink()
         raise
-    return Site(root, tomllib.loads((root / CONFIG).read_text(encoding="utf-8")), store)
+    return Site(root, config, store)
 
 
 def init_site(root, split, name: str, db_url: str | None = None, quota_per_day: int = 5,
@@ -142,8 +156,8 @@ def import_site(root, dump, db_url: str | None = None) -> Site:
             raise ValueError(f"{dump}: its rows break the schema ({first}); nothing was created") from None
 
     def fill(store: Store) -> None:
-        for (_, suffix), data in files.items():  # read() checked each against its sha256
-            store._store_file(data, suffix)
+        for (sha, suffix), data in files.items():  # read() checked each against its sha256
+            store.restore_file(data, sha, suffix)
 
     return _create(root, url, name, rows=insert, fill=fill)
 

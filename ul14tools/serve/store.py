@@ -42,6 +42,9 @@ DEFAULT_SETTINGS = {
     "lease_seconds": "60",
     "max_attempts": "3",  # claims of one job before it is failed (a file that kills workers)
     "max_upload_bytes": str(256 << 20),
+    # invalid files a team may send a UTC day on a phase, when they do not use up a submission:
+    # each is stored and checked, so without a bound a token would be a way to fill the disk
+    "max_invalid_per_day": "20",
 }
 MAX_NAME = 128
 MAX_METHOD = 200
@@ -224,15 +227,22 @@ class Store:
         assert re.fullmatch(r"[0-9a-f]{64}", sha256) and suffix in (".csv", ".jsonl", ".json")
         return self.files_dir / sha256[:2] / f"{sha256}{suffix}"
 
-    def _store_file(self, data: bytes, suffix: str) -> str:
-        sha = hashlib.sha256(data).hexdigest()
+    def _incoming(self, data: bytes, suffix: str) -> Path:
+        """The upload in files/ under a temporary name (checked there, kept only if accepted)."""
+        self.files_dir.mkdir(parents=True, exist_ok=True)
+        tmp = self.files_dir / f".incoming-{secrets.token_hex(8)}{suffix}"
+        tmp.write_bytes(data)
+        return tmp
+
+    def restore_file(self, data: bytes, sha: str, suffix: str) -> None:
+        """A file of an export (its sha256 checked by the reader) back under its address."""
+        self._keep(self._incoming(data, suffix), sha, suffix)
+
+    def _keep(self, tmp: Path, sha: str, suffix: str) -> None:
+        """The accepted upload under its content address (the same bytes are stored once)."""
         path = self.file_path(sha, suffix)
-        if not path.exists():  # the same bytes are stored once
-            path.parent.mkdir(parents=True, exist_ok=True)
-            tmp = path.with_name(f".{path.name}.{secrets.token_hex(4)}.partial")
-            tmp.write_bytes(data)
-            os.replace(tmp, path)
-        return sha
+        path.parent.mkdir(parents=True, exist_ok=True)
+        os.replace(tmp, path)
 
     # --- submissions ------------------------------------------------------------------------
     def quota_used(self, s, team_id: int, phase: Phase, now: float) -> tuple[int, int]:
@@ -241,6 +251,28 @@ class Store:
             Submission.counts_against_quota.is_(True))
         today = s.scalar(counted.where(Submission.created_at >= now - now % DAY_S))
         return today, s.scalar(counted)
+
+    def _refuse_over_quota(self, s, team_id: int, phase: Phase, now: float, counts: bool,
+                           invalid_limit: int) -> None:
+        """Refused (kind "quota") when the team may not submit now: its submissions used up, or
+        (for a file that does not count) its ``invalid_limit`` invalid files of today. Reads in
+        ``s`` only (inside the team's lock a second session would wait for the lock itself)."""
+        if counts:
+            today, total = self.quota_used(s, team_id, phase, now)
+            if total >= phase.quota_total:
+                raise Refused(f"the team has used all {phase.quota_total} submissions of phase "
+                              f"{phase.name!r}", "quota")
+            if today >= phase.quota_per_day:
+                raise Refused(f"the team has used its {phase.quota_per_day} submissions of today "
+                              f"on phase {phase.name!r}; more from {_utc(now - now % DAY_S + DAY_S)}", "quota")
+        else:
+            invalid = s.scalar(select(func.count()).select_from(Submission).where(
+                Submission.team_id == team_id, Submission.phase_id == phase.id,
+                Submission.status == "invalid", Submission.created_at >= now - now % DAY_S))
+            if invalid >= invalid_limit:
+                raise Refused(f"the team has sent {invalid} invalid files today on phase {phase.name!r}, "
+                              f"the most this site takes; fix the file (ul14 validate) and send it from "
+                              f"{_utc(now - now % DAY_S + DAY_S)}", "quota")
 
     def quota_left(self, team_id: int, phase_name: str) -> tuple[int, int]:
         """(left today, left in all) for the team on the phase."""
@@ -267,27 +299,32 @@ class Store:
         method = clean_text(method, "method", MAX_METHOD)
         notes = clean_text(notes, "notes", MAX_NOTES)
         name, suffix = display_name(filename), file_suffix(filename)
-        sha = self._store_file(data, suffix)
+        invalid_limit = self.setting_int("max_invalid_per_day")
+        with self.Session() as s:  # before anything is stored: a team at its quota costs no disk
+            self._refuse_over_quota(s, team_id, phase, now, True, invalid_limit)
+        sha = hashlib.sha256(data).hexdigest()
+        tmp = self._incoming(data, suffix)
+        try:
+            return self._record(team_id, phase, now, tmp, sha, suffix, name, method, notes, scorer,
+                                invalid_limit)
+        finally:  # refused, or failed: the upload is not kept
+            tmp.unlink(missing_ok=True)
+
+    def _record(self, team_id, phase, now, tmp, sha, suffix, name, method, notes, scorer,
+                invalid_limit) -> Submitted:
         problems = None
         if scorer is not None:
             from .scorer import PhaseUnavailable
 
             try:
-                problems = scorer.problems(phase, self.file_path(sha, suffix), name)
+                problems = scorer.problems(phase, tmp, name)
             except PhaseUnavailable:
                 pass  # this machine lacks the split: a worker validates it instead
         counts = problems is None or self.setting_bool("invalid_counts_against_quota")
         with self.Session.begin() as s:
             # the team's row lock serialises this team's submits (SQLite: BEGIN IMMEDIATE does)
             s.execute(select(Team.id).where(Team.id == team_id).with_for_update())
-            if counts:
-                today, total = self.quota_used(s, team_id, phase, now)
-                if total >= phase.quota_total:
-                    raise Refused(f"the team has used all {phase.quota_total} submissions of phase "
-                                  f"{phase.name!r}", "quota")
-                if today >= phase.quota_per_day:
-                    raise Refused(f"the team has used its {phase.quota_per_day} submissions of today "
-                                  f"on phase {phase.name!r}; more from {_utc(now - now % DAY_S + DAY_S)}", "quota")
+            self._refuse_over_quota(s, team_id, phase, now, counts, invalid_limit)
             sub = Submission(team_id=team_id, phase_id=phase.id, sha256=sha, suffix=suffix,
                              filename=name, method=method, notes=notes,
                              status="queued" if problems is None else "invalid",
@@ -297,6 +334,9 @@ class Store:
             s.flush()
             if problems is None:
                 s.add(Job(submission_id=sub.id, done=False, attempts=0))
+            # kept before the commit, so that a worker claiming the job finds the file; a commit
+            # that then fails leaves it unreferenced, never a submission without its file
+            self._keep(tmp, sha, suffix)
             return Submitted(sub.id, sub.status, tuple(problems or ()))
 
     def submission(self, submission_id: int) -> Submission | None:

@@ -26,6 +26,7 @@ from starlette.applications import Starlette
 from starlette.concurrency import run_in_threadpool
 from starlette.datastructures import UploadFile
 from starlette.exceptions import HTTPException
+from starlette.middleware import Middleware
 from starlette.requests import Request
 from starlette.responses import HTMLResponse, JSONResponse, PlainTextResponse, RedirectResponse, Response
 from starlette.routing import Route
@@ -195,6 +196,38 @@ def _secure_headers(response: Response) -> Response:
         response.headers["Content-Security-Policy"] = ("default-src 'none'; style-src 'unsafe-inline'; "
                                                        "form-action 'self'; frame-ancestors 'none'")
     return response
+
+
+class SecureHeaders:
+    """ASGI middleware: every answer, whichever handler made it (plain-text refusals, redirects,
+    Starlette's own 404 and 405), carries the headers :func:`_secure_headers` sets, and every
+    HTML answer the Content-Security-Policy."""
+
+    def __init__(self, app):
+        self.app = app
+
+    async def __call__(self, scope, receive, send):
+        if scope["type"] != "http":
+            return await self.app(scope, receive, send)
+
+        async def send_secured(message):
+            if message["type"] == "http.response.start":
+                headers = list(message.get("headers", []))
+                present = {k.lower() for k, _ in headers}
+                html = any(k.lower() == b"content-type" and v.startswith(b"text/html") for k, v in headers)
+                for key, value in _SECURE_HEADERS + ((_CSP,) if html else ()):
+                    if key not in present:
+                        headers.append((key, value))
+                message = {**message, "headers": headers}
+            await send(message)
+
+        await self.app(scope, receive, send_secured)
+
+
+_SECURE_HEADERS = ((b"x-content-type-options", b"nosniff"), (b"referrer-policy", b"no-referrer"),
+                   (b"x-frame-options", b"DENY"))
+_CSP = (b"content-security-policy",
+        b"default-src 'none'; style-src 'unsafe-inline'; form-action 'self'; frame-ancestors 'none'")
 
 
 def _error(status: int, message: str, headers: dict | None = None) -> JSONResponse:
@@ -551,6 +584,6 @@ def create_app(site, inline_worker: bool = False, throttle: Throttle | None = No
         Route("/logout", logout, methods=["POST"]),
         Route("/submit", submit_page, methods=["GET"]), Route("/submit", submit_post, methods=["POST"]),
     ]
-    app = Starlette(routes=routes, lifespan=lifespan)
+    app = Starlette(routes=routes, lifespan=lifespan, middleware=[Middleware(SecureHeaders)])
     app.state.throttle, app.state.stop = throttle, stop
     return app
