@@ -364,6 +364,16 @@ def test_a_worker_whose_lease_was_taken_over_commits_nothing(site, small_truth):
         assert conn.execute(text("SELECT worker_id, rds FROM result")).all() == [("B", 0.5)]
 
 
+def _stuck_split(small_split_dir, tmp_path) -> Path:
+    """A copy of the split a worker hangs on while scoring: one labels.json is a FIFO no one writes."""
+    stuck = tmp_path / "stuck-split"
+    shutil.copytree(small_split_dir, stuck)
+    first = sorted(stuck.glob("*/labels.json"))[0]
+    first.unlink()
+    os.mkfifo(first)
+    return stuck
+
+
 def _die_with_pytest():
     """The worker below is killed by the test; should pytest itself die first, so does it (Linux)."""
     try:
@@ -386,11 +396,7 @@ def test_a_worker_killed_mid_scoring_has_its_job_scored_once_by_another(site, sm
     site.store.set_settings({"lease_seconds": "2"})
     team = _team(site)
     sid = site.store.submit(team, "test", _predictions(small_truth), "p.csv").id
-    stuck = tmp_path / "stuck-split"
-    shutil.copytree(small_split_dir, stuck)
-    first = sorted(stuck.glob("*/labels.json"))[0]
-    first.unlink()
-    os.mkfifo(first)
+    stuck = _stuck_split(small_split_dir, tmp_path)
     _set_phase(site, split_path=str(stuck))
     worker = subprocess.Popen([str(Path(sys.executable).with_name("ul14")), "serve", "worker", str(site.root),
                                "--poll", "0.1"], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,

@@ -3,7 +3,6 @@ PostgreSQL; every job scored exactly once, and SIGTERM of the parent stops every
 from __future__ import annotations
 
 import os
-import shutil
 import signal
 import subprocess
 import sys
@@ -16,7 +15,7 @@ if not os.environ.get("CI"):  # CI installs the serve extra (make test): there a
     pytest.importorskip("sqlalchemy")
 from sqlalchemy import text  # noqa: E402
 
-from test_serve_store import _die_with_pytest, _predictions, _set_phase, _team, backend, pg_cluster, site  # noqa: E402,F401
+from test_serve_store import _die_with_pytest, _predictions, _set_phase, _stuck_split, _team, backend, pg_cluster, site  # noqa: E402,F401
 
 pytestmark = pytest.mark.filterwarnings("error::ResourceWarning",
                                         "error::pytest.PytestUnraisableExceptionWarning")
@@ -41,6 +40,15 @@ def _children(pid: int) -> list[int]:
             if int(fields[1]) == pid:
                 out.append(int(entry.name))
     return out
+
+
+def _wait_for_children(parent, n: int) -> float:
+    """Wait until ``parent`` has ``n`` children; the deadline the caller goes on with."""
+    deadline = time.time() + 120
+    while len(_children(parent.pid)) < n:
+        assert time.time() < deadline and parent.poll() is None
+        time.sleep(0.1)
+    return deadline
 
 
 def _alive(pid: int) -> bool:
@@ -75,18 +83,11 @@ def test_sigterm_of_the_parent_stops_every_child_and_hands_its_job_back(site, sm
     FIFO no one writes): every child ends, and the stuck job is back in the queue at once (not
     at its lease's expiry, an hour away), its attempt not counted."""
     site.store.set_settings({"lease_seconds": "3600"})
-    stuck = tmp_path / "stuck-split"
-    shutil.copytree(small_split_dir, stuck)
-    first = sorted(stuck.glob("*/labels.json"))[0]
-    first.unlink()
-    os.mkfifo(first)
+    stuck = _stuck_split(small_split_dir, tmp_path)
     parent = subprocess.Popen(_worker(site, "--workers", "2"), env=ENV, cwd=ROOT, stdout=subprocess.PIPE,
                               stderr=subprocess.PIPE, text=True, preexec_fn=_die_with_pytest)
     try:
-        deadline = time.time() + 120
-        while len(_children(parent.pid)) < 2:
-            assert time.time() < deadline and parent.poll() is None
-            time.sleep(0.1)
+        deadline = _wait_for_children(parent, 2)
         children = _children(parent.pid)
         team = _team(site)
         _set_phase(site, split_path=str(stuck))  # before any job: a worker keeps the truth it read
@@ -130,10 +131,7 @@ def test_workers_that_keep_failing_at_once_end_the_command(site):
     parent = subprocess.Popen(_worker(site, "--workers", "2"), env=ENV, cwd=ROOT, stdout=subprocess.PIPE,
                               stderr=subprocess.PIPE, text=True, preexec_fn=_die_with_pytest)
     try:
-        deadline = time.time() + 120
-        while len(_children(parent.pid)) < 2:
-            assert time.time() < deadline and parent.poll() is None
-            time.sleep(0.1)
+        _wait_for_children(parent, 2)
         time.sleep(1.0)  # their imports done, polling
         (site.root / "site.toml").unlink()
         for child in _children(parent.pid):
@@ -150,11 +148,7 @@ def test_workers_that_keep_failing_at_once_end_the_command(site):
 def test_a_worker_killed_by_a_signal_makes_the_command_fail(site, small_truth, small_split_dir, tmp_path):
     """--once: one child is stuck scoring (a FIFO in the split) and killed with SIGKILL; its job
     stays leased, so the command must not say all went well."""
-    stuck = tmp_path / "stuck-split"
-    shutil.copytree(small_split_dir, stuck)
-    first = sorted(stuck.glob("*/labels.json"))[0]
-    first.unlink()
-    os.mkfifo(first)
+    stuck = _stuck_split(small_split_dir, tmp_path)
     _set_phase(site, split_path=str(stuck))
     sid = site.store.submit(_team(site), "test", _predictions(small_truth), "p.csv").id
     parent = subprocess.Popen(_worker(site, "--once", "--workers", "2"), env=ENV, cwd=ROOT,
@@ -180,11 +174,7 @@ def test_children_stop_and_hand_back_when_the_parent_is_killed(site, small_truth
     """SIGKILL of the parent (no chance to pass anything on): Linux sends each child SIGINT, so
     the stuck job is queued again at once, not after its hour-long lease."""
     site.store.set_settings({"lease_seconds": "3600"})
-    stuck = tmp_path / "stuck-split"
-    shutil.copytree(small_split_dir, stuck)
-    first = sorted(stuck.glob("*/labels.json"))[0]
-    first.unlink()
-    os.mkfifo(first)
+    stuck = _stuck_split(small_split_dir, tmp_path)
     _set_phase(site, split_path=str(stuck))
     sid = site.store.submit(_team(site), "test", _predictions(small_truth), "p.csv").id
     parent = subprocess.Popen(_worker(site, "--workers", "2"), env=ENV, cwd=ROOT, stdout=subprocess.DEVNULL,
