@@ -157,14 +157,7 @@ def process(store, scorer: Scorer, lease: jobs.Lease, lease_s: float | None = No
             last = lease.attempt >= store.setting_int("max_attempts")
             outcome = dict(status="failed" if last else "retry",
                            problems=f"scoring failed ({type(exc).__name__}: {exc}); not counted")
-        except KeyboardInterrupt:  # the worker is stopped: hand the job back now, not at lease expiry
-            stop.set()
-            try:
-                jobs.finish(store, lease, "release")
-            except jobs.LeaseLost:
-                pass
-            raise
-    finally:
+    finally:  # a stop (KeyboardInterrupt) goes on to work(), which hands the job back
         stop.set()
         beater.join()
     try:
@@ -201,11 +194,11 @@ def work(store, scorer: Scorer | None = None, worker_id: str | None = None, once
             continue
         try:
             outcome = process(store, scorer, lease, lease_s)
-        except KeyboardInterrupt:  # stopped before process() could hand the job back itself (its
-            # reads before scoring): hand it back here, so it waits for no lease to expire
+        except KeyboardInterrupt:  # the worker is stopped, wherever in process(): hand the job
+            # back now, not at its lease's expiry
             try:
                 jobs.finish(store, lease, "release")
-            except jobs.LeaseLost:  # process() had handed it back already
+            except jobs.LeaseLost:  # taken over meanwhile: nothing of ours to hand back
                 pass
             raise
         done += outcome != "lost"
