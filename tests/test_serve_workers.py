@@ -63,14 +63,16 @@ def test_three_worker_processes_score_every_job_exactly_once(site, small_truth):
     team = _team(site)
     _set_phase(site, quota_per_day=10)
     ids = [site.store.submit(team, "test", _predictions(small_truth, seed=i), f"p{i}.csv").id for i in range(6)]
-    done = subprocess.run(_worker(site, "--once", "--workers", "3"), env=ENV, cwd=ROOT, capture_output=True,
-                          text=True, timeout=600)
+    # unbuffered, as under CI: print() there writes a line and its newline apart, and the three
+    # children's last lines ran into one
+    done = subprocess.run(_worker(site, "--once", "--workers", "3"), env={**ENV, "PYTHONUNBUFFERED": "1"},
+                          cwd=ROOT, capture_output=True, text=True, timeout=600)
     assert done.returncode == 0, done.stderr
     starts = [line for line in done.stdout.splitlines() if line.startswith("worker ") and " of 3: process " in line]
     assert len(starts) == 3 and len({line.split()[-1] for line in starts}) == 3  # three processes
     finished = [int(line.rsplit(" ", 1)[1]) for line in done.stdout.splitlines()
                 if line.startswith("no queued jobs left; this worker finished")]
-    assert len(finished) == 3 and sum(finished) == 6
+    assert len(finished) == 3 and sum(finished) == 6, done.stdout
     with site.store.engine.connect() as conn:
         rows = conn.execute(text("SELECT submission_id FROM result ORDER BY submission_id")).scalars().all()
     assert rows == ids  # each once

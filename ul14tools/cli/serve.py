@@ -145,10 +145,21 @@ def run_worker(args) -> int:
     if args.workers > 1:
         return _run_workers(args)
     with site.open_site(args.site) as opened:
-        done = scorer.work(opened.store, once=args.once, poll_s=args.poll, log=print)
+        done = scorer.work(opened.store, once=args.once, poll_s=args.poll, log=_say)
     if args.once:
-        print(f"no queued jobs left; this worker finished {done}")
+        _say(f"no queued jobs left; this worker finished {done}")
     return 0
+
+
+def _say(line: str, stream=None) -> None:
+    """One whole line in one write, flushed: the workers of ``--workers N`` share one stdout
+    and stderr, and print() writes a line and its newline apart when Python runs unbuffered
+    (PYTHONUNBUFFERED), so two workers' lines could run into one."""
+    import sys
+
+    stream = stream or sys.stdout
+    stream.write(line + "\n")
+    stream.flush()
 
 
 def _run_workers(args) -> int:
@@ -177,7 +188,7 @@ def _run_workers(args) -> int:
     def start(k: int) -> None:
         children[k] = subprocess.Popen(command, start_new_session=True, preexec_fn=_interrupt_when_orphaned)
         started[k] = time.monotonic()
-        print(f"worker {k + 1} of {args.workers}: process {children[k].pid}", flush=True)
+        _say(f"worker {k + 1} of {args.workers}: process {children[k].pid}")
 
     codes: list[int | None] = [None] * args.workers
     quick, pause = 0, RESTART_PAUSE_S
@@ -196,8 +207,8 @@ def _run_workers(args) -> int:
                 if quick >= QUICK_EXITS:
                     raise ValueError(f"{quick} workers in a row exited within {QUICK_S:g} s of their start "
                                      f"(the last with {child.returncode}); see their messages above")
-                print(f"worker {k + 1} of {args.workers} (process {child.pid}) exited with "
-                      f"{child.returncode}; starting it again in {pause:g} s", file=sys.stderr, flush=True)
+                _say(f"worker {k + 1} of {args.workers} (process {child.pid}) exited with "
+                     f"{child.returncode}; starting it again in {pause:g} s", sys.stderr)
                 time.sleep(pause)
                 pause = min(pause * 2, MAX_RESTART_PAUSE_S) if quick else RESTART_PAUSE_S
                 start(k)
