@@ -14,12 +14,17 @@ import os
 import socket
 import threading
 import time
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, fields, replace
 from pathlib import Path
+
+import numpy as np
 
 from ..errors import SubmissionError
 from ..layout import read_finished_split
 from ..scoring import api, report as reporting
+from ..scoring.evaluate import PairResults
+from ..scoring.protocol import DEFAULT_THRESHOLDS_M
+from ..scoring.summary import summarize
 from ..scoring.truth import GroundTruth
 from . import jobs, partition
 
@@ -80,29 +85,22 @@ class Scorer:
         return self.truths(phase).whole
 
     def score(self, phase, path: Path, filename: str) -> Scored:
-        """The file on the whole split and on each part; :class:`SubmissionError` naming ``filename``."""
+        """The file on the whole split and on each part; :class:`SubmissionError` naming ``filename``.
+        The file is read and scored once; each part's report is cut from the whole's pairs."""
         truths = self.truths(phase)
         try:
-            _, report = api.score(truths.whole, path)
+            results, report = api.score(truths.whole, path)
         except SubmissionError as exc:
             raise SubmissionError(_renamed(exc.problems, path, filename), counts=exc.counts) from None
-        parts = {name: self.part_report(truths, path, name) for name in partition.PARTS}
+        parts = {name: summarize(restricted(results, truths.parts[name]), DEFAULT_THRESHOLDS_M)
+                 for name in partition.PARTS}
         return Scored(*((reporting.to_json(r, submission=filename), r.overall.rds_fraction)
                         for r in (report, parts["public"], parts["private"])))
 
     def part_report(self, truths: Truths, path: Path, part: str):
         """The report (with its per-pair table) of a valid file on one part."""
-        from ..scoring.submission import read_predictions
-
-        truth = truths.parts[part]
-        raw = read_predictions(path)
-        queries = {q for q, _ in truth.keys}
-        keep = [i for i, (q, _) in enumerate(raw.keys) if q in queries]
-        columns = ("row", "col") if raw.kind == "pixel" else ("lat", "lon")
-        return api.score_predictions(truth, {"query": [raw.keys[i][0] for i in keep],
-                                             "satellite": [raw.keys[i][1] for i in keep],
-                                             columns[0]: raw.a[keep], columns[1]: raw.b[keep]},
-                                     name=path.name)
+        results, _ = api.score(truths.whole, path)
+        return summarize(restricted(results, truths.parts[part]), DEFAULT_THRESHOLDS_M)
 
     def problems(self, phase, path: Path, filename: str) -> list[str] | None:
         """The one-line problems of an invalid file, None for a valid one (the whole split decides)."""
@@ -111,6 +109,16 @@ class Scorer:
         except SubmissionError as exc:
             return _renamed(exc.problems, path, filename)
         return None
+
+
+def restricted(results: PairResults, truth: GroundTruth) -> PairResults:
+    """The pairs of ``truth``, a part of the split that ``results`` were scored on. Every pair's
+    arithmetic is its own, so this is what scoring the part's rows alone on the part gives,
+    without reading the file again."""
+    index = {key: i for i, key in enumerate(results.truth.keys)}
+    take = np.fromiter((index[key] for key in truth.keys), dtype=np.intp, count=len(truth))
+    per_pair = {f.name: getattr(results, f.name)[take] for f in fields(results) if f.name not in ("truth", "protocol")}
+    return PairResults(truth=truth, protocol=results.protocol, **per_pair)
 
 
 def _renamed(problems: list[str], path: Path, filename: str) -> list[str]:
