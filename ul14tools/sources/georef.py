@@ -24,6 +24,10 @@ class GeorefError(ValueError):
     pass
 
 
+class NoGeoref(GeorefError):
+    """An image with no georeference at all (no corners given, no world file, no GeoTIFF tags)."""
+
+
 def world_file_for(image: Path) -> Path | None:
     for suffix in WORLD_FILE_SUFFIXES:
         candidate = image.with_suffix(suffix)

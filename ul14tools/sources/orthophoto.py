@@ -162,7 +162,7 @@ def open_orthophoto(path: Path, place: str, year: int, corners: Corners | None,
             found = georef.geotiff_georef(path, h, w)
             grid, corners = (found, None) if isinstance(found, georef.ProjectedGrid) else (None, found)
     if corners is None and grid is None:
-        raise georef.GeorefError(f"{path}: no corners: not in {POSINFO_NAME}, no world file, "
+        raise georef.NoGeoref(f"{path}: no corners: not in {POSINFO_NAME}, no world file, "
                                  "no GeoTIFF tags")
     stored = Orthophoto(path, place, year, h, w, int(spec.nchannels), int(spec.tile_height),
                         int(spec.tile_width), corners or Corners(0.0, 0.0, 0.0, 0.0), corners_from)

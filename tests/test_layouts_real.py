@@ -1,0 +1,117 @@
+"""The public layouts as their data sets really are (issue 18, remaining work): DenseUAV as
+published (one GPS line per location naming its H80 tile by the authors' absolute path, tiles
+without world files, the gallery's copies), AerialVL's VPR tiles (PNG, east-up, @LB@RT@),
+mosaics with gaps, overlaps and mixed resolutions. Built from the synthetic world."""
+from __future__ import annotations
+
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from test_layouts import (OPTIONS, _check_split, _corners, _map, _mkdir, _photo, _shots, _sources,
+                          _uav_gps, _world_file, world)  # noqa: F401 (world: a fixture)
+from ul14tools.cli import main
+
+# --- DenseUAV as published ----------------------------------------------------------------
+
+AUTHORS_ROOT = "/home/dmmm/Dataset/DenseUAV/data_2022"
+
+
+def _dense_published(world, tmp_path, world_files: bool) -> tuple[Path, dict]:
+    """Locations 000000 (Alder, train/) and 000001 (Birch, test/ with its gallery copies):
+    Dense_GPS_ALL.txt as the data set writes it, one line per location, naming its H80 tile by
+    the authors' path, with the H80 photo's position; the tiles with world files or without."""
+    synth, truth = world
+    src = tmp_path / "denseuav"
+    lines, h80 = [], {}
+    for place, loc, drones, sats in (("Alder", "000000", ["train/drone"], ["train/satellite"]),
+                                     ("Birch", "000001", ["test/query_drone", "test/gallery_drone"],
+                                      ["test/query_satellite", "test/gallery_satellite"])):
+        for sat in sats:
+            for name in ("H80.tif", "H80_old.tif"):
+                tile = _mkdir(src / sat / loc) / name
+                shutil.copy(synth / "satellite" / "2019" / f"{place}.tif", tile)
+                if world_files:
+                    _world_file(tile, _corners(truth, place), 1024, 1024)
+        for drone in drones:
+            for shot in _shots(truth, place):
+                shutil.copy(_photo(synth, shot), _mkdir(src / drone / loc) / f"H{shot['height']}.JPG")
+        shot = next(s for s in _shots(truth, place) if s["height"] == 80)
+        h80[loc] = shot
+        mode = "train" if loc == "000000" else "test"
+        lines.append(f"{AUTHORS_ROOT}/{mode}/satellite/{loc}/H80.tif E{shot['lon']!r} N{shot['lat']!r} "
+                     f"{shot['altitude_m'] + 12.3:.6f}")
+    lines.append(f"{AUTHORS_ROOT}/test/satellite/000099/H80.tif E120.3 N30.3 95.1")  # not downloaded
+    (src / "Dense_GPS_ALL.txt").write_text("\n".join(lines) + "\n")
+    return src, h80
+
+
+def test_denseuav_as_published_places_each_photo_by_its_location_line(world, tmp_path, capsys):
+    src, h80 = _dense_published(world, tmp_path, world_files=True)
+    dest = tmp_path / "out"
+    assert main(["build", "test", str(src), str(dest), *OPTIONS, "--all-places", "--layout", "denseuav",
+                 "--keep-going"]) == 0
+    captured = capsys.readouterr()
+    out = captured.out + captured.err
+    assert "complete: 6 queries" in out
+    # every photo of a location at the position of the location's line (its H80 photo's)
+    for loc, shot in h80.items():
+        for height in (80, 90, 100):
+            assert _uav_gps(dest / "test", f"dense{loc}_{height}_0") == pytest.approx(
+                (shot["lat"], shot["lon"]), abs=1e-7)
+    uav = _sources(dest / "test")["uav"]
+    assert uav["dense000001_90_0"]["photo"] == "test/query_drone/000001/H90.JPG"  # not the copy
+    assert "Dense_GPS_ALL.txt#test/query_drone/000001/H90.JPG" in _sources(dest / "test")["items"]
+    # the gallery's copies, the line of a location not downloaded: reported, not used
+    assert f"{src / 'test/gallery_drone/000001/H90.JPG'}: location 000001's H90.JPG again (read from " \
+           f"{src / 'test/query_drone/000001/H90.JPG'}" in out
+    assert f"{src / 'Dense_GPS_ALL.txt'}: line 3: no photo of location 000099" in out
+    capsys.readouterr()
+    assert main(["validate", str(dest / "test")]) == 0
+
+
+def test_denseuav_tiles_without_world_files_are_refused_in_one_line(world, tmp_path, capsys):
+    src, _ = _dense_published(world, tmp_path, world_files=False)
+    dest = tmp_path / "out"
+    assert main(["build", "test", str(src), str(dest), *OPTIONS, "--places", "dense000000",
+                 "--layout", "denseuav"]) == 2
+    err = capsys.readouterr().err
+    problems = [line for line in err.splitlines() if line.startswith("  ")]
+    assert len(problems) == 1, err
+    tile = src / "train" / "satellite" / "000000" / "H80.tif"
+    assert f"{tile}: no georeference (and 1 other tile(s) of the same kind): DenseUAV's satellite " \
+           "tiles come without world files" in problems[0]
+    assert "give each tile a world file in degrees (H80.tfw beside it), or a larger orthophoto" in problems[0]
+    assert not dest.exists()
+
+
+def test_denseuav_tiles_without_world_files_give_way_to_a_larger_orthophoto(world, tmp_path, capsys):
+    synth, truth = world
+    src, h80 = _dense_published(world, tmp_path, world_files=False)
+    shutil.copytree(synth / "satellite", src / "satellite")  # Alder.tif, Birch.tif + PosInfo.txt
+    dest = tmp_path / "out"
+    assert main(["build", "test", str(src), str(dest), *OPTIONS, "--all-places", "--layout", "denseuav"]) == 1
+    captured = capsys.readouterr()
+    out = captured.out + captured.err
+    assert "complete: 6 queries" in out
+    assert f"{src / 'test/query_satellite/000001/H80.tif'}: no georeference (no world file, no GeoTIFF " \
+           f"tags), nor 3 other DenseUAV tile(s): not used; the orthophotos under {src / 'satellite'} " \
+           "give the views" in out
+    assert _uav_gps(dest / "test", "Alder_100_0") == pytest.approx((h80["000000"]["lat"], h80["000000"]["lon"]))
+
+
+def test_denseuav_a_location_with_several_lines_and_none_for_the_photo_is_refused(world, tmp_path, capsys):
+    src, h80 = _dense_published(world, tmp_path, world_files=True)
+    gps = src / "Dense_GPS_ALL.txt"
+    shot = h80["000000"]
+    gps.write_text(gps.read_text() + f"{AUTHORS_ROOT}/train/satellite/000000/H80_old.tif "
+                                      f"E{shot['lon']!r} N{shot['lat']!r} 1.0\n")
+    dest = tmp_path / "out"
+    assert main(["build", "test", str(src), str(dest), *OPTIONS, "--places", "dense000000",
+                 "--layout", "denseuav"]) == 2
+    err = capsys.readouterr().err
+    assert f"{src / 'train/drone/000000/H90.JPG'}: no line for H90 of location 000000, and its location " \
+           "has several (lines 1, 4): which holds is not told" in err
+    assert not dest.exists()
