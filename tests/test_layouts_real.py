@@ -7,11 +7,13 @@ from __future__ import annotations
 import shutil
 from pathlib import Path
 
+import cv2
 import numpy as np
 import pytest
 
 from test_layouts import (OPTIONS, _check_split, _corners, _map, _mkdir, _photo, _shots, _sources,
                           _uav_gps, _world_file, world)  # noqa: F401 (world: a fixture)
+from ul14tools.builder.heights import HeightRule
 from ul14tools.cli import main
 
 # --- DenseUAV as published ----------------------------------------------------------------
@@ -114,4 +116,62 @@ def test_denseuav_a_location_with_several_lines_and_none_for_the_photo_is_refuse
     err = capsys.readouterr().err
     assert f"{src / 'train/drone/000000/H90.JPG'}: no line for H90 of location 000000, and its location " \
            "has several (lines 1, 4): which holds is not told" in err
+    assert not dest.exists()
+
+
+# --- AerialVL's VPR tiles: PNG, their tops facing east, @LB@RT@ -----------------------------
+
+def _east_up_png(path: Path, north_up: np.ndarray) -> None:
+    """A tile as AerialVL's map_database stores it: turned so that its top faces east."""
+    cv2.imwrite(str(path), np.ascontiguousarray(np.rot90(north_up, k=1))[:, :, ::-1])
+
+
+@pytest.fixture
+def vpr(world, tmp_path):
+    """Alder's map as two VPR tiles of one name (west half @LB@RT@, east half @LT@RB@), both
+    east-up PNGs; its frames as VPR queries @lon@lat@.png."""
+    synth, truth = world
+    src = tmp_path / "aerialvl"
+    c = _corners(truth, "Alder")
+    image = _map(synth, "Alder")
+    cut = c.tl_lon + (c.br_lon - c.tl_lon) * 512 / image.shape[1]
+    level = _mkdir(src / "map_database" / "level_1")
+    _east_up_png(level / f"@map@{c.tl_lon!r}@{c.br_lat!r}@{cut!r}@{c.tl_lat!r}@.png", image[:, :512])
+    _east_up_png(level / f"@map@{cut!r}@{c.tl_lat!r}@{c.br_lon!r}@{c.br_lat!r}@.png", image[:, 512:])
+    queries = _mkdir(src / "query_images" / "query_images_1")
+    expected = {}
+    for shot in _shots(truth, "Alder"):
+        cv2.imwrite(str(queries / f"@{shot['lon']!r}@{shot['lat']!r}@.png"), cv2.imread(str(_photo(synth, shot))))
+    for k, shot in enumerate(sorted(_shots(truth, "Alder"),
+                                    key=lambda s: str(queries / f"@{s['lon']!r}@{s['lat']!r}@.png"))):
+        expected[f"map_90_{k}"] = shot  # no capture time: indices by path
+    return src, expected, image
+
+
+def test_aerialvl_vpr_tiles_are_png_turned_north_up_in_either_corner_order(vpr, tmp_path, capsys):
+    from ul14tools.layouts.aerialvl import read
+
+    src, expected, image = vpr
+    found = read(src, HeightRule(source="fixed:90"))
+    [mosaic] = found.orthos
+    assert (mosaic.place, mosaic.height, mosaic.width) == ("map", 1024, 1024)
+    assert np.array_equal(mosaic.read(), image)  # turned back north-up, the two tiles one map
+    dest = tmp_path / "out"
+    assert main(["build", "test", str(src), str(dest), *OPTIONS, "--all-places", "--layout", "aerialvl",
+                 "--height-source", "fixed:90"]) == 0
+    assert "complete: 3 queries" in capsys.readouterr().out
+    _check_split(dest / "test", expected, capsys)
+
+
+def test_aerialvl_an_ambiguous_vpr_tile_name_is_refused_in_one_line(vpr, tmp_path, capsys):
+    src, _, image = vpr
+    bad = src / "map_database" / "level_2" / "@map@120.2@36.6@120.1@36.5@.png"  # east before west
+    _mkdir(bad.parent)
+    _east_up_png(bad, image[:64, :64])
+    dest = tmp_path / "out"
+    assert main(["build", "test", str(src), str(dest), *OPTIONS, "--all-places", "--layout", "aerialvl",
+                 "--height-source", "fixed:90"]) == 2
+    err = capsys.readouterr().err
+    problems = [line for line in err.splitlines() if line.startswith("  ")]
+    assert len(problems) == 1 and f"{bad}: ambiguous corners: neither @LT@RB@" in problems[0], err
     assert not dest.exists()

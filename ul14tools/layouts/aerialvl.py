@@ -1,16 +1,20 @@
 """AerialVL (hmf21/AerialVL) as published: positions and corners in the file names.
 
     @name@LTlon@LTlat@RBlon@RBlat@.tif    a north-up map (geo_referenced_map/, raw_satellite_imagery/)
-    @name@LBlon@LBlat@RTlon@RTlat@.tif    the corner order of its VPR tiles: read as well
+    @name@LBlon@LBlat@RTlon@RTlat@.png    a VPR map tile (map_database/level_N/), its top facing east
     @UTC@lon@lat@.png, @lon@lat@.png      frames (sequences) and VPR queries; heading east
 
 Every file under SRC is looked at. A map's name gives its place (``large_map``, ...). Both
-corner orders put the western corner first; the first latitude north of the second is the
-maps' order, south of it the tiles' order; a name that fits neither (equal latitudes, the east
-before the west) is refused. The VPR map tiles themselves (``.png``, turned to head east) are
-not north-up and are not read. Frames carry no height: ``--height-source fixed:H`` is required
-(BuildOptions refuses a build without it). Their tops face east (the README), so each frame's
-heading is 90 degrees. The imagery year is not published: maps get year 0.
+corner orders are read in both formats: both put the western corner first; the first latitude
+north of the second is the maps' order, south of it the tiles'; a name that fits neither (equal
+latitudes, the east before the west) is refused. A ``.png`` map is a VPR tile: its top faces
+east (the README), so it is turned 90 degrees clockwise, north-up, as it is read; a ``.tif`` is
+north-up. The maps of one name (the tiles of ``map_database/``, beside
+``raw_satellite_imagery/@map@..@.tif``) make one mosaic (:mod:`ul14tools.sources.mosaic`: its
+rules for overlaps, gaps and mixed resolutions). Frames carry no height: ``--height-source
+fixed:H`` is required (BuildOptions refuses a build without it). Their tops face east (the
+README), so each frame's heading is 90 degrees. The imagery year is not published: maps get
+year 0.
 """
 from __future__ import annotations
 
@@ -21,7 +25,8 @@ from pathlib import Path
 from ..builder.sources import Discovery, SourceProblem
 from ..geo import Corners
 from ..sources.exif import GpsFix
-from ..sources.orthophoto import ORTHO_SUFFIXES, open_orthophoto
+from ..sources.mosaic import open_mosaic
+from ..sources.orthophoto import ORTHO_SUFFIXES, open_east_up, open_orthophoto
 from .common import IMAGE_SUFFIXES, add_items, check_position, photo_item, unused
 
 _NUM = r"(-?\d+(?:\.\d+)?)"
@@ -30,6 +35,7 @@ FRAME = re.compile(rf"^@(?:{_NUM}@)?{_NUM}@{_NUM}@$")  # [UTC,] lon, lat
 HEADING_DEG = 90.0
 HEADING_FROM = "AerialVL frames face east (its README)"
 YEAR = 0
+MAP_SUFFIXES = ORTHO_SUFFIXES + (".png",)
 MAP_FIX = "name it @name@LTlon@LTlat@RBlon@RBlat@.tif (or @name@LBlon@LBlat@RTlon@RTlat@.tif)"
 
 
@@ -61,12 +67,21 @@ def _taken(utc: str | None) -> str | None:
         return None
 
 
+def open_map(path: Path, place: str, corners: Corners):
+    """A map (``.tif``, north-up) or a VPR tile (``.png``, its top facing east: turned north-up)."""
+    if path.suffix.lower() == ".png":
+        return open_east_up(path, place, YEAR, corners)
+    return open_orthophoto(path, place, YEAR, corners, None)
+
+
 def read(src: Path, rule, facts=None, opts=None) -> Discovery:
     found = Discovery()
     files = sorted(p for p in src.rglob("*") if p.is_file()) if src.is_dir() else []
-    maps = [p for p in files if p.suffix.lower() in ORTHO_SUFFIXES]
+    maps = [p for p in files if p.suffix.lower() in ORTHO_SUFFIXES or
+            (p.suffix.lower() in MAP_SUFFIXES and MAP.match(p.stem))]  # a .png frame is no map
     frames = [p for p in files if p.suffix.lower() in IMAGE_SUFFIXES and FRAME.match(p.stem)]
-    seen: dict[str, Path] = {}
+    by_place: dict[str, list] = {}
+    failed: set[str] = set()
     for path in maps:
         m = MAP.match(path.stem)
         place = m[1] if m else None
@@ -74,12 +89,16 @@ def read(src: Path, rule, facts=None, opts=None) -> Discovery:
             found.places.add(place)
         try:
             place, corners = map_corners(path)
-            if place in seen:
-                raise ValueError(f"{path}: a second map named {place} (the first: {seen[place]}); "
-                                 "give each map its own name")
-            seen[place] = path
-            found.orthos.append(open_orthophoto(path, place, YEAR, corners, None, facts=facts))
+            by_place.setdefault(place, []).append(open_map(path, place, corners))
         except (OSError, ValueError) as exc:
+            found.unusable.append(SourceProblem(place, str(exc)))
+            failed.add(place)
+    for place, tiles in sorted(by_place.items()):
+        if place in failed:
+            continue
+        try:  # several maps of one name (the VPR tiles of a level, ...) are one mosaic
+            found.orthos.append(tiles[0] if len(tiles) == 1 else open_mosaic(tiles, place, YEAR))
+        except ValueError as exc:
             found.unusable.append(SourceProblem(place, str(exc)))
     if not frames:
         found.skipped.append(SourceProblem(None, f"{src}: no AerialVL frames @UTC@lon@lat@.png"))
@@ -100,5 +119,6 @@ def read(src: Path, rule, facts=None, opts=None) -> Discovery:
     add_items(found, items, src)
     for path in files:
         if path not in maps and path not in frames:
-            unused(found, None, path, "not an AerialVL map (@name@..@.tif) or frame (@UTC@lon@lat@.png)")
+            unused(found, None, path, "not an AerialVL map (@name@..@.tif), VPR tile (@name@..@.png) or "
+                   "frame (@UTC@lon@lat@.png)")
     return found

@@ -222,3 +222,26 @@ def source_rows_per_strip(ortho: Orthophoto, factor: int) -> int:
     """Strip height: whole tile rows and a multiple of the downsampling factor."""
     base = ortho.tile_height or 64
     return base * factor // math.gcd(base, factor)
+
+
+@dataclass(frozen=True)
+class EastUpOrthophoto(Orthophoto):
+    """An image stored with its top facing east (AerialVL's VPR map tiles), shown north-up:
+    turned 90 degrees clockwise as it is read (pixel (r, c) is stored pixel (W - 1 - c, r) of
+    the stored image, whose width W is this one's height). ``stored`` is the image as stored;
+    ``corners`` are the geographic corners (north-west, south-east)."""
+
+    stored: Orthophoto | None = None
+
+    def read_strip(self, row0: int, row1: int, col0: int, col1: int) -> np.ndarray:
+        side = self.stored.height  # north-up columns run down the stored rows, reversed
+        data = read_uint8(self.stored, side - col1, side - col0, row0, row1)
+        return np.ascontiguousarray(np.rot90(data, k=-1))  # clockwise: the stored east to the right
+
+
+def open_east_up(path: Path, place: str, year: int, corners: Corners) -> EastUpOrthophoto:
+    """``path`` (any format OpenImageIO reads, PNG included), its top facing east, as a north-up
+    orthophoto of ``corners`` (north-west and south-east, from its name)."""
+    stored = open_orthophoto(path, place, year, corners)
+    return EastUpOrthophoto(stored.path, place, year, stored.width, stored.height, stored.channels,
+                            0, 0, corners, None, stored.samples, stored=stored)
