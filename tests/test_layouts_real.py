@@ -175,3 +175,105 @@ def test_aerialvl_an_ambiguous_vpr_tile_name_is_refused_in_one_line(vpr, tmp_pat
     problems = [line for line in err.splitlines() if line.startswith("  ")]
     assert len(problems) == 1 and f"{bad}: ambiguous corners: neither @LT@RB@" in problems[0], err
     assert not dest.exists()
+
+
+# --- Mosaics: overlaps, mixed resolutions, gaps --------------------------------------------
+
+def _tile(path: Path, image: np.ndarray, west: float, north: float, east: float, south: float):
+    from ul14tools.geo import Corners
+    from ul14tools.sources.orthophoto import open_orthophoto, write_tiled_tiff
+
+    write_tiled_tiff(path, np.ascontiguousarray(image), tile=16)
+    return open_orthophoto(path, "m", 2020, Corners(tl_lon=west, tl_lat=north, br_lon=east, br_lat=south))
+
+
+def _flat(h: int, w: int, value: int) -> np.ndarray:
+    return np.full((h, w, 3), value, np.uint8)
+
+
+def test_mosaic_overlap_the_last_by_name_wins_among_equal_pixel_sizes(tmp_path):
+    from ul14tools.sources.mosaic import open_mosaic
+
+    a = _tile(tmp_path / "a.tif", _flat(64, 64, 50), 0.0, 1.0, 1.0, 0.0)
+    b = _tile(tmp_path / "b.tif", _flat(64, 64, 200), 0.5, 1.0, 1.5, 0.0)  # overlaps a's east half
+    for order in ([a, b], [b, a]):  # whatever order the tiles are given in
+        image = open_mosaic(order, "m", 2020).read()
+        assert image.shape == (64, 96, 3)
+        assert (image[:, :32] == 50).all() and (image[:, 32:] == 200).all()
+
+
+def test_mosaic_overlap_the_finest_tile_wins_and_coarser_ones_are_resampled(tmp_path):
+    from ul14tools.sources.mosaic import open_mosaic
+
+    fine = _tile(tmp_path / "a.tif", _flat(64, 64, 50), 0.0, 1.0, 1.0, 0.0)
+    ramp = np.repeat(np.repeat((np.arange(32) * 4).astype(np.uint8)[None, :, None], 32, 0), 3, 2)
+    coarse = _tile(tmp_path / "b.tif", ramp, 0.5, 1.0, 1.5, 0.0)  # half the resolution, later name
+    mosaic = open_mosaic([fine, coarse], "m", 2020)
+    assert (mosaic.height, mosaic.width) == (64, 96)  # the finest pixel size
+    image = mosaic.read()
+    assert (image[:, :64] == 50).all()  # the overlap is the fine tile's, though b comes later
+    # east of the fine tile: the coarse tile enlarged bilinearly, virtual column j at its x = j / 2 - 0.25
+    x = (np.arange(64, 96) - 32) / 2 - 0.25
+    assert np.abs(image[5, 64:, 0].astype(float) - 4 * x).max() <= 1
+    assert (image[:, 64:] == image[:1, 64:]).all()  # the same along the rows
+
+
+def test_mosaic_gap_in_finds_a_pixel_under_no_tile_and_none_where_tiles_cover(tmp_path):
+    from ul14tools.sources.mosaic import open_mosaic
+
+    tiles = [_tile(tmp_path / f"{n}.tif", _flat(32, 32, 100), w, n_, w + 1, n_ - 1)
+             for n, w, n_ in (("nw", 0.0, 2.0), ("ne", 1.0, 2.0), ("sw", 0.0, 1.0))]  # no south-east tile
+    mosaic = open_mosaic(tiles, "m", 2020)
+    assert (mosaic.height, mosaic.width) == (64, 64)
+    assert mosaic.gap_in(0, 64, 0, 32) is None and mosaic.gap_in(0, 32, 0, 64) is None
+    lat, lon = mosaic.gap_in(20, 40, 20, 40)  # reaches into the south-east quadrant
+    assert lat < 1.0 and lon > 1.0
+    assert mosaic.gap_in(32, 33, 32, 33) == pytest.approx((1 - 0.5 / 32, 1 + 0.5 / 32))
+    assert mosaic.gap_in(-10, 0, 0, 64) is None  # outside the mosaic: an edge, not a gap
+    assert not mosaic.contains(0.5, 1.5)
+
+
+def test_a_visloc_photo_whose_views_could_reach_a_gap_is_skipped_and_counted(world, tmp_path, capsys):
+    """Flight 01's map as two tiles with a strip missing between them, beside one photo: that
+    photo is skipped and reported (exit 1, the count in the build report), the others built."""
+    import json
+
+    from test_layouts import VISLOC_HEADER, _write_csv
+    from ul14tools.sources.orthophoto import write_tiled_tiff
+
+    synth, truth = world
+    src = tmp_path / "visloc"
+    c = _corners(truth, "Alder")
+    image = _map(synth, "Alder")
+    shots = sorted(_shots(truth, "Alder"), key=lambda s: s["col_px"])
+    near = shots[0]  # the westernmost: the gap just east of it
+    gap0 = int(near["col_px"]) + 40
+    gap1 = gap0 + 16
+    lon_at = lambda col: c.tl_lon + (c.br_lon - c.tl_lon) * col / image.shape[1]  # noqa: E731
+    ranges = []
+    for name, part, west, east in (("satellite01_01-01", image[:, :gap0], c.tl_lon, lon_at(gap0)),
+                                   ("satellite01_01-02", image[:, gap1:], lon_at(gap1), c.br_lon)):
+        write_tiled_tiff(src / "01" / f"{name}.tif", np.ascontiguousarray(part))
+        ranges.append([f"{name}.tif", repr(c.tl_lat), repr(west), repr(c.br_lat), repr(east), "Alder"])
+    _write_csv(src / "satellite_coordinates_range.csv",
+               ["mapname", "LT_lat_map", "LT_lon_map", "RB_lat_map", "RB_lon_map", "region"], ranges)
+    rows = []
+    for k, shot in enumerate(shots, 1):
+        shutil.copy(_photo(synth, shot), _mkdir(src / "01" / "drone") / f"01_{k:04d}.JPG")
+        rows.append([k, f"01_{k:04d}.JPG", "2023-05-01", repr(shot["lat"]), repr(shot["lon"]),
+                     shot["altitude_m"], 0, 0, 0, 0])
+    _write_csv(src / "01" / "01.csv", VISLOC_HEADER, rows)
+    # --map-sizes 20 at --downsample 2: a view reaches (0.9 / 2 + 0.5) * 20 + 1 = 20 downsampled px
+    reach = 20 * 2
+    far = [s for s in shots if min(abs(s["col_px"] - gap0), abs(s["col_px"] - gap1)) > reach + 2]
+    assert near["col_px"] + reach > gap0 and len(far) == len(shots) - 1  # the world's shots allow the test
+    dest = tmp_path / "out"
+    assert main(["build", "test", str(src), str(dest), "--seed", "0", "--map-sizes", "20", "--out-size", "16",
+                 "--no-progress", "--all-places", "--layout", "uav-visloc"]) == 1
+    captured = capsys.readouterr()
+    out = captured.out + captured.err
+    assert f"{src / '01/drone/01_0001.JPG'}: a view around it could reach a gap between the tiles of " \
+           f"visloc01's mosaic (2 tiles from {src / '01/satellite01_01-01.tif'}; no imagery at (" in out
+    assert f"complete: {len(far)} queries" in out
+    report = json.loads((dest / "test" / ".ul14tools" / "build-report.json").read_text())
+    assert report["skipped"] == 1 and "could reach a gap" in report["problems"][0]

@@ -116,7 +116,7 @@ def read(src: Path, rule, facts=None, opts=None) -> Discovery:
                           taken=_taken(utc))
         if item is not None:
             items.append(item)
-    add_items(found, items, src)
+    add_items(found, items, src, opts)
     for path in files:
         if path not in maps and path not in frames:
             unused(found, None, path, "not an AerialVL map (@name@..@.tif), VPR tile (@name@..@.png) or "

@@ -1,6 +1,7 @@
 """What the layout readers share: a UAV item from a photo and a position read elsewhere."""
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 from ..builder.heights import HeightRule, Skip, Unusable, bin_height
@@ -70,6 +71,50 @@ def photo_item(found: Discovery, path: Path, gps: GpsFix, place: str | None, rul
                    position_from=position_from, position_part=position_part)
 
 
-def add_items(found: Discovery, items: list[UavItem], src: Path) -> None:
-    """Number each (place, height) group as the UL14 reader does (capture time, then path)."""
+def add_items(found: Discovery, items: list[UavItem], src: Path, opts=None) -> None:
+    """Number each (place, height) group as the UL14 reader does (capture time, then path);
+    with the build's ``opts``, an item any of whose views could reach a gap of a mosaic is
+    skipped first (:func:`off_gaps`)."""
+    if opts is not None:
+        items = off_gaps(found, items, opts)
     found.items += _assign_indices(items, src, found)
+
+
+def reach_px(opts, ortho) -> float:
+    """How far from the UAV, in source pixels of ``ortho``, a view of the build ``opts`` can
+    reach: a test view's centre is drawn within cover_rate / 2 of its side from the UAV (plus
+    the rounding of its box), a train window is centred on it."""
+    if opts.kind == "test":
+        half = max((opts.cover_rate / 2 + 0.5) * s + 1 for s in opts.map_sizes_px(ortho))
+    else:
+        half = opts.train_window_px(ortho) / 2 + 1
+    return half * opts.downsample
+
+
+def off_gaps(found: Discovery, items: list[UavItem], opts) -> list[UavItem]:
+    """``items`` less those any of whose views could reach a gap (no tile) of a mosaic they lie
+    on: reported as skipped, each naming the mosaic and where the gap is; the views are never
+    drawn on pixels with no imagery. The reach is that of every box the plan could draw (not
+    the one it draws), so whether an item is kept does not depend on its name or seed."""
+    kept = []
+    for item in items:
+        hits = [o for o in found.orthos if o.contains(item.gps.lat, item.gps.lon)]
+        place = place_of(item.place_hint if item.place_hint in found.places else None, item.gps, hits)
+        gap = None
+        for ortho in (o for o in hits if o.place == place and hasattr(o, "gap_in")):
+            r, c = ortho.latlon_to_source_px(item.gps.lat, item.gps.lon)
+            reach = reach_px(opts, ortho)
+            at = ortho.gap_in(math.floor(r - reach), math.ceil(r + reach), math.floor(c - reach),
+                              math.ceil(c + reach))
+            if at is not None:
+                gap = (ortho, at)
+                break
+        if gap is None:
+            kept.append(item)
+            continue
+        ortho, (lat, lon) = gap
+        found.skipped.append(SourceProblem(place, (
+            f"{item.origin}: a view around it could reach a gap between the tiles of {place}'s mosaic "
+            f"({len(ortho.tiles)} tiles from {ortho.path}; no imagery at ({lat:.7f}, {lon:.7f})); "
+            "skipped (give a tile covering the gap, or smaller views)")))
+    return kept

@@ -116,7 +116,7 @@ def read(src: Path, rule, facts=None, opts=None) -> Discovery:
             found.places.add(place)
         _orthophoto(found, place, tiles, ranges, src / RANGES, _year(rows_of[flight.name]), facts)
     for flight in flights:
-        _photos(src, flight, tables[flight.name], rows_of[flight.name], found, rule)
+        _photos(src, flight, tables[flight.name], rows_of[flight.name], found, rule, opts)
         for path in sorted(flight.iterdir()):
             if (path.is_dir() and path.name == "drone") or path == tables[flight.name] or _is_tile(path, flight):
                 continue
@@ -141,7 +141,7 @@ def _orthophoto(found, place, tiles, ranges, table, year, facts) -> None:
         found.orthos.append(open_mosaic(opened, place, year, table if rows else None, tuple(rows)))
 
 
-def _photos(src: Path, flight: Path, table: Path, rows, found: Discovery, rule) -> None:
+def _photos(src: Path, flight: Path, table: Path, rows, found: Discovery, rule, opts=None) -> None:
     place = place_name(flight.name)
     drone = flight / "drone"
     if not table.is_file():
@@ -171,7 +171,7 @@ def _photos(src: Path, flight: Path, table: Path, rows, found: Discovery, rule) 
                           table, f"line {line}")
         if item is not None:
             items.append(item)
-    add_items(found, items, src)
+    add_items(found, items, src, opts)
     for path in sorted(drone.rglob("*")) if drone.is_dir() else ():
         if path.is_file() and path not in named:
             unused(found, place, path, f"no row in {table}")
