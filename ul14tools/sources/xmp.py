@@ -3,12 +3,16 @@
 Drone makers write these as XMP properties, the camera's EXIF having no field for them (EXIF's
 GPSAltitude is above sea level, by the standard). Read here, each with the tag it came from:
 
-- height above take-off: DJI ``drone-dji:RelativeAltitude``; Parrot (and the Pix4D camera
-  namespace others use) ``Camera:AboveGroundAltitude``. DJI's ``AbsoluteAltitude`` (above sea
-  level) is read too, only to explain a refusal;
+- height above take-off: DJI ``drone-dji:RelativeAltitude``; Autel Robotics (EVO II and later
+  firmware: DJI's property names and DJI's namespace URI under the prefix ``drone:``, so read
+  as DJI's; or a namespace of ``autelrobotics.com``) ``RelativeAltitude``; Parrot (and the
+  Pix4D camera namespace others use) ``Camera:AboveGroundAltitude``. DJI's and Autel's
+  ``AbsoluteAltitude`` (above sea level) is read too, only to explain a refusal;
 - heading of the image top, degrees clockwise from north: DJI ``GimbalYawDegree`` (the camera;
-  nadir photos are oriented by the gimbal) else ``FlightYawDegree`` (the aircraft); Parrot
-  ``drone-parrot:CameraYawDegree``; senseFly and Pix4D ``Camera:Yaw``;
+  nadir photos are oriented by the gimbal) else ``FlightYawDegree`` (the aircraft); Autel the
+  same (``drone:`` in DJI's namespace, or an ``autelrobotics.com`` one, also ``Yaw``); Parrot
+  ``drone-parrot:CameraYawDegree``; senseFly and Pix4D ``Camera:Yaw`` (older Autel firmware,
+  ``rdf:about="Autel Robotics Meta Data"``, writes ``Camera:Yaw``: read in those namespaces);
 - capture time: ``exif:DateTimeOriginal``, ``xmp:CreateDate``, ``photoshop:DateCreated``.
 
 Properties are matched by namespace and local name, never by prefix (a prefix is the writer's
@@ -28,17 +32,25 @@ _DJI = "dji.com/drone-dji"
 _PIX4D = "pix4d.com/camera"
 _SENSEFLY = "sensefly.com/camera"
 _PARROT = "drone-parrot"
+# Autel Robotics: newer firmware writes DJI's properties under the prefix ``drone:`` bound to
+# DJI's own namespace (read as DJI's); a namespace of its own domain is read as well.
+_AUTEL = "autelrobotics.com"
 _EXIF = "ns.adobe.com/exif/"
 _XMP = "ns.adobe.com/xap/1.0/"
 _PHOTOSHOP = "ns.adobe.com/photoshop/"
 
 #: (namespace part, local name, how a message names it), first found wins.
 RELATIVE = ((_DJI, "RelativeAltitude", "XMP drone-dji:RelativeAltitude"),
+            (_AUTEL, "RelativeAltitude", "XMP Autel RelativeAltitude"),
             (_PIX4D, "AboveGroundAltitude", "XMP Camera:AboveGroundAltitude"),
             (_SENSEFLY, "AboveGroundAltitude", "XMP Camera:AboveGroundAltitude"))
-ABSOLUTE = ((_DJI, "AbsoluteAltitude", "XMP drone-dji:AbsoluteAltitude"),)
+ABSOLUTE = ((_DJI, "AbsoluteAltitude", "XMP drone-dji:AbsoluteAltitude"),
+            (_AUTEL, "AbsoluteAltitude", "XMP Autel AbsoluteAltitude"))
 HEADING = ((_DJI, "GimbalYawDegree", "XMP drone-dji:GimbalYawDegree"),
            (_DJI, "FlightYawDegree", "XMP drone-dji:FlightYawDegree"),
+           (_AUTEL, "GimbalYawDegree", "XMP Autel GimbalYawDegree"),
+           (_AUTEL, "FlightYawDegree", "XMP Autel FlightYawDegree"),
+           (_AUTEL, "Yaw", "XMP Autel Yaw"),
            (_PARROT, "CameraYawDegree", "XMP drone-parrot:CameraYawDegree"),
            (_PIX4D, "Yaw", "XMP Camera:Yaw"),
            (_SENSEFLY, "Yaw", "XMP Camera:Yaw"))
