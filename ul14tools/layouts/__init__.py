@@ -7,7 +7,8 @@ and skipped items named), so the plan, writer and provenance are the same for ev
     ul14         satellite/<year>/<place>.tif + PosInfo.txt, uav/ (the builder's own reader)
     uav-visloc   NN/drone/NN_XXXX.JPG, NN/NN.csv, NN/satelliteNN*.tif,
                  satellite_coordinates_range.csv                          (:mod:`.visloc`)
-    aerialvl     @name@LTlon@LTlat@RBlon@RBlat@.tif, @UTC@lon@lat@.png      (:mod:`.aerialvl`)
+    aerialvl     @name@LTlon@LTlat@RBlon@RBlat@.tif, VPR tiles @name@LB..@RT..@.png,
+                 @UTC@lon@lat@.png                                          (:mod:`.aerialvl`)
     denseuav     Dense_GPS_ALL.txt, */drone/<id>/H80.JPG, */satellite/<id>/H80.tif
                                                                           (:mod:`.denseuav`)
 """

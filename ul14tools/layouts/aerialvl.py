@@ -67,11 +67,11 @@ def _taken(utc: str | None) -> str | None:
         return None
 
 
-def open_map(path: Path, place: str, corners: Corners):
+def open_map(path: Path, place: str, corners: Corners, facts=None):
     """A map (``.tif``, north-up) or a VPR tile (``.png``, its top facing east: turned north-up)."""
     if path.suffix.lower() == ".png":
-        return open_east_up(path, place, YEAR, corners)
-    return open_orthophoto(path, place, YEAR, corners, None)
+        return open_east_up(path, place, YEAR, corners, facts=facts)
+    return open_orthophoto(path, place, YEAR, corners, None, facts=facts)
 
 
 def read(src: Path, rule, facts=None, opts=None) -> Discovery:
@@ -89,7 +89,7 @@ def read(src: Path, rule, facts=None, opts=None) -> Discovery:
             found.places.add(place)
         try:
             place, corners = map_corners(path)
-            by_place.setdefault(place, []).append(open_map(path, place, corners))
+            by_place.setdefault(place, []).append(open_map(path, place, corners, facts))
         except (OSError, ValueError) as exc:
             found.unusable.append(SourceProblem(place, str(exc)))
             failed.add(place)

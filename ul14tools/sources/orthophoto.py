@@ -239,9 +239,9 @@ class EastUpOrthophoto(Orthophoto):
         return np.ascontiguousarray(np.rot90(data, k=-1))  # clockwise: the stored east to the right
 
 
-def open_east_up(path: Path, place: str, year: int, corners: Corners) -> EastUpOrthophoto:
+def open_east_up(path: Path, place: str, year: int, corners: Corners, facts=None) -> EastUpOrthophoto:
     """``path`` (any format OpenImageIO reads, PNG included), its top facing east, as a north-up
     orthophoto of ``corners`` (north-west and south-east, from its name)."""
-    stored = open_orthophoto(path, place, year, corners)
+    stored = open_orthophoto(path, place, year, corners, facts=facts)
     return EastUpOrthophoto(stored.path, place, year, stored.width, stored.height, stored.channels,
                             0, 0, corners, None, stored.samples, stored=stored)
