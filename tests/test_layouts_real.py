@@ -233,6 +233,19 @@ def test_mosaic_gap_in_finds_a_pixel_under_no_tile_and_none_where_tiles_cover(tm
     assert not mosaic.contains(0.5, 1.5)
 
 
+def test_mosaic_the_part_pixel_at_its_edge_is_no_gap(tmp_path):
+    """Tiles whose union is no whole number of the finest pixels: the mosaic's last column
+    reaches past them by a part of a pixel, an edge like any orthophoto's, not a gap."""
+    from ul14tools.sources.mosaic import open_mosaic
+
+    fine = _tile(tmp_path / "a.tif", _flat(64, 64, 50), 0.0, 1.0, 1.0, 0.0)
+    coarse = _tile(tmp_path / "b.tif", _flat(30, 30, 90), 1.0, 1.0, 1.49, 0.0)
+    mosaic = open_mosaic([fine, coarse], "m", 2020)
+    assert mosaic.width == 96 and (95 + 0.5) / 64 > 1.49  # its last column's centre is past b
+    assert mosaic.gap_in(0, 64, 0, 96) is None
+    assert mosaic.gap_in(0, 64, 0, 200) is None
+
+
 def test_a_visloc_photo_whose_views_could_reach_a_gap_is_skipped_and_counted(world, tmp_path, capsys):
     """Flight 01's map as two tiles with a strip missing between them, beside one photo: that
     photo is skipped and reported (exit 1, the count in the build report), the others built."""

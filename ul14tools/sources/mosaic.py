@@ -93,6 +93,14 @@ class MosaicOrthophoto(Orthophoto):
         if row0 >= row1 or col0 >= col1:
             return None
         lat, lon = self._centres(row0, row1, col0, col1)
+        # the last row and column may reach past the tiles by less than a pixel (whole pixels):
+        # an edge, not a gap
+        south = min(t.corners.br_lat for t in self.tiles)
+        east = max(t.corners.br_lon for t in self.tiles)
+        lat, lon = lat[lat >= south], lon[lon < east]
+        if not len(lat) or not len(lon):
+            return None
+        row1, col1 = row0 + len(lat), col0 + len(lon)
         spans = []
         for tile in self.tiles:
             rows, cols = _under(tile, lat, lon)
