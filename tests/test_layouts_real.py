@@ -290,3 +290,17 @@ def test_a_visloc_photo_whose_views_could_reach_a_gap_is_skipped_and_counted(wor
     assert f"complete: {len(far)} queries" in out
     report = json.loads((dest / "test" / ".ul14tools" / "build-report.json").read_text())
     assert report["skipped"] == 1 and "could reach a gap" in report["problems"][0]
+
+
+def test_denseuav_a_line_in_the_readmes_order_latitude_first_is_read_by_its_letters(world, tmp_path, capsys):
+    src, h80 = _dense_published(world, tmp_path, world_files=True)
+    gps = src / "Dense_GPS_ALL.txt"
+    lines = gps.read_text().splitlines()
+    path, lon, lat, height = lines[0].split()
+    lines[0] = f"{path} {lat} {lon} {height}"  # N.. E..
+    gps.write_text("\n".join(lines) + "\n")
+    dest = tmp_path / "out"
+    assert main(["build", "test", str(src), str(dest), *OPTIONS, "--places", "dense000000",
+                 "--layout", "denseuav", "--keep-going"]) == 0
+    assert _uav_gps(dest / "test", "dense000000_90_0") == pytest.approx(
+        (h80["000000"]["lat"], h80["000000"]["lon"]), abs=1e-7)

@@ -95,8 +95,11 @@ def _gps_lines(path: Path, found: Discovery) -> dict[tuple[str, str], _Line]:
                 raise ValueError(f"{fields[0]!r} names no <location>/<file>")
             if len(fields) not in (3, 4):
                 raise ValueError(f"{len(fields)} fields")
-            lon = _degrees(fields[1], "E", "W", "longitude")
-            lat = _degrees(fields[2], "N", "S", "latitude")
+            first, second = fields[1], fields[2]
+            if first[:1].upper() in ("N", "S") and second[:1].upper() in ("E", "W"):
+                first, second = second, first  # the README's order (latitude first): the letters tell
+            lon = _degrees(first, "E", "W", "longitude")
+            lat = _degrees(second, "N", "S", "latitude")
             check_position(lat, lon)
             height = number(fields[3], "height") if len(fields) == 4 else None
         except ValueError as exc:
