@@ -52,11 +52,7 @@ class MosaicOrthophoto(Orthophoto):
 
     def read_strip(self, row0: int, row1: int, col0: int, col1: int) -> np.ndarray:
         out = np.zeros((row1 - row0, col1 - col0, 3), np.uint8)
-        c = self.corners
-        d_lat = (c.tl_lat - c.br_lat) / self.height
-        d_lon = (c.br_lon - c.tl_lon) / self.width
-        lat = c.tl_lat - (np.arange(row0, row1) + 0.5) * d_lat  # virtual pixel centres
-        lon = c.tl_lon + (np.arange(col0, col1) + 0.5) * d_lon
+        lat, lon = self._centres(row0, row1, col0, col1)
         for tile in (self.tiles[i] for i in self.paint_order or range(len(self.tiles))):
             t = tile.corners
             rows, cols = _under(tile, lat, lon)
@@ -76,8 +72,8 @@ class MosaicOrthophoto(Orthophoto):
             out[rows[0]:rows[-1] + 1, cols[0]:cols[-1] + 1] = part
         return out
 
-
     def _centres(self, row0: int, row1: int, col0: int, col1: int):
+        """Latitudes and longitudes of the virtual pixel centres of the window."""
         c = self.corners
         d_lat = (c.tl_lat - c.br_lat) / self.height
         d_lon = (c.br_lon - c.tl_lon) / self.width

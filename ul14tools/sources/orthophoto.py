@@ -227,8 +227,8 @@ def source_rows_per_strip(ortho: Orthophoto, factor: int) -> int:
 @dataclass(frozen=True)
 class EastUpOrthophoto(Orthophoto):
     """An image stored with its top facing east (AerialVL's VPR map tiles), shown north-up:
-    turned 90 degrees clockwise as it is read (pixel (r, c) is stored pixel (W - 1 - c, r) of
-    the stored image, whose width W is this one's height). ``stored`` is the image as stored;
+    turned 90 degrees clockwise as it is read (pixel (r, c) is stored pixel (H - 1 - c, r), H
+    the stored image's height, which is this one's width). ``stored`` is the image as stored;
     ``corners`` are the geographic corners (north-west, south-east)."""
 
     stored: Orthophoto | None = None
