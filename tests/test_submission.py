@@ -576,3 +576,17 @@ def test_fixture_predictions_of_the_wrong_length_write_nothing(small_split_dir, 
     with pytest.raises(ValueError):
         write_predictions_csv(path, read_test_split(small_split_dir), [1.0, 2.0], [1.0, 2.0])
     assert not path.exists()
+
+
+def test_authors_path_parts_are_those_of_pathlib_for_every_short_path():
+    """path_parts splits by hand for speed; it must give PurePosixPath's parts (either separator)."""
+    import itertools
+    from pathlib import PurePosixPath
+
+    from ul14tools.scoring.authors_json import path_parts
+
+    pieces = ["/", "\\", ".", "..", "UAV", "//", "", " "]
+    for k in range(1, 5):
+        for combo in itertools.product(pieces, repeat=k):
+            text = "".join(combo)
+            assert path_parts(text) == PurePosixPath(text.replace("\\", "/")).parts, text

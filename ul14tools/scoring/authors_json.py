@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import itertools
 import re
-from pathlib import PurePath
 from typing import TYPE_CHECKING
 
 from .. import jsonread
@@ -157,8 +156,14 @@ def _paths(raw) -> str | list | None:
 
 
 def path_parts(path: str) -> tuple[str, ...]:
-    """The parts of a path written with either separator (the authors' scripts ran on both)."""
-    return PurePath(path.replace("\\", "/")).parts
+    """The parts of a path written with either separator (the authors' scripts ran on both), as
+    PurePosixPath(...).parts gives them. By hand: pathlib spends seconds on a 27,972-item file
+    (two paths an item), a split spends milliseconds."""
+    text = path.replace("\\", "/")
+    parts = tuple(p for p in text.split("/") if p and p != ".")
+    if not text.startswith("/"):
+        return parts
+    return ("//" if text.startswith("//") and not text.startswith("///") else "/", *parts)
 
 
 def own_paths(item: dict, index: int, where: str, batches: BatchPositions):
