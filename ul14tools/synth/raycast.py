@@ -72,6 +72,18 @@ def cast(heights: np.ndarray, gx: np.ndarray, gy: np.ndarray, wx, wy, step_m: fl
     return Hits(x.astype(np.float32), y.astype(np.float32), t.astype(np.float32), wall)
 
 
+def sample_points(image: np.ndarray, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """``image`` bilinearly at K scattered pixel-centre points (1-D ``x``, ``y``): (K, ...) .
+    cv2.remap takes maps under 32767 on a side, so the points go in rows of 4096."""
+    k = len(x)
+    rows = -(-k // 4096) or 1
+    pad = rows * 4096 - k
+    mx = np.pad(np.asarray(x, np.float32) - 0.5, (0, pad)).reshape(rows, 4096)
+    my = np.pad(np.asarray(y, np.float32) - 0.5, (0, pad)).reshape(rows, 4096)
+    out = cv2.remap(image, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REFLECT)
+    return out.reshape(rows * 4096, *image.shape[2:])[:k]
+
+
 def look_up(image: np.ndarray, hits: Hits) -> np.ndarray:
     """The image (the orthophoto, drawn at ground positions) at the points the rays see."""
     return cv2.remap(image, hits.x - 0.5, hits.y - 0.5, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REFLECT)
