@@ -201,6 +201,16 @@ def _all_text(engine) -> str:
 
 # --- migrations and init ------------------------------------------------------------------------
 
+@pytest.mark.parametrize("name", ["🚁 UAV challenge", 'a "quoted" \\ name', "東京 2027"])
+def test_a_site_named_beyond_ascii_or_with_quotes_opens_again(backend, tmp_path, small_split_dir, name):
+    """site.toml must read back as written: a character beyond the BMP (an emoji) was written as
+    a JSON surrogate pair, which TOML refuses, and the site could never be opened again."""
+    made = init_site(tmp_path / "s", small_split_dir, name, db_url=backend.url)
+    made.close()
+    with open_site(tmp_path / "s") as opened:
+        assert opened.config["name"] == name
+
+
 def test_init_creates_the_schema_at_head_as_the_models_declare(site, backend):
     engine = site.store.engine
     assert db.current_revision(engine) == db.head_revision() == "0002"
@@ -354,6 +364,16 @@ def test_a_worker_whose_lease_was_taken_over_commits_nothing(site, small_truth):
         assert conn.execute(text("SELECT worker_id, rds FROM result")).all() == [("B", 0.5)]
 
 
+def _stuck_split(small_split_dir, tmp_path) -> Path:
+    """A copy of the split a worker hangs on while scoring: one labels.json is a FIFO no one writes."""
+    stuck = tmp_path / "stuck-split"
+    shutil.copytree(small_split_dir, stuck)
+    first = sorted(stuck.glob("*/labels.json"))[0]
+    first.unlink()
+    os.mkfifo(first)
+    return stuck
+
+
 def _die_with_pytest():
     """The worker below is killed by the test; should pytest itself die first, so does it (Linux)."""
     try:
@@ -376,11 +396,7 @@ def test_a_worker_killed_mid_scoring_has_its_job_scored_once_by_another(site, sm
     site.store.set_settings({"lease_seconds": "2"})
     team = _team(site)
     sid = site.store.submit(team, "test", _predictions(small_truth), "p.csv").id
-    stuck = tmp_path / "stuck-split"
-    shutil.copytree(small_split_dir, stuck)
-    first = sorted(stuck.glob("*/labels.json"))[0]
-    first.unlink()
-    os.mkfifo(first)
+    stuck = _stuck_split(small_split_dir, tmp_path)
     _set_phase(site, split_path=str(stuck))
     worker = subprocess.Popen([str(Path(sys.executable).with_name("ul14")), "serve", "worker", str(site.root),
                                "--poll", "0.1"], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
@@ -479,6 +495,38 @@ def test_invalid_files_count_where_the_site_says_so(site, small_truth):
     work(site.store, Scorer(), once=True)
     assert [v.status for v in site.store.submissions_of(team)] == ["invalid", "invalid"]
     assert site.store.quota_left(team, "test") == (3, 98)
+
+
+def _files(site) -> list:
+    return sorted(p for p in (site.root / "files").rglob("*") if p.is_file())
+
+
+def test_invalid_files_that_do_not_count_are_bounded_per_day(site, small_truth):
+    """Free invalid files would let a token fill the disk: the site takes max_invalid_per_day of
+    them a UTC day (then 429), and a valid file is still taken after that."""
+    site.store.set_settings({"max_invalid_per_day": "3"})
+    team = _team(site)
+    for i in range(3):
+        bad = _bad_predictions(small_truth) + f"# {i}\n".encode()
+        assert site.store.submit(team, "test", bad, f"bad{i}.csv", scorer=Scorer()).status == "invalid"
+    stored = _files(site)
+    with pytest.raises(Refused, match="3 invalid files today") as refused:
+        site.store.submit(team, "test", _bad_predictions(small_truth) + b"# more\n", "bad.csv", scorer=Scorer())
+    assert refused.value.kind == "quota" and _files(site) == stored and len(stored) == 3
+    assert site.store.submit(team, "test", _predictions(small_truth), "p.csv", scorer=Scorer()).status == "queued"
+    site.store.clock = lambda: time.time() + 86400  # the next UTC day
+    assert site.store.submit(team, "test", _bad_predictions(small_truth) + b"# day 2\n", "b.csv",
+                             scorer=Scorer()).status == "invalid"
+
+
+def test_a_team_at_its_quota_is_refused_before_its_file_is_stored(site, small_truth):
+    _set_phase(site, quota_per_day=1)
+    team = _team(site)
+    site.store.submit(team, "test", _predictions(small_truth), "p.csv")
+    stored = _files(site)
+    with pytest.raises(Refused, match="submissions of today"):
+        site.store.submit(team, "test", _predictions(small_truth, seed=9), "q.csv")
+    assert _files(site) == stored  # nothing written for the refused one
 
 
 def test_a_job_failing_through_no_fault_of_the_file_gives_the_quota_back(site, small_truth, tmp_path):
@@ -612,6 +660,28 @@ def test_a_stopped_worker_hands_its_job_back_at_once(site, small_truth, monkeypa
     monkeypatch.setattr(scorer, "score", interrupted)
     with pytest.raises(KeyboardInterrupt):
         work(site.store, scorer, worker_id="stopped", once=True)
+    assert site.store.submission(sid).status == "queued"
+    with site.store.engine.connect() as conn:
+        assert conn.execute(text("SELECT attempts, lease_id FROM job")).one() == (0, None)
+    assert work(site.store, Scorer(), once=True) == 1
+
+
+
+def test_a_worker_stopped_before_it_starts_scoring_hands_its_job_back_too(site, small_truth, monkeypatch):
+    """Ctrl-C (or the SIGINT of ``--workers``) just after the claim, while the worker still reads
+    the submission and phase: the job must not wait an hour for its lease (found by the SIGTERM
+    test of tests/test_serve_workers.py on a loaded machine)."""
+    site.store.set_settings({"lease_seconds": "3600"})
+    sid = site.store.submit(_team(site), "test", _predictions(small_truth), "p.csv").id
+    real = site.store.phase_by_id
+
+    def interrupted(*args, **kwargs):  # process() reads the phase before its scoring starts
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(site.store, "phase_by_id", interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        work(site.store, Scorer(), worker_id="stopped", once=True)
+    monkeypatch.setattr(site.store, "phase_by_id", real)
     assert site.store.submission(sid).status == "queued"
     with site.store.engine.connect() as conn:
         assert conn.execute(text("SELECT attempts, lease_id FROM job")).one() == (0, None)
@@ -854,6 +924,9 @@ def test_export_then_init_from_recreates_the_site(site, small_truth, target_url,
         expected["submissions"] = [dict(sub, status="queued") if sub["id"] == claimed else sub
                                    for sub in before["submissions"]]
         assert after == expected  # same ids, board, token hashes, results and files byte for byte
+        with new.store.engine.connect() as conn:  # handed back as a stopped worker does: not an attempt
+            assert conn.execute(text("SELECT attempts, lease_id FROM job WHERE submission_id = :s"),
+                                {"s": claimed}).one() == (0, None)
         assert new.store.team_for_token(token_a).id == team_a  # the old token still works
         with new.store.engine.begin() as conn:  # unrevealed, the public board is the old one too
             conn.execute(text("UPDATE phase SET revealed_at = NULL"))

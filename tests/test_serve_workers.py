@@ -3,7 +3,6 @@ PostgreSQL; every job scored exactly once, and SIGTERM of the parent stops every
 from __future__ import annotations
 
 import os
-import shutil
 import signal
 import subprocess
 import sys
@@ -16,7 +15,7 @@ if not os.environ.get("CI"):  # CI installs the serve extra (make test): there a
     pytest.importorskip("sqlalchemy")
 from sqlalchemy import text  # noqa: E402
 
-from test_serve_store import _die_with_pytest, _predictions, _set_phase, _team, backend, pg_cluster, site  # noqa: E402,F401
+from test_serve_store import _die_with_pytest, _predictions, _set_phase, _stuck_split, _team, backend, pg_cluster, site  # noqa: E402,F401
 
 pytestmark = pytest.mark.filterwarnings("error::ResourceWarning",
                                         "error::pytest.PytestUnraisableExceptionWarning")
@@ -43,6 +42,15 @@ def _children(pid: int) -> list[int]:
     return out
 
 
+def _wait_for_children(parent, n: int) -> float:
+    """Wait until ``parent`` has ``n`` children; the deadline the caller goes on with."""
+    deadline = time.time() + 120
+    while len(_children(parent.pid)) < n:
+        assert time.time() < deadline and parent.poll() is None
+        time.sleep(0.1)
+    return deadline
+
+
 def _alive(pid: int) -> bool:
     try:
         state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
@@ -55,14 +63,16 @@ def test_three_worker_processes_score_every_job_exactly_once(site, small_truth):
     team = _team(site)
     _set_phase(site, quota_per_day=10)
     ids = [site.store.submit(team, "test", _predictions(small_truth, seed=i), f"p{i}.csv").id for i in range(6)]
-    done = subprocess.run(_worker(site, "--once", "--workers", "3"), env=ENV, cwd=ROOT, capture_output=True,
-                          text=True, timeout=600)
+    # unbuffered, as under CI: print() there writes a line and its newline apart, and the three
+    # children's last lines ran into one
+    done = subprocess.run(_worker(site, "--once", "--workers", "3"), env={**ENV, "PYTHONUNBUFFERED": "1"},
+                          cwd=ROOT, capture_output=True, text=True, timeout=600)
     assert done.returncode == 0, done.stderr
     starts = [line for line in done.stdout.splitlines() if line.startswith("worker ") and " of 3: process " in line]
     assert len(starts) == 3 and len({line.split()[-1] for line in starts}) == 3  # three processes
     finished = [int(line.rsplit(" ", 1)[1]) for line in done.stdout.splitlines()
                 if line.startswith("no queued jobs left; this worker finished")]
-    assert len(finished) == 3 and sum(finished) == 6
+    assert len(finished) == 3 and sum(finished) == 6, done.stdout
     with site.store.engine.connect() as conn:
         rows = conn.execute(text("SELECT submission_id FROM result ORDER BY submission_id")).scalars().all()
     assert rows == ids  # each once
@@ -75,18 +85,11 @@ def test_sigterm_of_the_parent_stops_every_child_and_hands_its_job_back(site, sm
     FIFO no one writes): every child ends, and the stuck job is back in the queue at once (not
     at its lease's expiry, an hour away), its attempt not counted."""
     site.store.set_settings({"lease_seconds": "3600"})
-    stuck = tmp_path / "stuck-split"
-    shutil.copytree(small_split_dir, stuck)
-    first = sorted(stuck.glob("*/labels.json"))[0]
-    first.unlink()
-    os.mkfifo(first)
+    stuck = _stuck_split(small_split_dir, tmp_path)
     parent = subprocess.Popen(_worker(site, "--workers", "2"), env=ENV, cwd=ROOT, stdout=subprocess.PIPE,
                               stderr=subprocess.PIPE, text=True, preexec_fn=_die_with_pytest)
     try:
-        deadline = time.time() + 120
-        while len(_children(parent.pid)) < 2:
-            assert time.time() < deadline and parent.poll() is None
-            time.sleep(0.1)
+        deadline = _wait_for_children(parent, 2)
         children = _children(parent.pid)
         team = _team(site)
         _set_phase(site, split_path=str(stuck))  # before any job: a worker keeps the truth it read
@@ -115,3 +118,77 @@ def test_workers_out_of_range_are_refused(site, capsys):
         with pytest.raises(SystemExit) as exc:
             main(["serve", "worker", str(site.root), "--workers", bad])
         assert exc.value.code == 2 and "--workers" in capsys.readouterr().err
+
+
+def test_a_folder_that_is_not_a_site_is_refused_before_any_worker_starts(tmp_path):
+    done = subprocess.run(_worker(type("S", (), {"root": tmp_path})(), "--workers", "3"), env=ENV, cwd=ROOT,
+                          capture_output=True, text=True, timeout=120)
+    assert done.returncode == 2 and "is not a site" in done.stderr and len(done.stderr.splitlines()) == 1
+    assert "worker 1 of 3" not in done.stdout
+
+
+def test_workers_that_keep_failing_at_once_end_the_command(site):
+    """The children are killed and the site.toml removed: every restart fails at once; after
+    five such exits in a row (pauses 1, 2, 4, 8 s) the command ends with one line, exit 2."""
+    parent = subprocess.Popen(_worker(site, "--workers", "2"), env=ENV, cwd=ROOT, stdout=subprocess.PIPE,
+                              stderr=subprocess.PIPE, text=True, preexec_fn=_die_with_pytest)
+    try:
+        _wait_for_children(parent, 2)
+        time.sleep(1.0)  # their imports done, polling
+        (site.root / "site.toml").unlink()
+        for child in _children(parent.pid):
+            os.kill(child, signal.SIGKILL)
+        out, err = parent.communicate(timeout=180)
+    finally:
+        if parent.poll() is None:
+            parent.kill()
+            parent.communicate(timeout=30)
+    assert parent.returncode == 2 and "in a row exited within" in err.splitlines()[-1]
+    assert err.count("starting it again") == 4 and not _children(parent.pid)
+
+
+def test_a_worker_killed_by_a_signal_makes_the_command_fail(site, small_truth, small_split_dir, tmp_path):
+    """--once: one child is stuck scoring (a FIFO in the split) and killed with SIGKILL; its job
+    stays leased, so the command must not say all went well."""
+    stuck = _stuck_split(small_split_dir, tmp_path)
+    _set_phase(site, split_path=str(stuck))
+    sid = site.store.submit(_team(site), "test", _predictions(small_truth), "p.csv").id
+    parent = subprocess.Popen(_worker(site, "--once", "--workers", "2"), env=ENV, cwd=ROOT,
+                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, preexec_fn=_die_with_pytest)
+    try:
+        deadline = time.time() + 120
+        while site.store.submission(sid).status != "scoring":
+            assert time.time() < deadline and parent.poll() is None
+            time.sleep(0.1)
+        with site.store.engine.connect() as conn:
+            holder = conn.execute(text("SELECT worker_id FROM job")).scalar()
+        os.kill(int(holder.split(":")[1]), signal.SIGKILL)  # worker ids are host:pid:thread
+        out, err = parent.communicate(timeout=120)
+    finally:
+        if parent.poll() is None:
+            parent.kill()
+            parent.communicate(timeout=30)
+    assert parent.returncode == 1 and "1 of 2 workers failed (exit -9)" in err
+    assert "workers finished: no queued jobs left" not in out
+
+
+def test_children_stop_and_hand_back_when_the_parent_is_killed(site, small_truth, small_split_dir, tmp_path):
+    """SIGKILL of the parent (no chance to pass anything on): Linux sends each child SIGINT, so
+    the stuck job is queued again at once, not after its hour-long lease."""
+    site.store.set_settings({"lease_seconds": "3600"})
+    stuck = _stuck_split(small_split_dir, tmp_path)
+    _set_phase(site, split_path=str(stuck))
+    sid = site.store.submit(_team(site), "test", _predictions(small_truth), "p.csv").id
+    parent = subprocess.Popen(_worker(site, "--workers", "2"), env=ENV, cwd=ROOT, stdout=subprocess.DEVNULL,
+                              stderr=subprocess.DEVNULL, preexec_fn=_die_with_pytest)
+    deadline = time.time() + 120
+    while site.store.submission(sid).status != "scoring":
+        assert time.time() < deadline and parent.poll() is None
+        time.sleep(0.1)
+    children = _children(parent.pid)
+    parent.kill()
+    parent.wait(30)
+    while any(_alive(c) for c in children):
+        assert time.time() < deadline
+        time.sleep(0.1)
+    assert site.store.submission(sid).status == "queued"

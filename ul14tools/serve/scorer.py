@@ -157,14 +157,7 @@ def process(store, scorer: Scorer, lease: jobs.Lease, lease_s: float | None = No
             last = lease.attempt >= store.setting_int("max_attempts")
             outcome = dict(status="failed" if last else "retry",
                            problems=f"scoring failed ({type(exc).__name__}: {exc}); not counted")
-        except KeyboardInterrupt:  # the worker is stopped: hand the job back now, not at lease expiry
-            stop.set()
-            try:
-                jobs.finish(store, lease, "release")
-            except jobs.LeaseLost:
-                pass
-            raise
-    finally:
+    finally:  # a stop (KeyboardInterrupt) goes on to work(), which hands the job back
         stop.set()
         beater.join()
     try:
@@ -199,7 +192,15 @@ def work(store, scorer: Scorer | None = None, worker_id: str | None = None, once
                 break
             time.sleep(poll_s)
             continue
-        outcome = process(store, scorer, lease, lease_s)
+        try:
+            outcome = process(store, scorer, lease, lease_s)
+        except KeyboardInterrupt:  # the worker is stopped, wherever in process(): hand the job
+            # back now, not at its lease's expiry
+            try:
+                jobs.finish(store, lease, "release")
+            except jobs.LeaseLost:  # taken over meanwhile: nothing of ours to hand back
+                pass
+            raise
         done += outcome != "lost"
         if log is not None:
             log(f"submission {lease.submission_id}: {outcome}")
