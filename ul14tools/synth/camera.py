@@ -48,6 +48,19 @@ def footprint_side_px(altitude_m: float, metres_per_px: float = METRES_PER_PX,
     return 2.0 * altitude_m * math.tan(math.radians(fov_deg) / 2.0) / metres_per_px
 
 
+def camera_rotation(heading_deg: float, tilt_deg: tuple[float, float] = (0.0, 0.0)) -> np.ndarray:
+    """3x3 rotation from camera axes (x right, y down the image, z along the optical axis) to
+    world axes (x east, y south, z down); at heading 0 and no tilt the camera axes are the world
+    axes."""
+    psi = math.radians(heading_deg)
+    c, s = math.cos(psi), math.sin(psi)
+    r_yaw = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+    a, b = (math.radians(t) for t in tilt_deg)
+    r_x = np.array([[1, 0, 0], [0, math.cos(a), -math.sin(a)], [0, math.sin(a), math.cos(a)]])
+    r_y = np.array([[math.cos(b), 0, math.sin(b)], [0, 1, 0], [-math.sin(b), 0, math.cos(b)]])
+    return r_yaw @ r_x @ r_y
+
+
 def uav_homography(shot: UavShot, out_size: int = 512, metres_per_px: float = METRES_PER_PX,
                    fov_deg: float = 60.0, tilt_deg: tuple[float, float] = (0.0, 0.0)
                    ) -> np.ndarray:
@@ -57,14 +70,7 @@ def uav_homography(shot: UavShot, out_size: int = 512, metres_per_px: float = ME
     (centre_col, centre_row)."""
     N = int(out_size)
     f = 1.0 / math.tan(math.radians(fov_deg) / 2.0)        # focal length, half-width = 1
-    psi = math.radians(shot.heading_deg)
-    c, s = math.cos(psi), math.sin(psi)
-    # world axes: x east, y south, z down; at heading 0 the camera axes are the world axes
-    r_yaw = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
-    a, b = (math.radians(t) for t in tilt_deg)
-    r_x = np.array([[1, 0, 0], [0, math.cos(a), -math.sin(a)], [0, math.sin(a), math.cos(a)]])
-    r_y = np.array([[math.cos(b), 0, math.sin(b)], [0, 1, 0], [-math.sin(b), 0, math.cos(b)]])
-    R = r_yaw @ r_x @ r_y
+    R = camera_rotation(shot.heading_deg, tilt_deg)
     h = float(shot.altitude_m)
     # normalised image coords (xn, yn, 1) -> ground metres (east, south, 1), homogeneous
     ground = np.diag([h, h, 1.0]) @ R @ np.diag([1.0, 1.0, f])
@@ -143,16 +149,29 @@ def render_uav_view_with(ortho: np.ndarray, shot: UavShot, effects: CameraEffect
     e = N - 0.5
     corners = H @ np.array([[-0.5, -0.5, 1], [e, -0.5, 1], [e, e, 1], [-0.5, e, 1]], float).T
     corners = (corners[:2] / corners[2]).T                     # (x, y) in the orthophoto
+    crop, to_crop = prefiltered_crop(ortho, corners, corners, N, effects.blur_px)
+    Hc = to_crop @ H
+    img = cv2.warpPerspective(crop, Hc, (N, N), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
+                              borderMode=cv2.BORDER_REFLECT_101)
+    return photometric(img, effects, rng)
+
+
+def prefiltered_crop(ortho: np.ndarray, corners: np.ndarray, extent: np.ndarray, N: int,
+                     blur_px: float) -> tuple[np.ndarray, np.ndarray]:
+    """The part of ``ortho`` a photo of N x N pixels samples, reduced and blurred against
+    aliasing, and the 3x3 map from orthophoto (x, y, 1) to that crop. ``corners``: the ideal
+    footprint's (4, 2) corners (x, y), which set the scale; ``extent``: (K, 2) points the crop
+    must hold (the corners, or every ray's ground point of a distorted lens)."""
     scale = math.sqrt(abs(cv2.contourArea(corners.astype(np.float32)))) / N  # src px per out px
     level = max(0, int(math.floor(math.log2(scale)))) if scale >= 2 else 0
     k = 1 << level
     rest = scale / k
-    sigma = math.sqrt(max(0.25 * (rest * rest - 1.0), 0.0) + (effects.blur_px * rest) ** 2)
+    sigma = math.sqrt(max(0.25 * (rest * rest - 1.0), 0.0) + (blur_px * rest) ** 2)
     margin = int(math.ceil(3 * sigma * k)) + 2 * k + 2
-    x0 = int(math.floor(corners[:, 0].min())) - margin
-    y0 = int(math.floor(corners[:, 1].min())) - margin
-    x1 = int(math.ceil(corners[:, 0].max())) + margin
-    y1 = int(math.ceil(corners[:, 1].max())) + margin
+    x0 = int(math.floor(extent[:, 0].min())) - margin
+    y0 = int(math.floor(extent[:, 1].min())) - margin
+    x1 = int(math.ceil(extent[:, 0].max())) + margin
+    y1 = int(math.ceil(extent[:, 1].max())) + margin
     # make the crop a whole number of pyramid cells
     x1 += (-(x1 - x0)) % k
     y1 += (-(y1 - y0)) % k
@@ -167,14 +186,12 @@ def render_uav_view_with(ortho: np.ndarray, shot: UavShot, effects: CameraEffect
     to_crop = np.array([[1.0 / k, 0, -(x0 + (k - 1) / 2.0) / k],
                         [0, 1.0 / k, -(y0 + (k - 1) / 2.0) / k],
                         [0, 0, 1.0]])
-    Hc = to_crop @ H
-    img = cv2.warpPerspective(crop, Hc, (N, N), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
-                              borderMode=cv2.BORDER_REFLECT_101)
-    return _photometric(img, effects, rng)
+    return crop, to_crop
 
 
-def _photometric(img: np.ndarray, fx: CameraEffects, rng: np.random.Generator | None
-                 ) -> np.ndarray:
+def photometric(img: np.ndarray, fx: CameraEffects, rng: np.random.Generator | None
+                ) -> np.ndarray:
+    """The shot's exposure, colour, vignetting and sensor noise applied to a sharp photo."""
     neutral = (fx.gain == 1.0 and fx.gamma == 1.0 and fx.white_balance == (1.0, 1.0, 1.0)
                and fx.saturation == 1.0 and fx.vignette == 0.0 and fx.noise == 0.0)
     if neutral:

@@ -24,7 +24,7 @@ from .layout import build_layout
 from .look import make_looks
 from .render import render_year
 
-__all__ = ["METRES_PER_PX", "WorldSpec", "render_world"]
+__all__ = ["METRES_PER_PX", "WorldSpec", "build_world", "render_world"]
 
 
 @dataclass(frozen=True)
@@ -35,6 +35,12 @@ class WorldSpec:
 
 def render_world(seed: int, spec: WorldSpec = WorldSpec()) -> dict[int, np.ndarray]:
     """{year: HxWx3 uint8 RGB orthophoto}; same layout in every year, deterministic for a seed."""
+    return build_world(seed, spec)[1]
+
+
+def build_world(seed: int, spec: WorldSpec = WorldSpec()):
+    """(layout, {year: orthophoto}): :func:`render_world` with the layout it drew, for what needs
+    the third dimension (world/heights.py)."""
     size = int(spec.size_px)
     if size < 64:
         raise ValueError(f"size_px must be at least 64, got {spec.size_px}")
@@ -43,4 +49,4 @@ def render_world(seed: int, spec: WorldSpec = WorldSpec()) -> dict[int, np.ndarr
         raise ValueError(f"years must be distinct and non-empty, got {spec.years}")
     layout = build_layout(seed, size, len(years))
     looks = make_looks(seed, years)
-    return {y: render_year(layout, looks[y], seed, y) for y in years}
+    return layout, {y: render_year(layout, looks[y], seed, y) for y in years}
