@@ -1,0 +1,134 @@
+"""UAV photos through a pinhole camera over the height field (ul14tools/synth/uavview.py),
+against the geometry: today's warp over a flat world, the relief displacement of a roof, the
+radial distortion of a lens, and the label at the image centre."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from ul14tools.synth import WorldSpec, render_world
+from ul14tools.synth.camera import CameraEffects, UavShot, render_uav_view_with
+from ul14tools.synth.facades import CONCRETE, GLASS
+from ul14tools.synth.uavview import Lens, distort, focal_px, ray_grid, render_uav_photo, undistort
+from ul14tools.synth.world.common import METRES_PER_PX
+
+ROOF, GROUND = (220, 40, 40), (60, 120, 60)
+
+
+@pytest.fixture(scope="module")
+def world():
+    return render_world(2, WorldSpec(900, (2019,)))[2019]
+
+
+@pytest.mark.parametrize("tilt, heading", [((0.0, 0.0), 0.0), ((2.5, -3.0), 37.0), ((-1.0, 4.0), 250.0)])
+def test_over_a_flat_world_the_rays_give_today_s_warp(world, tilt, heading):
+    """Heights all 0: every ray ends on the ground plane where camera.py's homography puts the
+    pixel, so the picture is today's, up to remap against warpPerspective rounding."""
+    shot = UavShot(452.3, 431.7, 90.0, heading)
+    fx = CameraEffects(tilt_deg=tilt, blur_px=0.6)
+    today = render_uav_view_with(world, shot, fx, None, 192)
+    rays = render_uav_photo(world, shot, fx, None, 192, heights=np.zeros(world.shape[:2], np.float32))
+    diff = np.abs(today.astype(int) - rays)
+    assert diff.mean() < 0.05 and diff.max() <= 2
+
+
+def _box_world(n, x0, x1, y0, y1, height):
+    ortho = np.empty((n, n, 3), np.uint8)
+    ortho[:] = GROUND
+    ortho[y0:y1, x0:x1] = ROOF
+    heights = np.zeros((n, n), np.float32)
+    heights[y0:y1, x0:x1] = height
+    return ortho, heights
+
+
+@pytest.mark.parametrize("offset", [(150.0, 0.0), (-120.0, 90.0), (0.0, -170.0)])
+def test_a_roof_leans_outwards_by_the_relief_displacement(offset):
+    """A 20 m box at ground distance r from the nadir of a camera 100 m up shows its roof at
+    r + d, d = r h / (H - h) (11 image px here): the centre of the pixels that show the roof's
+    colour says so to half a pixel (whole pixels of a 12 px square)."""
+    n, H, h, N = 1000, 100.0, 20.0, 257
+    c = (n - 1) / 2.0
+    bx, by = c + offset[0], c + offset[1]
+    x0, y0 = int(round(bx)) - 20, int(round(by)) - 20
+    ortho, heights = _box_world(n, x0, x0 + 40, y0, y0 + 40, h)
+    centre = np.array([x0 + 19.5, y0 + 19.5]) - c   # the roof's centre from the nadir, px
+    shot = UavShot(c, c, H, 0.0)
+    photo = render_uav_photo(ortho, shot, CameraEffects(), None, N, heights=heights)
+    roof = (photo == ROOF).all(axis=2)
+    assert roof.sum() > 60
+    ys, xs = np.nonzero(roof)
+    seen = np.array([xs.mean(), ys.mean()]) - (N - 1) / 2.0
+    px_per_ground_px = focal_px(N, 60.0) * METRES_PER_PX / H    # image px per ortho px at the ground
+    d = centre * h / (H - h)
+    assert seen == pytest.approx((centre + d) * px_per_ground_px, abs=0.5)
+    flat = render_uav_photo(ortho, shot, CameraEffects(), None, N)   # no relief: no lean
+    ys, xs = np.nonzero((flat == ROOF).all(axis=2))
+    assert np.array([xs.mean(), ys.mean()]) - (N - 1) / 2.0 == pytest.approx(centre * px_per_ground_px, abs=0.5)
+
+
+def test_the_wall_that_faces_the_camera_shows_as_a_facade():
+    n, N = 1000, 257
+    ortho, heights = _box_world(n, 640, 700, 470, 530, 20.0)   # east of the nadir: its west wall shows
+    shot = UavShot(499.5, 499.5, 100.0, 0.0)
+    photo = render_uav_photo(ortho, shot, CameraEffects(), None, N, heights=heights).astype(float)
+    row = photo[(N - 1) // 2]
+    colours = row[~((row == ROOF).all(axis=1) | (row == GROUND).all(axis=1))]
+    assert len(colours) >= 5                                    # a strip of wall between ground and roof
+    window = 0.35 * (0.5 * np.array(ROOF) + 0.5 * CONCRETE) * 0.78 + 0.65 * GLASS
+    assert (np.abs(photo - window).sum(axis=2) < 12).sum() > 10   # with windows
+    plain = render_uav_photo(ortho, shot, CameraEffects(), None, N, heights=heights, facades=False)
+    assert not (np.abs(plain.astype(float) - window).sum(axis=2) < 12).any()
+
+
+def test_undistort_inverts_distort():
+    lens = Lens(-0.12, 0.03)
+    x, y = np.meshgrid(np.linspace(-0.6, 0.6, 31), np.linspace(-0.6, 0.6, 31))
+    xd, yd = distort(x, y, lens)
+    assert not np.allclose(xd, x)
+    xu, yu = undistort(xd, yd, lens)
+    assert np.abs(xu - x).max() < 1e-9 and np.abs(yu - y).max() < 1e-9
+    with pytest.raises(ValueError, match="folds the image over"):
+        undistort(np.array([1.5]), np.array([0.0]), Lens(-0.4, 0.0))
+
+
+@pytest.mark.parametrize("xn, yn", [(0.45, 0.3), (-0.3, 0.45)])
+def test_the_lens_moves_a_point_by_the_radial_polynomial(xn, yn):
+    """A bright dot on the ground where the ideal ray (xn, yn) lands shows at
+    c + f (xn, yn) (1 + k1 r^2 + k2 r^4) through the lens, at c + f (xn, yn) without."""
+    n, H, N = 1400, 100.0, 257
+    c = (n - 1) / 2.0
+    ortho = np.zeros((n, n, 3), np.uint8)
+    gx, gy = c + H * xn / METRES_PER_PX, c + H * yn / METRES_PER_PX
+    ortho[int(round(gy)) - 3:int(round(gy)) + 4, int(round(gx)) - 3:int(round(gx)) + 4] = 255
+    dot = np.array([int(round(gx)), int(round(gy))]) - c   # the dot's centre, ortho px
+    xn, yn = dot * METRES_PER_PX / H
+    f, centre = focal_px(N, 60.0), (N - 1) / 2.0
+    lens = Lens(-0.12, 0.03)
+    for k, lensed in ((Lens(), (xn, yn)), (lens, distort(xn, yn, lens))):
+        photo = render_uav_photo(ortho, UavShot(c, c, H, 0.0), CameraEffects(), None, N, lens=k)
+        w = photo[..., 0].astype(float)
+        ys, xs = np.mgrid[0:N, 0:N]
+        seen = np.array([(w * xs).sum(), (w * ys).sum()]) / w.sum()
+        assert seen == pytest.approx(centre + f * np.array(lensed), abs=0.15)
+    r2 = xn * xn + yn * yn
+    assert abs(lens.k1 * r2 + lens.k2 * r2 * r2) * f * np.hypot(xn, yn) > 2  # a real move
+
+
+@pytest.mark.parametrize("lens", [Lens(), Lens(-0.1, 0.02)])
+def test_the_image_centre_sees_the_label(lens):
+    """Whatever the heading, tilt and lens, the centre pixel's ray meets the ground at the shot's
+    point: the label; a dot there shows at the centre with relief on and a building nearby."""
+    shot = UavShot(480.25, 515.75, 80.0, 123.0)
+    gx, gy, _, _ = ray_grid(shot, 129, tilt_deg=(3.0, -2.0), lens=lens)
+    assert (gx[64, 64], gy[64, 64]) == pytest.approx((515.75, 480.25), abs=1e-9)
+    ortho, heights = _box_world(1000, 600, 660, 380, 440, 25.0)
+    ortho[ortho[..., 0] != ROOF[0]] = 0
+    ortho[..., 2] = 0
+    ortho[478:483, 513:519] = 255                  # the dot: the only blue in the world
+    photo = render_uav_photo(ortho, UavShot(480.0, 515.5, 80.0, 123.0), CameraEffects(tilt_deg=(3.0, -2.0)),
+                             None, 129, heights=heights, lens=lens, facades=False)
+    assert (photo[..., 0] > 150).sum() > 20        # the building is in the picture
+    w = photo[..., 2].astype(float)
+    ys, xs = np.mgrid[0:129, 0:129]
+    assert (w * xs).sum() / w.sum() == pytest.approx(64.0, abs=0.3)
+    assert (w * ys).sum() / w.sum() == pytest.approx(64.0, abs=0.3)
