@@ -1,4 +1,5 @@
-"""`ul14 synth` keeps its bytes: the pixels of a world and every file of a small source tree.
+"""`ul14 synth` keeps its bytes: the pixels of a world and every file of a small source tree, in
+the flat preset (the bytes from before issue 20) and in the ul14 realism preset.
 
 The constants come from the code before synth/world.py became a package (commit
 bceb4b5568419f33998657318479eef8da93e130). A change that adds, drops or reorders a single
@@ -11,6 +12,7 @@ rather than fail on differences that are not ours.
 """
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import importlib.metadata
 
@@ -18,7 +20,7 @@ import numpy as np
 import pytest
 
 from ul14tools.synth import WorldSpec, render_world
-from ul14tools.synth.tree import SynthSpec, write_synth_sources
+from ul14tools.synth.tree import FACTORS, SynthSpec, write_synth_sources
 from ul14tools.synth.world.common import (BANK, COURT, COURT_EDGE, DECIDUOUS, EVERGREEN, PARKING,
                                           PITCH, SHRUB, TRACK, WATER)
 from ul14tools.synth.world.layout import build_layout
@@ -42,6 +44,21 @@ SMALL_TREE_FILES = {
     "uav/Alder/100/0.JPG": "c2540e18fb5649a561c84eacbad94e8f3f464f688394a5bd848957091269a892",
     "uav/Alder/80/0.JPG": "3c637233210f0c3a268d2902225aa8296b0f5b67200a568b104a8add5daa3f96",
     "uav/Alder/90/0.JPG": "cd13955290aabbbd2215bb99900472049fcf171b91b839c769688615d8f92a32",
+}
+
+# write_synth_sources(root, seed=3, spec=UL14_TREE): the ul14 realism preset (issue 20); the PosInfo
+# files are the flat tree's (georeferenced at ground level), every image differs
+UL14_TREE = dataclasses.replace(SMALL_TREE, factors=FACTORS)
+UL14_TREE_FILES = {
+    "flights/Alder.mcap": "fafc275e755aaaba5d8067a7629833815a33ddf4ddd809750c52467e1c1b1089",
+    "satellite/2019/Alder.tif": "26d1a6bca08dc55dd45255772d56cd5834eb90f01a879a9aa7186f60c0a6c119",
+    "satellite/2019/PosInfo.txt": "2dca3bbd702f73f22fadae2d4a44807ecb4dd9ecf2f7013f6a9d2f3d539b3221",
+    "satellite/2022/Alder.tif": "056a0250c8828c32c97f3e70b91907f58a4c807ca5ed6fdbb04c99575705c804",
+    "satellite/2022/PosInfo.txt": "2dca3bbd702f73f22fadae2d4a44807ecb4dd9ecf2f7013f6a9d2f3d539b3221",
+    "synth.json": "8c46e8b0e163c7c4e87a8b8b7ecfb36b6d8fa7f7c35f38d2523d0b3d4d1dd190",
+    "uav/Alder/100/0.JPG": "e1ca1ddfcc56680d8a31f5002449e941f8cd788a92d8e0d868492f9d8e430318",
+    "uav/Alder/80/0.JPG": "3fa3179648a9d8cb003fea631e64472ecc625dba84ca125dfd8155a929e8439c",
+    "uav/Alder/90/0.JPG": "114d185c64f783012c0b43a18930abb7b0731346d4a2b4ccd96619d7591fe51e",
 }
 
 
@@ -81,3 +98,12 @@ def test_synth_source_files_are_the_recorded_ones(tmp_path):
     written = {p.relative_to(root).as_posix(): _sha256(p.read_bytes())
                for p in sorted(root.rglob("*")) if p.is_file()}
     assert written == SMALL_TREE_FILES
+
+
+def test_ul14_realism_source_files_are_the_recorded_ones(tmp_path):
+    _skip_unless_recorded_versions("numpy", "opencv-python-headless", "OpenImageIO")
+    root = tmp_path / "src"
+    write_synth_sources(root, seed=3, spec=UL14_TREE)
+    written = {p.relative_to(root).as_posix(): _sha256(p.read_bytes())
+               for p in sorted(root.rglob("*")) if p.is_file()}
+    assert written == UL14_TREE_FILES

@@ -64,7 +64,7 @@ def run_manifest(args) -> int:
 
 def fill_synth(p) -> None:
     from ..constants import SYNTH_PLACE_COUNT, SYNTH_QUERIES, SYNTH_WORLD_PX
-    from ..synth.tree import SynthSpec
+    from ..synth.tree import FACTORS, REALISM, SynthSpec
     from ..synth.world import METRES_PER_PX
 
     p.description = ("Write a synthetic world in the raw source layout: orthophotos per imagery "
@@ -78,16 +78,35 @@ def fill_synth(p) -> None:
                    help=f"UAV images per place and height, {SYNTH_QUERIES.phrase()}")
     p.add_argument("--world-px", type=ranged(SYNTH_WORLD_PX), default=field_default(SynthSpec, "world_px"),
                    help=f"orthophoto side in pixels at {METRES_PER_PX:g} m, {SYNTH_WORLD_PX.phrase()}")
+    realism = p.add_mutually_exclusive_group()
+    realism.add_argument("--realism", choices=tuple(REALISM), default="flat",
+                         help="how real the imagery looks: flat (a flat world, plane-to-plane UAV "
+                              "photos: the bytes of earlier versions) or ul14 (every factor of --factors)")
+    realism.add_argument("--factors", type=_factors, metavar="LIST",
+                         help=f"the realism factors one by one, for ablations: a comma-separated "
+                              f"subset of {','.join(FACTORS)}; facades needs offnadir or relief "
+                              f"(default: those of --realism)")
     p.set_defaults(func=run_synth)
 
 
-def run_synth(args) -> int:
-    from ..synth.tree import SynthSpec, write_synth_sources
+def _factors(text: str) -> tuple[str, ...]:
+    from ..synth.tree import parse_factors
 
-    spec = SynthSpec(places=args.places, queries=args.queries, world_px=args.world_px)
+    try:
+        return parse_factors(text)
+    except ValueError as e:
+        raise argparse.ArgumentTypeError(str(e)) from None
+
+
+def run_synth(args) -> int:
+    from ..synth.tree import REALISM, SynthSpec, write_synth_sources
+
+    factors = args.factors if args.factors is not None else REALISM[args.realism]
+    spec = SynthSpec(places=args.places, queries=args.queries, world_px=args.world_px, factors=factors)
     truth = write_synth_sources(args.src, seed=args.seed, spec=spec,
                                 progress=lambda place: print(f"  {place}: done", file=sys.stderr))
-    print(f"wrote {args.src}: {len(truth['places'])} places, {len(truth['shots'])} UAV images")
+    realism = f" (realism {spec.realism}: {','.join(factors)})" if factors else ""
+    print(f"wrote {args.src}: {len(truth['places'])} places, {len(truth['shots'])} UAV images{realism}")
     return 0
 
 

@@ -23,10 +23,11 @@ def lean_px_per_m(view_deg: float, azimuth_deg: float, metres_per_px: float = ME
 
 
 def off_nadir(ortho: np.ndarray, heights: np.ndarray, view_deg: float, azimuth_deg: float,
-              kind: np.ndarray | None = None, step_m: float = 0.25) -> np.ndarray:
+              kind: np.ndarray | None = None, step_m: float = 0.25, facades: bool = True) -> np.ndarray:
     """``ortho`` (H x W x 3 uint8, drawn at ground positions, roofs on their footprints) as a
     satellite ``view_deg`` off nadir towards ``azimuth_deg`` sees it, on the same ground grid.
-    ``kind``: what stands where (heights.py), so that trees are not given facades."""
+    ``kind``: what stands where (heights.py), so that trees are not given facades. Without
+    ``facades`` a wall keeps the orthophoto's colour where the ray meets it (an ablation)."""
     if not 0 <= view_deg < 60:
         raise ValueError(f"view angle {view_deg} degrees: give 0 to 60 (satellites image at 0-30)")
     if view_deg == 0 or not heights.any():
@@ -35,4 +36,5 @@ def off_nadir(ortho: np.ndarray, heights: np.ndarray, view_deg: float, azimuth_d
     ys, xs = np.mgrid[0:n, 0:n].astype(np.float64)
     wx, wy = lean_px_per_m(view_deg, azimuth_deg)
     hits = cast(heights, xs + 0.5, ys + 0.5, wx, wy, step_m=step_m)
-    return shade_walls(look_up(ortho, hits), ortho, heights, hits, kind)
+    seen = look_up(ortho, hits)
+    return shade_walls(seen, ortho, heights, hits, kind) if facades else seen
