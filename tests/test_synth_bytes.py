@@ -51,7 +51,7 @@ SMALL_TREE_FILES = {
 UL14_TREE = dataclasses.replace(SMALL_TREE, factors=FACTORS)
 UL14_TREE_FILES = {
     "flights/Alder.mcap": "fafc275e755aaaba5d8067a7629833815a33ddf4ddd809750c52467e1c1b1089",
-    "satellite/2019/Alder.tif": "26d1a6bca08dc55dd45255772d56cd5834eb90f01a879a9aa7186f60c0a6c119",
+    "satellite/2019/Alder.tif": "09b0397619841d879b0b22020015d6ab09b8a302aa827cbd5ad89061bd59fbf1",
     "satellite/2019/PosInfo.txt": "2dca3bbd702f73f22fadae2d4a44807ecb4dd9ecf2f7013f6a9d2f3d539b3221",
     "satellite/2022/Alder.tif": "056a0250c8828c32c97f3e70b91907f58a4c807ca5ed6fdbb04c99575705c804",
     "satellite/2022/PosInfo.txt": "2dca3bbd702f73f22fadae2d4a44807ecb4dd9ecf2f7013f6a9d2f3d539b3221",

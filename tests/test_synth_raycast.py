@@ -88,3 +88,17 @@ def test_a_lower_thing_behind_a_taller_one_is_hidden():
     row = (TOP + BOTTOM) // 2
     assert np.allclose(hits.z[row, LEFT - 4:LEFT - 2], H, atol=0.05)  # the box's roof, not the shed
     assert np.allclose(hits.z[row, LEFT - 9:LEFT - 6], 3.0, atol=0.05)
+
+
+def test_a_parallel_view_over_the_own_grid_takes_the_shortcut_to_the_same_hits():
+    """Over the height field's own pixel grid a parallel view steps by translations
+    (warpAffine); per-ray w (the same everywhere) takes the general remap path: same hits."""
+    rng = np.random.default_rng(3)
+    h = _box_world()
+    h[20:60, 130:170] = 6.0 + rng.uniform(0, 2, (40, 40)).astype(np.float32)  # a rough roof
+    gx, gy = _grid()
+    fast = cast(h, gx, gy, 0.4, -0.3)
+    slow = cast(h, gx, gy, np.full(gx.shape, 0.4), np.full(gx.shape, -0.3))
+    assert np.abs(fast.z - slow.z).max() < 0.01
+    assert np.abs(fast.x - slow.x).max() < 0.01 and np.abs(fast.y - slow.y).max() < 0.01
+    assert (fast.wall != slow.wall).mean() < 0.001 and fast.wall.sum() > 100

@@ -40,36 +40,75 @@ def cast(heights: np.ndarray, gx: np.ndarray, gy: np.ndarray, wx, wy, step_m: fl
          wall_tolerance_m: float = 0.3) -> Hits:
     """The point each ray sees (module docstring). ``heights``: (N, N) float32 metres;
     ``gx, gy``: (H, W) ground points of the rays, world px (pixel centres at .5); ``wx, wy``:
-    the rays' horizontal px per metre of height, scalars or (H, W)."""
+    the rays' horizontal px per metre of height, scalars or (H, W).
+
+    Float32 throughout, in place (the maps are float32 for cv2.remap anyway); for a parallel
+    view over the height field's own pixel grid each level is one translation (cv2.warpAffine)
+    instead of a remap, which reads no maps."""
     heights = np.ascontiguousarray(heights, np.float32)
     gx, gy = np.asarray(gx, np.float64), np.asarray(gy, np.float64)
-    wx, wy = np.broadcast_to(wx, gx.shape), np.broadcast_to(wy, gx.shape)
+    parallel = np.ndim(wx) == 0 and np.ndim(wy) == 0
+    own_grid = parallel and gx.shape == heights.shape and _is_pixel_grid(gx, gy)
+    # cv2 maps centre pixel i on i: the rays' ground points as a map base
+    bx, by = (gx - 0.5).astype(np.float32), (gy - 0.5).astype(np.float32)
+    wx32 = np.float32(wx) if parallel else np.ascontiguousarray(np.broadcast_to(wx, gx.shape), np.float32)
+    wy32 = np.float32(wy) if parallel else np.ascontiguousarray(np.broadcast_to(wy, gx.shape), np.float32)
+    mx, my = np.empty_like(bx), np.empty_like(by)
+
+    def sample_at(t) -> np.ndarray:
+        """The height field under each ray at its height t (a scalar or per ray)."""
+        np.multiply(wx32, t, out=mx)
+        np.add(mx, bx, out=mx)
+        np.multiply(wy32, t, out=my)
+        np.add(my, by, out=my)
+        return cv2.remap(heights, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0.0)
+
+    def level(t: np.float32) -> np.ndarray:
+        if own_grid:
+            shift = np.array([[1.0, 0.0, float(wx32 * t)], [0.0, 1.0, float(wy32 * t)]])
+            return cv2.warpAffine(heights, shift, heights.shape[::-1], flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
+                                  borderMode=cv2.BORDER_CONSTANT, borderValue=0.0)
+        return sample_at(t)
+
     top = float(heights.max())
     n = int(np.ceil(top / step_m)) + 1 if top > 0 else 1
-    found = np.zeros(gx.shape, bool)
-    hit_t = np.zeros(gx.shape, np.float64)
     # from the top down: the first level at which the ray is at or below the surface
+    hit_t = np.full(gx.shape, -1.0, np.float32)
     for k in range(n - 1, -1, -1):
-        t = k * step_m
-        under = ~found & (_sample(heights, gx + wx * t, gy + wy * t) >= t)
-        hit_t[under] = t
-        found |= under
+        t = np.float32(k * step_m)
+        under = level(t) >= t
+        under &= hit_t < 0
+        np.copyto(hit_t, t, where=under)
+    found = hit_t >= 0
     # refine between the hit level and the one above it (where the ray was still above)
-    lo, hi = hit_t.copy(), np.where(found, hit_t + step_m, 0.0)
+    lo = np.where(found, hit_t, np.float32(0))
+    hi = np.where(found, hit_t + np.float32(step_m), np.float32(0))
+    mid = np.empty_like(lo)
     for _ in range(7):  # step / 128
-        mid = (lo + hi) / 2
-        below = _sample(heights, gx + wx * mid, gy + wy * mid) >= mid
-        lo, hi = np.where(below, mid, lo), np.where(below, hi, mid)
-    t = np.where(found, lo, 0.0)
-    x, y = gx + wx * t, gy + wy * t
+        np.add(lo, hi, out=mid)
+        mid *= np.float32(0.5)
+        below = sample_at(mid) >= mid
+        np.copyto(lo, mid, where=below)
+        np.copyto(hi, mid, where=~below)
+    t = lo
+    x = (gx + wx32.astype(np.float64) * t).astype(np.float32)
+    y = (gy + wy32.astype(np.float64) * t).astype(np.float32)
     # a wall: one pixel further on the ray's way down (along -w), the surface stands well above
     # the ray; on a top it is about the ray's height (a roof's slope is 0.08 m a pixel)
-    norm = np.hypot(wx, wy)
-    ux, uy = np.divide(wx, norm, out=np.zeros_like(gx), where=norm > 0), \
-        np.divide(wy, norm, out=np.zeros_like(gx), where=norm > 0)
+    norm = np.hypot(wx32, wy32)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ux = np.where(norm > 0, wx32 / norm, np.float32(0))
+        uy = np.where(norm > 0, wy32 / norm, np.float32(0))
     beyond = _sample(heights, x - ux, y - uy)
     wall = (norm > 0) & (t > 0) & (beyond - t > wall_tolerance_m)
-    return Hits(x.astype(np.float32), y.astype(np.float32), t.astype(np.float32), wall)
+    return Hits(x, y, t.astype(np.float32), np.asarray(wall))
+
+
+def _is_pixel_grid(gx: np.ndarray, gy: np.ndarray) -> bool:
+    """Whether (gx, gy) are the pixel centres (i + 0.5) of their own shape."""
+    h, w = gx.shape
+    return (np.array_equal(gx, np.broadcast_to(np.arange(w) + 0.5, (h, w)))
+            and np.array_equal(gy, np.broadcast_to((np.arange(h) + 0.5)[:, None], (h, w))))
 
 
 def sample_points(image: np.ndarray, x: np.ndarray, y: np.ndarray) -> np.ndarray:

@@ -19,6 +19,7 @@ inverting that polynomial numerically (Newton, per pixel) and then cast: no seco
 the image."""
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -74,6 +75,16 @@ def undistort(xd: np.ndarray, yd: np.ndarray, lens: Lens, iterations: int = 8):
     return xd * scale, yd * scale
 
 
+@functools.lru_cache(maxsize=4)
+def _ideal_grid(N: int, fov_deg: float, lens: Lens):
+    """Each output pixel's ideal normalised coordinates: the same for every photo of a camera,
+    so solved once (read-only arrays)."""
+    t = (np.arange(N, dtype=np.float64) - (N - 1) / 2.0) / focal_px(N, fov_deg)
+    xn, yn = undistort(*np.meshgrid(t, t), lens)
+    xn.flags.writeable = yn.flags.writeable = False
+    return xn, yn
+
+
 def ray_grid(shot: UavShot, out_size: int = 512, metres_per_px: float = METRES_PER_PX,
              fov_deg: float = 60.0, tilt_deg: tuple[float, float] = (0.0, 0.0), lens: Lens = Lens()):
     """Where each output pixel's ray meets the ground plane, and the camera's nadir, in
@@ -81,9 +92,7 @@ def ray_grid(shot: UavShot, out_size: int = 512, metres_per_px: float = METRES_P
     (N, N). The same geometry as :func:`camera.uav_homography` (which it equals for an ideal
     lens), pixel by pixel."""
     N = int(out_size)
-    f = focal_px(N, fov_deg)
-    t = (np.arange(N, dtype=np.float64) - (N - 1) / 2.0) / f
-    xn, yn = undistort(*np.meshgrid(t, t), lens)
+    xn, yn = _ideal_grid(N, float(fov_deg), lens)
     R = camera_rotation(shot.heading_deg, tilt_deg)
     h = float(shot.altitude_m)
     dx = R[0, 0] * xn + R[0, 1] * yn + R[0, 2]
