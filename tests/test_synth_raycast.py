@@ -102,3 +102,20 @@ def test_a_parallel_view_over_the_own_grid_takes_the_shortcut_to_the_same_hits()
     assert np.abs(fast.z - slow.z).max() < 0.01
     assert np.abs(fast.x - slow.x).max() < 0.01 and np.abs(fast.y - slow.y).max() < 0.01
     assert (fast.wall != slow.wall).mean() < 0.001 and fast.wall.sum() > 100
+
+
+def test_a_pinhole_camera_skipping_empty_space_finds_the_same_hits():
+    """_march samples only where the dilated field says a hit is possible: the same hits as the
+    full level-by-level walk, for rays that start outside the field too."""
+    rng = np.random.default_rng(4)
+    h = _box_world()
+    h[20:60, 130:170] = 6.0 + rng.uniform(0, 2, (40, 40)).astype(np.float32)
+    h[150:153, 0:40] = 14.0                                   # a tall wall at the field's edge
+    ys, xs = np.mgrid[-40:240, -40:240].astype(np.float64)
+    gx, gy = xs + 0.5, ys + 0.5
+    cx, cy, altitude = 60.0, 120.0, 40.0
+    args = (h, gx, gy, (cx - gx) / altitude, (cy - gy) / altitude)
+    full, skipping = cast(*args, skip=False), cast(*args)
+    assert (full.z > 0).mean() > 0.05 and full.wall.sum() > 100
+    for name in ("x", "y", "z", "wall"):
+        assert np.array_equal(getattr(full, name), getattr(skipping, name)), name

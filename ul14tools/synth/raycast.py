@@ -37,14 +37,15 @@ def _sample(field: np.ndarray, x: np.ndarray, y: np.ndarray) -> np.ndarray:
 
 
 def cast(heights: np.ndarray, gx: np.ndarray, gy: np.ndarray, wx, wy, step_m: float = 0.25,
-         wall_tolerance_m: float = 0.3) -> Hits:
+         wall_tolerance_m: float = 0.3, skip: bool = True) -> Hits:
     """The point each ray sees (module docstring). ``heights``: (N, N) float32 metres;
     ``gx, gy``: (H, W) ground points of the rays, world px (pixel centres at .5); ``wx, wy``:
     the rays' horizontal px per metre of height, scalars or (H, W).
 
     Float32 throughout, in place (the maps are float32 for cv2.remap anyway); for a parallel
     view over the height field's own pixel grid each level is one translation (cv2.warpAffine)
-    instead of a remap, which reads no maps."""
+    instead of a remap, which reads no maps. Other rays (a pinhole camera's) skip empty space
+    (``skip``, :func:`_march`): the same hits, found sooner."""
     heights = np.ascontiguousarray(heights, np.float32)
     gx, gy = np.asarray(gx, np.float64), np.asarray(gy, np.float64)
     parallel = np.ndim(wx) == 0 and np.ndim(wy) == 0
@@ -72,25 +73,28 @@ def cast(heights: np.ndarray, gx: np.ndarray, gy: np.ndarray, wx, wy, step_m: fl
 
     top = float(heights.max())
     n = int(np.ceil(top / step_m)) + 1 if top > 0 else 1
-    # from the top down: the first level at which the ray is at or below the surface
-    hit_t = np.full(gx.shape, -1.0, np.float32)
-    for k in range(n - 1, -1, -1):
-        t = np.float32(k * step_m)
-        under = level(t) >= t
-        under &= hit_t < 0
-        np.copyto(hit_t, t, where=under)
-    found = hit_t >= 0
-    # refine between the hit level and the one above it (where the ray was still above)
-    lo = np.where(found, hit_t, np.float32(0))
-    hi = np.where(found, hit_t + np.float32(step_m), np.float32(0))
-    mid = np.empty_like(lo)
-    for _ in range(7):  # step / 128
-        np.add(lo, hi, out=mid)
-        mid *= np.float32(0.5)
-        below = sample_at(mid) >= mid
-        np.copyto(lo, mid, where=below)
-        np.copyto(hi, mid, where=~below)
-    t = lo
+    if skip and not own_grid:
+        t = _march(heights, bx.ravel(), by.ravel(), wx32.ravel(), wy32.ravel(), n, step_m).reshape(gx.shape)
+    else:
+        # from the top down: the first level at which the ray is at or below the surface
+        hit_t = np.full(gx.shape, -1.0, np.float32)
+        for k in range(n - 1, -1, -1):
+            t = np.float32(k * step_m)
+            under = level(t) >= t
+            under &= hit_t < 0
+            np.copyto(hit_t, t, where=under)
+        found = hit_t >= 0
+        # refine between the hit level and the one above it (where the ray was still above)
+        lo = np.where(found, hit_t, np.float32(0))
+        hi = np.where(found, hit_t + np.float32(step_m), np.float32(0))
+        mid = np.empty_like(lo)
+        for _ in range(BISECTIONS):
+            np.add(lo, hi, out=mid)
+            mid *= np.float32(0.5)
+            below = sample_at(mid) >= mid
+            np.copyto(lo, mid, where=below)
+            np.copyto(hi, mid, where=~below)
+        t = lo
     x = (gx + wx32.astype(np.float64) * t).astype(np.float32)
     y = (gy + wy32.astype(np.float64) * t).astype(np.float32)
     # a wall: one pixel further on the ray's way down (along -w), the surface stands well above
@@ -102,6 +106,79 @@ def cast(heights: np.ndarray, gx: np.ndarray, gy: np.ndarray, wx, wy, step_m: fl
     beyond = _sample(heights, x - ux, y - uy)
     wall = (norm > 0) & (t > 0) & (beyond - t > wall_tolerance_m)
     return Hits(x, y, t.astype(np.float32), np.asarray(wall))
+
+
+BISECTIONS = 7  # the hit refined to step / 128
+BLOCK = 8       # levels tested at once against the dilated height field (_march)
+
+
+def _march(heights, bx, by, wx, wy, n: int, step_m: float) -> np.ndarray:
+    """The levels loop and the refinement of :func:`cast` for K rays (1-D float32 map bases and
+    w), skipping empty space; the same samples at the same points, so the same hits.
+
+    The levels go in blocks of BLOCK: over one block a ray moves along a segment of at most
+    ``reach`` px from its middle, so if the height field dilated by ``reach`` + 2 px (a bilinear
+    sample reads pixels within 1 px) is below the block's lowest level at the middle, no level
+    of the block can be hit and only the remaining rays that could are sampled level by level
+    (compacted). A ray whose whole lowest block is over bare ground meets it at 0 exactly and
+    needs no refinement."""
+    k_rays = bx.size
+    hit = np.full(k_rays, -1.0, np.float32)
+    reach = float(np.hypot(wx, wy).max()) * step_m * (BLOCK - 1) / 2.0
+    r = int(np.ceil(reach + 2.0))
+    # dilated on a border of r: rays outside the field but within r of it must see its heights
+    padded = cv2.copyMakeBorder(heights, r, r, r, r, cv2.BORDER_CONSTANT, value=0.0)
+    hmax = cv2.dilate(padded, np.ones((2 * r + 1, 2 * r + 1), np.uint8), borderType=cv2.BORDER_CONSTANT,
+                      borderValue=0.0)
+
+    def at(field, rays, t, shift=0):
+        return _points(field, wx[rays] * t + bx[rays] + shift, wy[rays] * t + by[rays] + shift)
+
+    open_ = np.arange(k_rays)
+    bare = np.zeros(k_rays, bool)
+    for ka in range((n - 1) // BLOCK * BLOCK, -1, -BLOCK):
+        kb = min(ka + BLOCK - 1, n - 1)
+        most = at(hmax, open_, np.float32((ka + kb) / 2.0 * step_m), np.float32(r))
+        rays = open_
+        if ka == 0:
+            flat = most <= 0
+            hit[open_[flat]] = 0.0
+            bare[open_[flat]] = True
+            rays, most = open_[~flat], most[~flat]
+        rays = rays[most >= np.float32(ka * step_m)]
+        for k in range(kb, ka - 1, -1):
+            if rays.size == 0:
+                break
+            t = np.float32(k * step_m)
+            under = at(heights, rays, t) >= t
+            hit[rays[under]] = t
+            rays = rays[~under]
+        open_ = open_[hit[open_] < 0]
+    # refine between the hit level and the one above it (where the ray was still above)
+    rays = np.flatnonzero(~bare)
+    lo = hit[rays]
+    hi = lo + np.float32(step_m)
+    for _ in range(BISECTIONS):
+        mid = lo + hi
+        mid *= np.float32(0.5)
+        below = _points(heights, wx[rays] * mid + bx[rays], wy[rays] * mid + by[rays]) >= mid
+        lo = np.where(below, mid, lo)
+        hi = np.where(below, hi, mid)
+    hit[rays] = lo
+    return hit
+
+
+def _points(field: np.ndarray, mx: np.ndarray, my: np.ndarray) -> np.ndarray:
+    """``field`` at K points (1-D float32 cv2 maps), 0 outside; in rows of 4096 (cv2.remap takes
+    maps under 32767 on a side)."""
+    k = mx.size
+    if k == 0:
+        return np.zeros(0, np.float32)
+    rows = -(-k // 4096)
+    pad = rows * 4096 - k
+    out = cv2.remap(field, np.pad(mx, (0, pad)).reshape(rows, 4096), np.pad(my, (0, pad)).reshape(rows, 4096),
+                    cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0.0)
+    return out.reshape(-1)[:k]
 
 
 def _is_pixel_grid(gx: np.ndarray, gy: np.ndarray) -> bool:
