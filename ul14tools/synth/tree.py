@@ -6,7 +6,9 @@
     SRC/synth.json                                    the ground truth of every shot
 
 UAV photos are rendered from the campus as it is on the day of the flight (a year after the
-newest imagery), so no satellite view is an exact copy of what the UAV saw.
+newest imagery), so no satellite view is an exact copy of what the UAV saw. The UAV hovers for two seconds at each shot while its GNSS receiver reports at 1 Hz, half a
+second off the camera's clock, so that positions from the flight log need interpolation and
+still come out exact.
 
 Realism (issue 20) comes in factors, each on its own for ablations (``SynthSpec.factors``):
 ``offnadir`` (each imagery year seen by a satellite 0-25 degrees off nadir, towards an azimuth
@@ -18,9 +20,7 @@ k1, k2 drawn from the seed). The presets: ``flat`` (none, today's bytes exactly)
 that the layout, the shots and every photo's imperfections stay those of the flat preset, and
 every preset draws the same view angles and lens (an ablation changes only what it switches
 off). ``synth.json`` records the factors and the drawn values, except for flat, whose file stays
-byte for byte what it was. The UAV hovers for two seconds at each shot while its GNSS receiver reports at 1 Hz, half a
-second off the camera's clock, so that positions from the flight log need interpolation and
-still come out exact.
+byte for byte what it was.
 """
 from __future__ import annotations
 
@@ -58,7 +58,7 @@ REALISM = {"flat": (), "ul14": FACTORS}
 #: the seed's generator stream of the realism draws: [seed, REALISM_STREAM]
 REALISM_STREAM = 20
 SATELLITE_VIEW_DEG = (0.0, 25.0)   # the range of a year's view angle off nadir
-LENS_K1, LENS_K2 = (-0.14, -0.08), (0.0, 0.03)  # barrel: about 84 degrees diagonal at 60 horizontal
+LENS_K1, LENS_K2 = (-0.14, -0.08), (0.0, 0.03)  # barrel: 81-86 degrees diagonal at 60 across
 UAV_FOV_DEG = 60.0
 
 
