@@ -50,15 +50,15 @@ SMALL_TREE_FILES = {
 # files are the flat tree's (georeferenced at ground level), every image differs
 UL14_TREE = dataclasses.replace(SMALL_TREE, factors=FACTORS)
 UL14_TREE_FILES = {
-    "flights/Alder.mcap": "fafc275e755aaaba5d8067a7629833815a33ddf4ddd809750c52467e1c1b1089",
+    "flights/Alder.mcap": "e76294ea5823a3c75722750a36340c4537417e3d1965354e49d7bfefb58848c8",
     "satellite/2019/Alder.tif": "09b0397619841d879b0b22020015d6ab09b8a302aa827cbd5ad89061bd59fbf1",
     "satellite/2019/PosInfo.txt": "2dca3bbd702f73f22fadae2d4a44807ecb4dd9ecf2f7013f6a9d2f3d539b3221",
     "satellite/2022/Alder.tif": "056a0250c8828c32c97f3e70b91907f58a4c807ca5ed6fdbb04c99575705c804",
     "satellite/2022/PosInfo.txt": "2dca3bbd702f73f22fadae2d4a44807ecb4dd9ecf2f7013f6a9d2f3d539b3221",
     "synth.json": "8c46e8b0e163c7c4e87a8b8b7ecfb36b6d8fa7f7c35f38d2523d0b3d4d1dd190",
-    "uav/Alder/100/0.JPG": "e1ca1ddfcc56680d8a31f5002449e941f8cd788a92d8e0d868492f9d8e430318",
-    "uav/Alder/80/0.JPG": "3fa3179648a9d8cb003fea631e64472ecc625dba84ca125dfd8155a929e8439c",
-    "uav/Alder/90/0.JPG": "114d185c64f783012c0b43a18930abb7b0731346d4a2b4ccd96619d7591fe51e",
+    "uav/Alder/100/0.JPG": "33231a70fc5676fe95db4ed33ba32cd46b99ff9bdb01ba04aa4e96742b0be8ca",
+    "uav/Alder/80/0.JPG": "20862e27c68893eb53d757b5ca0ea72306441691d1725f40f4575925aeb15ab2",
+    "uav/Alder/90/0.JPG": "ff8a03c441512e57b7f22214ae9ba377ac2f162df050bdd8e7f55e833cd4ab9c",
 }
 
 

@@ -78,6 +78,11 @@ def test_the_wall_that_faces_the_camera_shows_as_a_facade():
     assert (np.abs(photo - window).sum(axis=2) < 12).sum() > 10   # with windows
     plain = render_uav_photo(ortho, shot, CameraEffects(), None, N, heights=heights, facades=False)
     assert not (np.abs(plain.astype(float) - window).sum(axis=2) < 12).any()
+    # the lens's blur reaches the facades too: their windows' edges soften like the rest
+    soft = render_uav_photo(ortho, shot, CameraEffects(blur_px=1.0), None, N, heights=heights).astype(float)
+    wall = ~((photo == ROOF).all(axis=2) | (photo == GROUND).all(axis=2))
+    step = lambda im: np.abs(np.diff(im, axis=0)).sum(axis=2)[wall[1:] & wall[:-1]].max()
+    assert step(soft) < 0.7 * step(photo)
 
 
 def test_undistort_inverts_distort():

@@ -151,4 +151,9 @@ def render_uav_photo(ortho: np.ndarray, shot: UavShot, effects: CameraEffects,
     if facades and hits is not None and hits.wall.any():
         sub = [np.ascontiguousarray(a[box]) if a is not None else None for a in (ortho, heights, kind)]
         img = shade_walls(img, sub[0], sub[1].astype(np.float32), hits, sub[2])
+        if effects.blur_px > 0.15:
+            # facades are drawn per output pixel, after the crop's blur: the lens's blur on them
+            # and their edges too, so that they are not the only sharp thing in the photo
+            near = cv2.dilate(hits.wall.astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool)
+            img[near] = cv2.GaussianBlur(img, (0, 0), effects.blur_px)[near]
     return photometric(img, effects, rng)
