@@ -288,3 +288,31 @@ def test_a_damaged_score_of_a_finished_cell_is_made_again(smoke_run, damage):
     assert main(["experiment", "run", str(SMOKE), "--out", str(smoke_run)]) == 0
     assert json.loads(score.read_text())["overall"] == good["overall"]
     assert checkpoint.stat().st_mtime_ns == trained  # only the score step ran again
+
+
+@pytest.mark.parametrize("synth, message", [
+    ('realism = "ul15"', "'ul15' is not a preset"),
+    ('realism = "ul14", factors = ["relief"]', "not both"),
+    ('factors = ["facades"]', "facades needs offnadir or relief"),
+    ('factors = ["parallax"]', "unknown realism factor 'parallax'"),
+    ('factors = "relief"', "expected a list of factor names"),
+])
+def test_bad_realism_of_a_synthetic_world_is_refused(tmp_path, synth, message):
+    text = BASE.replace("world_px = 900 }", f"world_px = 900, {synth} }}") + '[[variants]]\nname = "a"\nmodel = "fpi"\n'
+    with pytest.raises(PlanError, match=message):
+        load_plan(write_plan(tmp_path, text))
+
+
+def test_the_realism_of_a_plan_reaches_ul14_synth(tmp_path):
+    from ul14tools.cli import build_parser
+    from ul14tools.experiment.runner import synth_argv
+    from ul14tools.synth.tree import REALISM
+
+    for extra, factors in (("", ()), (', realism = "ul14"', REALISM["ul14"]),
+                           (', factors = ["relief", "distortion"]', ("relief", "distortion")),
+                           (", factors = []", ())):
+        text = BASE.replace("world_px = 900 }", f"world_px = 900{extra} }}") + '[[variants]]\nname = "a"\nmodel = "fpi"\n'
+        plan = load_plan(write_plan(tmp_path, text))
+        args = build_parser().parse_args(synth_argv(plan.data["synth"], tmp_path / "src"))
+        given = args.factors if args.factors is not None else REALISM[args.realism]
+        assert given == factors and args.seed == 5 and args.world_px == 900

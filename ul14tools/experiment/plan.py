@@ -29,7 +29,7 @@ BUDGET_FLAGS = {"epochs": "--epochs", "batch_size": "--batch-size", "lr": "--lr"
 #: Variant options -> how each becomes ``ul14 train`` flags.
 OPTION_KEYS = ("backbone", "pretrained", "pyramid", "branches", "fusion", "upsample", "hanning",
                "center_r", "negative_weight", "weight_decay", "drop_path", "xcorr_scale", "uav_input")
-SYNTH_KEYS = {"seed": int, "places": int, "queries": int, "world_px": int}
+SYNTH_KEYS = {"seed": int, "places": int, "queries": int, "world_px": int, "realism": str, "factors": list}
 SYNTH_RANGES = {"seed": SEED, "places": SYNTH_PLACE_COUNT, "queries": SYNTH_QUERIES, "world_px": SYNTH_WORLD_PX}
 #: A variant's name names its cells' folders (``<name>-seed<seed>``) and rows of summary.md.
 MAX_NAME = 100
@@ -243,6 +243,7 @@ def _data(raw, path: Path, problems: list[str], check_paths: bool) -> dict:
         _number_problems(raw, {"build_seed": SEED}, where, problems)
     if "seed" not in synth:
         problems.append(f"{where}.synth: seed is required")
+    _realism_problems(synth, f"{where}.synth", problems)
     for key in ("train_places", "test_places"):
         places = raw.get(key)
         if not isinstance(places, list) or not places or not all(isinstance(p, str) for p in places):
@@ -252,6 +253,25 @@ def _data(raw, path: Path, problems: list[str], check_paths: bool) -> dict:
         if shared:
             problems.append(f"{where}: train and test share place(s) {', '.join(shared)}")
     return data
+
+
+def _realism_problems(synth: dict, where: str, problems: list[str]) -> None:
+    """``realism`` (a preset of ``ul14 synth --realism``) or ``factors`` (a list, as --factors)."""
+    from ..synth.tree import REALISM, check_factors
+
+    if "realism" in synth and "factors" in synth:
+        problems.append(f"{where}: give realism (a preset) or factors (one by one), not both")
+    if "realism" in synth and synth["realism"] not in REALISM:
+        problems.append(f"{where}.realism: {synth['realism']!r} is not a preset ({', '.join(REALISM)})")
+    if "factors" in synth:
+        factors = synth["factors"]
+        if not isinstance(factors, list) or not all(isinstance(f, str) for f in factors):
+            problems.append(f"{where}.factors: expected a list of factor names")
+            return
+        try:
+            check_factors(factors)
+        except ValueError as exc:
+            problems.append(f"{where}.factors: {exc}")
 
 
 def load_plan(path: str | Path, check_paths: bool = True) -> Plan:

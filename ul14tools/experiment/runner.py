@@ -115,6 +115,19 @@ def gpu_slots(gpus: tuple[str, ...], jobs: int, per_cell: int) -> list[tuple[str
     return [tuple(gpus[(j * per_cell + i) % len(gpus)] for i in range(per_cell)) for j in range(jobs)]
 
 
+def synth_argv(synth: dict, src: Path) -> list[str]:
+    """The ``ul14 synth`` command of a plan's ``[data] synth`` table."""
+    argv = ["synth", str(src), "--seed", str(synth["seed"])]
+    for key, flag in (("places", "--places"), ("queries", "--queries"), ("world_px", "--world-px")):
+        if key in synth:
+            argv += [flag, str(synth[key])]
+    if "realism" in synth:
+        argv += ["--realism", synth["realism"]]
+    if "factors" in synth:  # an empty list is the flat world
+        argv += ["--factors", ",".join(synth["factors"]) or "flat"]
+    return argv
+
+
 class Runner:
     """Runs the cells of a plan in ``out``: ``jobs`` side by side, each on its own GPU set of
     ``gpus`` (CUDA_VISIBLE_DEVICES per child, :func:`gpu_slots`; None: leave it as it is), its
@@ -153,11 +166,7 @@ class Runner:
         synth = d["synth"]
         steps = []
         if not (src / "synth.json").is_file():
-            argv = ["synth", str(src), "--seed", str(synth["seed"])]
-            for key, flag in (("places", "--places"), ("queries", "--queries"), ("world_px", "--world-px")):
-                if key in synth:
-                    argv += [flag, str(synth[key])]
-            steps.append(argv)
+            steps.append(synth_argv(synth, src))
         seed = str(d.get("build_seed", 0))
         fmt = ["--train-format", d["train_format"]] if "train_format" in d else []
         steps.append(["build", "train", str(src), str(dest), "--seed", seed, "--places",
