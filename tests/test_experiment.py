@@ -314,5 +314,7 @@ def test_the_realism_of_a_plan_reaches_ul14_synth(tmp_path):
         text = BASE.replace("world_px = 900 }", f"world_px = 900{extra} }}") + '[[variants]]\nname = "a"\nmodel = "fpi"\n'
         plan = load_plan(write_plan(tmp_path, text))
         args = build_parser().parse_args(synth_argv(plan.data["synth"], tmp_path / "src"))
-        given = args.factors if args.factors is not None else REALISM[args.realism]
+        given = args.factors if args.factors is not None else REALISM[args.realism or "ul14"]
         assert given == factors and args.seed == 5 and args.world_px == 900
+        assert "--realism" in synth_argv(plan.data["synth"], tmp_path) or "--factors" in synth_argv(
+            plan.data["synth"], tmp_path)  # named, whatever the default of ul14 synth

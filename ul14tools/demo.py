@@ -25,9 +25,9 @@ from .models.extra import install_hint, missing_module, require_models_extra
 from .scoring import api
 from .scoring.report import to_dict
 from .scoring.summary import RDS, ma
-from .synth.tree import SynthSpec, write_synth_sources
+from .synth.tree import REALISM, SynthSpec, write_synth_sources
 
-DEMO_SYNTH = SynthSpec(places=3, queries=3)
+DEMO_SYNTH = SynthSpec(places=3, queries=3, factors=REALISM["ul14"])
 TEST_PLACES = ("Alder", "Birch")  # the third synthetic place, Cedar, is for training
 MODEL_EPOCHS = 3
 SUMMARY_THRESHOLDS = (3, 5, 10, 20, 50)  # the MA@K columns of summary.md
@@ -154,7 +154,7 @@ def _run_in(out: Path, seed: int, synth: SynthSpec, workers: int, models: bool,
             notes += f"; {100 * fallback.fallback_share:.1f} % of views fell back to NCC"
         # A few epochs only show that training works: the board lists such rows apart, unranked.
         add_entry(board, result_json, method, notes=notes, example=example, pairs=pairs,
-                  pipeline_check=method in trained, new_dataset="synthetic demo world", new_board=True)
+                  pipeline_check=method in trained, new_dataset=f"synthetic demo world ({synth.realism} imagery)", new_board=True)
         reports[method] = report
     stage("leaderboard and MCAP")
     readme, index = render(board)
@@ -165,7 +165,8 @@ def _run_in(out: Path, seed: int, synth: SynthSpec, workers: int, models: bool,
     atomic.write_text(out / "summary.md", summary)
     atomic.write_text(out / "summary.json", json.dumps(results, indent=2) + "\n")
     return results, [
-        f"data set: {data} ({len(split.queries)} queries, {split.n_views} views, {reports[best].fingerprint})",
+        f"data set: {data} ({len(split.queries)} queries, {split.n_views} views, {reports[best].fingerprint}; "
+        f"imagery {synth.realism}{': ' + ','.join(synth.factors) if synth.factors else ''})",
         summary,
         f"tables:  {out / 'summary.md'}; per method {out / 'results'}/<method>.json and .csv",
         f"page:    {index} (and {readme})",

@@ -79,9 +79,11 @@ def fill_synth(p) -> None:
     p.add_argument("--world-px", type=ranged(SYNTH_WORLD_PX), default=field_default(SynthSpec, "world_px"),
                    help=f"orthophoto side in pixels at {METRES_PER_PX:g} m, {SYNTH_WORLD_PX.phrase()}")
     realism = p.add_mutually_exclusive_group()
-    realism.add_argument("--realism", choices=tuple(REALISM), default="flat",
-                         help="how real the imagery looks: flat (a flat world, plane-to-plane UAV "
-                              "photos: the bytes of earlier versions) or ul14 (every factor of --factors)")
+    # default None, not "ul14": argparse lets a value equal to the default pass the exclusion
+    realism.add_argument("--realism", choices=tuple(REALISM), default=None,
+                         help="how real the imagery looks: ul14 (every factor of --factors) or flat (a "
+                              "flat world, plane-to-plane UAV photos: the bytes of versions before the "
+                              "presets) (default: ul14)")
     realism.add_argument("--factors", type=_factors, metavar="LIST",
                          help=f"the realism factors one by one, for ablations: a comma-separated "
                               f"subset of {','.join(FACTORS)}; facades needs offnadir or relief "
@@ -101,7 +103,7 @@ def _factors(text: str) -> tuple[str, ...]:
 def run_synth(args) -> int:
     from ..synth.tree import REALISM, SynthSpec, write_synth_sources
 
-    factors = args.factors if args.factors is not None else REALISM[args.realism]
+    factors = args.factors if args.factors is not None else REALISM[args.realism or "ul14"]
     spec = SynthSpec(places=args.places, queries=args.queries, world_px=args.world_px, factors=factors)
     truth = write_synth_sources(args.src, seed=args.seed, spec=spec,
                                 progress=lambda place: print(f"  {place}: done", file=sys.stderr))

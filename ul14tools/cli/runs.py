@@ -89,6 +89,10 @@ def fill_demo(p) -> None:
     p.add_argument("--seed", type=ranged(SEED), default=param_default(run_demo, "seed"),
                    help="seed of everything the demo makes: the world, the splits, the random "
                         "predictor and the models' training")
+    p.add_argument("--realism", choices=("ul14", "flat"), default="ul14",
+                   help="the synthetic world's imagery (ul14 synth --realism): ul14 (relief, off-nadir "
+                        "satellites, facades, a lens) or flat (the demo of versions before the presets) "
+                        "(default: ul14)")
     p.add_argument("--models", action=argparse.BooleanOptionalAction, default=None,
                    help="also train and score FPI and WAMF-FPI briefly (default: when the models "
                         "extra is installed)")
@@ -96,9 +100,13 @@ def fill_demo(p) -> None:
 
 
 def run_demo_command(args) -> int:
-    from ..demo import run_demo
+    from dataclasses import replace
 
-    run_demo(Path(args.out), seed=args.seed, stream=sys.stdout, models=args.models)
+    from ..demo import DEMO_SYNTH, run_demo
+    from ..synth.tree import REALISM
+
+    run_demo(Path(args.out), seed=args.seed, stream=sys.stdout, models=args.models,
+             synth=replace(DEMO_SYNTH, factors=REALISM[args.realism]))
     return 0
 
 

@@ -116,16 +116,16 @@ def gpu_slots(gpus: tuple[str, ...], jobs: int, per_cell: int) -> list[tuple[str
 
 
 def synth_argv(synth: dict, src: Path) -> list[str]:
-    """The ``ul14 synth`` command of a plan's ``[data] synth`` table."""
+    """The ``ul14 synth`` command of a plan's ``[data] synth`` table (``realism`` flat unless named)."""
     argv = ["synth", str(src), "--seed", str(synth["seed"])]
     for key, flag in (("places", "--places"), ("queries", "--queries"), ("world_px", "--world-px")):
         if key in synth:
             argv += [flag, str(synth[key])]
-    if "realism" in synth:
-        argv += ["--realism", synth["realism"]]
     if "factors" in synth:  # an empty list is the flat world
-        argv += ["--factors", ",".join(synth["factors"]) or "flat"]
-    return argv
+        return argv + ["--factors", ",".join(synth["factors"]) or "flat"]
+    # always named, and flat when the plan names none: a plan's world never changes with the
+    # default of 'ul14 synth' (the plans written before the realism presets are flat)
+    return argv + ["--realism", synth.get("realism", "flat")]
 
 
 class Runner:
