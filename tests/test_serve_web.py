@@ -184,6 +184,59 @@ def test_ul14_submit_prints_an_invalid_file_s_problems_and_exits_2(server, small
     assert no_server.returncode == 3 and "cannot be reached" in no_server.stderr
 
 
+def test_ul14_submit_takes_the_token_from_a_file_or_ul14_token(server, small_truth, tmp_path):
+    """--token shows in 'ps': the token may come from --token-file (stripped, 0600) or UL14_TOKEN
+    instead; whichever way, the submission is the team's."""
+    token = server.team("Team A")
+    pred = tmp_path / "p.csv"
+    pred.write_bytes(_predictions(small_truth))
+    token_file = tmp_path / "token"
+    token_file.write_text(f"\n  {token}  \n")
+    token_file.chmod(0o600)
+    base = [sys.executable, "-m", "ul14tools.cli", "submit", "--server", server.url, str(pred), "--no-wait"]
+    env = {k: v for k, v in _env().items() if k != "UL14_TOKEN"}
+    by_file = subprocess.run([*base, "--token-file", str(token_file)], env=env, cwd=ROOT,
+                             capture_output=True, text=True, timeout=120)
+    by_env = subprocess.run(base, env={**env, "UL14_TOKEN": token}, cwd=ROOT, capture_output=True, text=True,
+                            timeout=120)
+    for done in (by_file, by_env):
+        assert done.returncode == 0 and re.fullmatch(r"submission \d+: queued\n", done.stdout), done.stderr
+    with server.client(token) as c:
+        assert len(c.get("/api/submissions").json()) == 2
+
+
+@pytest.mark.parametrize("how, says", [
+    ({}, "exactly one way"),
+    ({"env": "TOKEN", "--token": "TOKEN"}, "got UL14_TOKEN and --token"),
+    ({"--token-file": "TOKEN", "--token": "TOKEN"}, "got --token-file and --token"),
+    ({"--token-file": "  \n"}, "the token is empty"),
+    ({"env": " "}, "UL14_TOKEN: the token is empty"),
+    ({"--token": ""}, "--token: the token is empty"),
+    ({"--token-file": "a b"}, "white space inside"),
+    ({"--token-file": "TOKEN", "mode": 0o644}, "others may read it (mode 0644); chmod 600"),
+    ({"--token-file": None}, "cannot be read"),
+])
+def test_ul14_submit_refuses_no_token_two_tokens_or_an_empty_one_in_one_line(how, says, tmp_path, capsys,
+                                                                             monkeypatch):
+    pred = tmp_path / "p.csv"
+    pred.write_text("query,satellite,row,col\n")
+    args = ["submit", "--server", "http://127.0.0.1:1", str(pred)]
+    monkeypatch.delenv("UL14_TOKEN", raising=False)
+    if "env" in how:
+        monkeypatch.setenv("UL14_TOKEN", how["env"])
+    if "--token" in how:
+        args += ["--token", how["--token"]]
+    if "--token-file" in how:
+        path = tmp_path / "token"
+        if how["--token-file"] is not None:
+            path.write_text(how["--token-file"])
+            path.chmod(how.get("mode", 0o600))
+        args += ["--token-file", str(path)]
+    assert main(args) == 2  # before any connection: port 1 would be exit 3
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and says in err, err
+
+
 def test_without_the_inline_worker_a_separate_worker_scores(web_site, small_truth):
     srv = _start(web_site, "--no-inline-worker")
     try:

@@ -357,7 +357,11 @@ def fill_submit(p) -> None:
                      "ran out.")
     p.add_argument("pred", type=Path, help="the predictions file (any format 'ul14 score' reads)")
     p.add_argument("--server", required=True, help="the server's URL, http(s)://HOST[:PORT]")
-    p.add_argument("--token", required=True, help="the team's token, as 'ul14 serve team add' printed it")
+    p.add_argument("--token-file", type=Path,
+                   help="a file holding the team's token (one line; readable by its owner only, "
+                        "chmod 600); or set UL14_TOKEN, or give --token: exactly one of the three")
+    p.add_argument("--token", help="the team's token, as 'ul14 serve team add' printed it; other "
+                                   "users of the machine see it in 'ps': prefer --token-file or UL14_TOKEN")
     p.add_argument("--phase", default="test", help="the phase to submit to")
     p.add_argument("--method", help="the method's name, as the board shows it (default: none)")
     p.add_argument("--notes", help="notes shown on the team page (default: none)")
@@ -382,9 +386,10 @@ def run_submit(args) -> int:
 
     if not args.server.startswith(("http://", "https://")):
         raise ValueError(f"--server {args.server!r}: give an http:// or https:// URL")
+    token = _token_of(args)
     data = args.pred.read_bytes()
     base = args.server.rstrip("/")
-    headers = {"Authorization": f"Bearer {args.token.strip()}"}
+    headers = {"Authorization": f"Bearer {token}"}
     fields = {"phase": args.phase, **{k: v for k, v in (("method", args.method), ("notes", args.notes)) if v}}
     try:
         with httpx.Client(base_url=base, headers=headers, timeout=httpx.Timeout(60.0, read=600.0)) as client:
@@ -432,6 +437,45 @@ def run_submit(args) -> int:
     print(f"submission {sid}: scored", file=sys.stderr)  # the stdout is what 'ul14 score' prints
     print(to_markdown(read_result(json.loads(result.content), "result")))
     return EXIT_SCORED
+
+
+TOKEN_ENV = "UL14_TOKEN"
+
+
+def _token_of(args) -> str:
+    """The team's token from exactly one of --token-file, the UL14_TOKEN environment variable
+    and --token; a ValueError in one line (exit 2) for none, several, an empty one, or a token
+    file that others may read."""
+    import os
+    import stat
+
+    env = os.environ.get(TOKEN_ENV)
+    given = [name for name, value in (("--token-file", args.token_file), (TOKEN_ENV, env),
+                                      ("--token", args.token)) if value is not None]
+    if len(given) != 1:
+        raise ValueError(f"ul14 submit: give the team's token in exactly one way, --token-file PATH, "
+                         f"{TOKEN_ENV} or --token (got {' and '.join(given) if given else 'none'})")
+    if args.token_file is not None:
+        path = args.token_file
+        try:
+            mode = path.stat().st_mode
+            text = path.read_text(encoding="utf-8")
+        except (OSError, UnicodeDecodeError) as exc:
+            raise ValueError(f"--token-file {path}: cannot be read "
+                             f"({getattr(exc, 'strerror', None) or exc}); give the file 'ul14 serve team add' "
+                             "printed the token into") from None
+        if mode & (stat.S_IRWXG | stat.S_IRWXO):
+            raise ValueError(f"--token-file {path}: others may read it (mode {stat.S_IMODE(mode):04o}); "
+                             f"chmod 600 {path}")
+        token, where = text.strip(), f"--token-file {path}"
+    else:
+        token, where = (env if args.token is None else args.token).strip(), given[0]
+    if not token:
+        raise ValueError(f"{where}: the token is empty; give the token 'ul14 serve team add' printed")
+    if len(token.split()) != 1:
+        raise ValueError(f"{where}: the token holds white space inside; give the one token "
+                         "'ul14 serve team add' printed, on one line")
+    return token
 
 
 def _json_of(response) -> dict:
