@@ -359,9 +359,9 @@ def fill_submit(p) -> None:
     p.add_argument("--server", required=True, help="the server's URL, http(s)://HOST[:PORT]")
     p.add_argument("--token-file", type=Path,
                    help="a file holding the team's token (one line; readable by its owner only, "
-                        "chmod 600); or set UL14_TOKEN, or give --token: exactly one of the three")
+                        "chmod 600); or set UL14_TOKEN, or give --token: exactly one of the three (default: none)")
     p.add_argument("--token", help="the team's token, as 'ul14 serve team add' printed it; other "
-                                   "users of the machine see it in 'ps': prefer --token-file or UL14_TOKEN")
+                                   "users of the machine see it in 'ps': prefer --token-file or UL14_TOKEN (default: none)")
     p.add_argument("--phase", default="test", help="the phase to submit to")
     p.add_argument("--method", help="the method's name, as the board shows it (default: none)")
     p.add_argument("--notes", help="notes shown on the team page (default: none)")
