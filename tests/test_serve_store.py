@@ -819,6 +819,141 @@ def test_reveal_refuses_an_unknown_phase_and_a_second_reveal_in_one_line(site, c
     assert site.store.phase("test").revealed_at == first  # the first time is kept
 
 
+@pytest.mark.parametrize("reveal", ["done", "refused"])
+def test_a_reveal_between_a_submit_s_first_check_and_its_insert_keeps_the_submission_out(site, small_truth,
+                                                                                        reveal):
+    """The submit checks the phase when it starts and again, under the phase row's lock and at
+    the time then, in the transaction that inserts the submission: a reveal in between (here,
+    while the file is validated) closes the phase to it, whether the reveal is done or refused
+    for an open job (which closes the phase at its own, later, time). Before, the submission
+    was accepted into the closed phase."""
+    now = [3_000_000.0]
+    site.store.clock = lambda: now[0]
+    team, other = _team(site), _team(site, "B")
+    if reveal == "refused":
+        site.store.submit(other, "test", _predictions(small_truth, seed=7), "open.csv")
+    scorer = Scorer()
+    real = scorer.problems
+
+    def reveal_meanwhile(*args):
+        now[0] += 1
+        try:
+            site.store.reveal("test")
+        except Refused as exc:
+            assert reveal == "refused" and exc.kind == "open"
+        return real(*args)
+
+    scorer.problems = reveal_meanwhile
+    with pytest.raises(Refused, match="closed at|was revealed at") as refused:
+        site.store.submit(team, "test", _predictions(small_truth), "p.csv", scorer=scorer)
+    assert refused.value.kind == "closed"
+    assert site.store.submissions_of(team) == [] and len(_files(site)) == (reveal == "refused")
+    phase = site.store.phase("test")
+    assert (phase.revealed_at is not None) == (reveal == "done") and phase.ends_at == now[0]
+
+
+def test_parallel_submits_and_a_reveal_never_leave_a_submission_open_in_a_revealed_phase(site, small_truth):
+    """20 submits and a reveal at once (no worker runs): either the reveal saw the accepted
+    submissions' open jobs and refused (the phase closed), or it went first and every submit was
+    refused; never a revealed phase with a submission taken after the reveal."""
+    _set_phase(site, quota_per_day=50)
+    teams = [_team(site, f"T{i}") for i in range(4)]
+    go = threading.Barrier(21)
+    outcomes, revealed = [], []
+
+    def submit(i):
+        go.wait()
+        try:
+            outcomes.append(site.store.submit(teams[i % 4], "test", _predictions(small_truth, seed=i), "p.csv"))
+        except Refused as exc:
+            outcomes.append(exc)
+
+    def reveal():
+        go.wait()
+        try:
+            revealed.append(site.store.reveal("test"))
+        except Refused as exc:
+            revealed.append(exc)
+
+    threads = [threading.Thread(target=submit, args=(i,)) for i in range(20)] + [threading.Thread(target=reveal)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join(120)
+    accepted = [o for o in outcomes if not isinstance(o, Refused)]
+    assert len(outcomes) == 20 and all(o.kind == "closed" for o in outcomes if isinstance(o, Refused))
+    phase = site.store.phase("test")
+    if isinstance(revealed[0], Refused):
+        assert revealed[0].kind == "open" and f"has {len(accepted)} submission" in str(revealed[0])
+        assert phase.revealed_at is None and phase.ends_at is not None
+    else:
+        assert accepted == [] and phase.revealed_at == revealed[0]
+    assert site.store.open_jobs(phase.id) == len(accepted)
+    with pytest.raises(Refused, match="closed at|was revealed at"):
+        site.store.submit(teams[0], "test", _predictions(small_truth, seed=99), "late.csv")
+
+
+def test_reveal_refuses_while_jobs_are_open_naming_how_many_and_closes_the_phase(site, small_truth, capsys):
+    team = _team(site)
+    for i in range(2):
+        site.store.submit(team, "test", _predictions(small_truth, seed=i), f"p{i}.csv")
+    assert main(["serve", "reveal", str(site.root), "--phase", "test"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "has 2 submissions still queued or being scored" in err, err
+    phase = site.store.phase("test")
+    assert phase.revealed_at is None and phase.ends_at is not None  # closed, not revealed
+    with pytest.raises(Refused, match="closed at"):
+        site.store.submit(team, "test", _predictions(small_truth, seed=5), "late.csv")
+    jobs.claim(site.store, "w1")  # one being scored counts as open too
+    assert main(["serve", "reveal", str(site.root), "--phase", "test"]) == 2
+    assert "has 2 submissions" in capsys.readouterr().err
+    assert work(site.store, Scorer(), once=True) == 1  # the unclaimed one
+    assert main(["serve", "reveal", str(site.root), "--phase", "test"]) == 2
+    assert "has 1 submission still" in capsys.readouterr().err
+    with site.store.engine.begin() as conn:  # the first worker's lease ends: it is scored again
+        conn.execute(text("UPDATE job SET lease_expires_at = 0 WHERE done = :no"), {"no": False})
+    assert work(site.store, Scorer(), once=True) == 1
+    assert main(["serve", "reveal", str(site.root), "--phase", "test"]) == 0
+    assert site.store.phase("test").ends_at == phase.ends_at  # the end the first try recorded
+    assert [r.part for r in site.store.board("test")] == ["private"]
+
+
+def test_reveal_wait_waits_for_the_open_jobs_then_reveals(site, small_truth, capsys, monkeypatch):
+    from ul14tools.serve.store import Store
+
+    team = _team(site)
+    for i in range(2):
+        site.store.submit(team, "test", _predictions(small_truth, seed=i), f"p{i}.csv")
+    refused, stop = threading.Event(), threading.Event()
+    real = Store.reveal
+
+    def reveal(self, name):
+        try:
+            return real(self, name)
+        except Refused:
+            refused.set()  # the worker below starts only once the reveal has been refused
+            raise
+
+    monkeypatch.setattr(Store, "reveal", reveal)
+
+    def worker():
+        refused.wait(120)
+        work(site.store, Scorer(), once=True)
+
+    thread = threading.Thread(target=worker)
+    thread.start()
+    try:
+        assert main(["serve", "reveal", str(site.root), "--phase", "test", "--wait", "300"]) == 0
+    finally:
+        refused.set()
+        thread.join(120)
+    out = capsys.readouterr().out
+    assert "has 2 submissions still queued" in out and "waiting up to 300 s" in out and "revealed at" in out
+    phase = site.store.phase("test")
+    assert phase.revealed_at is not None and site.store.open_jobs(phase.id) == 0
+    assert len(site.store.board("test")) == 1
+
+
 def test_the_second_revision_migrates_a_site_of_the_first(backend, small_split_dir):
     """A site made before the partition: upgraded in place, its old results (no parts) kept but
     not counted on the board, the schema then equal to the models."""
@@ -907,7 +1042,8 @@ def test_export_then_init_from_recreates_the_site(site, small_truth, target_url,
     waiting = site.store.submit(team_b, "test", _predictions(small_truth, seed=4), "w.csv").id
     assert jobs.claim(site.store, "w1").submission_id == claimed  # mid-scoring: imported as queued
     public_board = site.store.board("test")
-    site.store.reveal("test")
+    # revealed with jobs open: reveal refuses that now, but a site may hold it from before
+    _set_phase(site, revealed_at=time.time(), ends_at=time.time())
     before = _site_state(site.store)
     assert before["phase"]["revealed_at"] and [r.part for r in before["board"]] == ["private"] * 2
     dump = tmp_path / "dump.json"

@@ -285,14 +285,32 @@ def run_run(args) -> int:
 def fill_reveal(p) -> None:
     _site_arg(p)
     p.add_argument("--phase", required=True, help="the phase whose private part the board shows from now on")
+    p.add_argument("--wait", type=ranged(WAIT_S), default=None,
+                   help=f"while submissions of the phase are still queued or being scored, wait up to this "
+                        f"many seconds for the workers to score them, {WAIT_S.phrase()} (default: refuse at "
+                        "once, the phase closed to submissions)")
     p.set_defaults(func=_database_errors_in_one_line(run_reveal))
 
 
 def run_reveal(args) -> int:
-    site, _ = _serve()
-    with site.open_site(args.site) as opened:
-        at = opened.store.reveal(args.phase)
     import time
+
+    site, _ = _serve()
+    from ..serve.store import Refused
+
+    with site.open_site(args.site) as opened:
+        deadline, said = time.monotonic() + (args.wait or 0), False
+        while True:
+            try:
+                at = opened.store.reveal(args.phase)
+                break
+            except Refused as exc:
+                if exc.kind != "open" or args.wait is None or time.monotonic() > deadline:
+                    raise
+                if not said:
+                    _say(f"{exc}; waiting up to {args.wait:g} s")
+                    said = True
+                time.sleep(1.0)
 
     print(f"phase {args.phase!r} revealed at {time.strftime('%Y-%m-%d %H:%M:%S UTC', time.gmtime(at))}: "
           "the board ranks each team's counted submission by its private part; the phase takes no "

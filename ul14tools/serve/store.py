@@ -274,6 +274,17 @@ class Store:
                               f"the most this site takes; fix the file (ul14 validate) and send it from "
                               f"{_utc(now - now % DAY_S + DAY_S)}", "quota")
 
+    @staticmethod
+    def _refuse_closed(phase, now: float) -> None:
+        """Refused (kind "closed") outside the phase's window, or once it is revealed."""
+        if phase.starts_at is not None and now < phase.starts_at:
+            raise Refused(f"phase {phase.name!r} opens at {_utc(phase.starts_at)}; submit then", "closed")
+        if phase.ends_at is not None and now >= phase.ends_at:
+            raise Refused(f"phase {phase.name!r} closed at {_utc(phase.ends_at)}; it takes no more submissions", "closed")
+        if phase.revealed_at is not None:  # a reveal sets the end too; this for rows made otherwise
+            raise Refused(f"phase {phase.name!r} was revealed at {_utc(phase.revealed_at)}; it takes no more "
+                          "submissions", "closed")
+
     def quota_left(self, team_id: int, phase_name: str) -> tuple[int, int]:
         """(left today, left in all) for the team on the phase."""
         phase = self.phase(phase_name)
@@ -289,10 +300,7 @@ class Store:
         (nothing stored in the database) when the phase is closed or the quota is used up."""
         now = self.clock()
         phase = self.phase(phase_name)
-        if phase.starts_at is not None and now < phase.starts_at:
-            raise Refused(f"phase {phase.name!r} opens at {_utc(phase.starts_at)}; submit then", "closed")
-        if phase.ends_at is not None and now >= phase.ends_at:
-            raise Refused(f"phase {phase.name!r} closed at {_utc(phase.ends_at)}; it takes no more submissions", "closed")
+        self._refuse_closed(phase, now)
         cap = self.setting_int("max_upload_bytes")
         if len(data) > cap:
             raise Refused(f"the file is {len(data)} bytes; this site takes at most {cap}", "size")
@@ -324,6 +332,13 @@ class Store:
         with self.Session.begin() as s:
             # the team's row lock serialises this team's submits (SQLite: BEGIN IMMEDIATE does)
             s.execute(select(Team.id).where(Team.id == team_id).with_for_update())
+            # the phase's state read again under a shared lock of its row, which a reveal's
+            # FOR UPDATE waits for (and this waits for a reveal's): a submission is never taken
+            # into a phase that a reveal closed meanwhile (the time read again too, once the lock
+            # is held: a reveal that closed the phase after ``now`` was taken set its end later)
+            self._refuse_closed(s.execute(select(Phase.name, Phase.starts_at, Phase.ends_at, Phase.revealed_at)
+                                          .where(Phase.id == phase.id).with_for_update(read=True)).one(),
+                                max(now, self.clock()))
             self._refuse_over_quota(s, team_id, phase, now, counts, invalid_limit)
             sub = Submission(team_id=team_id, phase_id=phase.id, sha256=sha, suffix=suffix,
                              filename=name, method=method, notes=notes,
@@ -414,22 +429,46 @@ class Store:
         ranked = sorted(chosen.values(), key=lambda r: (-r[5], r[4], r[1]))
         return [BoardRow(t, sid, m, private, at, "private") for t, sid, m, _, at, private in ranked]
 
+    def open_jobs(self, phase_id: int, s=None) -> int:
+        """The phase's submissions still queued or being scored (their jobs not done)."""
+        q = (select(func.count()).select_from(Job).join(Submission, Submission.id == Job.submission_id)
+             .where(Submission.phase_id == phase_id, Job.done.is_(False)))
+        if s is not None:
+            return s.scalar(q)
+        with self.Session() as s:
+            return s.scalar(q)
+
     def reveal(self, phase_name: str) -> float:
         """Show the phase's private part from now on, and close it to submissions (a team must
         not tune on the private figures); returns the time recorded. Refused (one line) for an
-        unknown phase and for one revealed already: a reveal happens once."""
-        phase = self.phase(phase_name)
-        now = self.clock()
-        ends_at = now if phase.ends_at is None or phase.ends_at > now else phase.ends_at
-        with self.Session.begin() as s:
-            done = s.execute(update(Phase).where(Phase.id == phase.id, Phase.revealed_at.is_(None))
-                             .values(revealed_at=now, ends_at=ends_at))
-            if done.rowcount != 1:
-                at = s.scalar(select(Phase.revealed_at).where(Phase.id == phase.id))
-                raise Refused(f"phase {phase.name!r} was revealed already, at {_utc(at)}; a reveal happens once",
-                              "refused")
-        return now
+        unknown phase and for one revealed already: a reveal happens once.
 
+        The phase's row is locked (``FOR UPDATE``; a submit reads it under a shared lock in the
+        transaction that inserts the submission), so that no submission enters the phase once
+        this closed it. While submissions of the phase are still queued or being scored it is
+        :class:`Refused` (kind ``open``, naming how many) after closing the phase to submissions
+        (its end set to now, committed): the board must not rank before they are scored; reveal
+        again once the workers have scored them."""
+        phase = self.phase(phase_name)
+        from . import jobs
+
+        jobs.requeue_expired(self)  # jobs past their last attempt are failed, not open
+        with self.Session.begin() as s:
+            locked = s.execute(select(Phase).where(Phase.id == phase.id).with_for_update()).scalar_one()
+            if locked.revealed_at is not None:
+                raise Refused(f"phase {phase.name!r} was revealed already, at {_utc(locked.revealed_at)}; a reveal "
+                              "happens once", "refused")
+            now = self.clock()
+            if locked.ends_at is None or locked.ends_at > now:
+                locked.ends_at = now  # closed from now on, whether the reveal is done below or not
+            waiting = self.open_jobs(phase.id, s)
+            if not waiting:
+                locked.revealed_at = now
+        if waiting:  # the closing is committed; the reveal is not done
+            raise Refused(f"phase {phase.name!r} has {waiting} submission{'s' if waiting != 1 else ''} still "
+                          f"queued or being scored; it is closed to submissions since {_utc(locked.ends_at)}; "
+                          "reveal it once the workers have scored them (or give --wait SECONDS)", "open")
+        return now
 
 def _utc(t: float) -> str:
     return time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime(t))
