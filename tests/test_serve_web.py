@@ -602,3 +602,28 @@ def test_every_answer_carries_the_security_headers(server):
         if answer.headers.get("content-type", "").startswith("text/html"):
             assert "script-src" not in answer.headers["content-security-policy"]
             assert answer.headers["content-security-policy"].startswith("default-src 'none'")
+
+
+def test_a_failed_interval_is_tried_again_later_and_a_computed_one_kept(web_site, small_truth, small_split_dir,
+                                                                        tmp_path):
+    """The board's bootstrap interval: a failure (the split unreadable for a while) used to be
+    kept for the server's life, the board showing '-' for ever; now it is tried again after
+    retry_s, and only a computed interval is kept."""
+    from ul14tools.serve.scorer import Scorer, work
+    from ul14tools.serve.web import Intervals
+
+    sid = web_site.store.submit(web_site.store.add_team("A")[0], "test", _predictions(small_truth), "p.csv").id
+    assert work(web_site.store, Scorer(), once=True) == 1
+    clock = [100.0]
+    intervals = Intervals(web_site.store, Scorer(), retry_s=30, clock=lambda: clock[0])
+    _set_phase(web_site, split_path=str(tmp_path / "unmounted"))
+    assert intervals.of(sid, "public") is None
+    _set_phase(web_site, split_path=str(small_split_dir))  # back
+    clock[0] += 29
+    assert intervals.of(sid, "public") is None  # not tried again yet: a board view costs no re-score
+    clock[0] += 2
+    low, high = intervals.of(sid, "public")
+    assert 0 <= low <= high <= 1
+    _set_phase(web_site, split_path=str(tmp_path / "unmounted"))
+    clock[0] += 3600
+    assert intervals.of(sid, "public") == (low, high)  # kept

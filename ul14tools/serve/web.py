@@ -140,11 +140,14 @@ class Intervals:
     """The 95 % query-bootstrap interval of a scored submission's RDS, computed with the
     leaderboard's own :func:`~ul14tools.leaderboard.tables.rds_interval` from the per-pair
     table of a re-score of the stored file, once per submission and server process (the result
-    JSON, byte for byte ``ul14 score``'s, holds no per-pair table)."""
+    JSON, byte for byte ``ul14 score``'s, holds no per-pair table). A computation that failed
+    (the split unreadable for a while, a database hiccup) is not kept: it is tried again at the
+    first request after ``retry_s``."""
 
-    def __init__(self, store, scorer: scoring.Scorer):
-        self.store, self.scorer = store, scorer
-        self._done: dict[tuple[int, str], tuple[float, float] | None] = {}
+    def __init__(self, store, scorer: scoring.Scorer, retry_s: float = 30.0, clock=time.monotonic):
+        self.store, self.scorer, self.retry_s, self.clock = store, scorer, retry_s, clock
+        self._done: dict[tuple[int, str], tuple[float, float]] = {}
+        self._failed: dict[tuple[int, str], float] = {}  # when each failed, to try again after retry_s
         self._lock = threading.Lock()
 
     def of(self, submission_id: int, part: str) -> tuple[float, float] | None:
@@ -153,17 +156,23 @@ class Intervals:
         with self._lock:
             if key in self._done:
                 return self._done[key]
+            failed = self._failed.get(key)
+            if failed is not None and self.clock() - failed < self.retry_s:
+                return None
         from ..leaderboard.tables import rds_interval
 
-        sub = self.store.submission(submission_id)
         try:
+            sub = self.store.submission(submission_id)
             truths = self.scorer.truths(self.store.phase_by_id(sub.phase_id))
             report = self.scorer.part_report(truths, self.store.file_path(sub.sha256, sub.suffix), part)
             interval = tuple(float(v) for v in rds_interval(report.per_pair))
-        except Exception:  # the split is not on this machine: the board shows '-'
-            interval = None
+        except Exception:  # the split is not on this machine (now): the board shows '-'
+            with self._lock:
+                self._failed[key] = self.clock()
+            return None
         with self._lock:
             self._done[key] = interval
+            self._failed.pop(key, None)
         return interval
 
 
