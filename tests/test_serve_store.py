@@ -990,6 +990,86 @@ def test_the_second_revision_migrates_a_site_of_the_first(backend, small_split_d
         engine.dispose()
 
 
+def _back_to_schema_0001(site_root: Path, url: str | None) -> None:
+    """The site's database as a site of schema 0001 holds it (no partition columns: the phase's
+    digest and each result's parts dropped), then upgraded to head again, as an organiser's
+    upgrade does. The downgrade on an engine of its own (SQLite: foreign keys off, as alembic's
+    table copies need)."""
+    from alembic import command
+
+    plain = create_engine(db.normal_url(url or f"sqlite:///{site_root / 'site.db'}"))
+    try:
+        with plain.begin() as conn:
+            command.downgrade(db.alembic_config(conn), "0001")
+        assert db.current_revision(plain) == "0001"
+        db.migrate(plain)
+    finally:
+        plain.dispose()
+
+
+def _results(store) -> list[dict]:
+    with store.Session() as s:
+        return [{c: getattr(r, c) for c in Result.__table__.columns.keys()}
+                for r in s.scalars(select(Result).order_by(Result.submission_id))]
+
+
+def test_rescore_gives_a_site_of_schema_0001_the_parts_a_fresh_site_has(site, small_truth, backend, tmp_path,
+                                                                        capsys):
+    """A site made before partitions (schema 0001) and upgraded: its phase has no digest, its
+    results no parts, its board is empty and its pages say why. ``ul14 serve rescore`` records
+    the digest and recomputes every scored result from its file: the board and every figure are
+    then a fresh site's, and a second run changes nothing."""
+    a, b = _team(site, "A"), _team(site, "B")
+    for team, offset, seed in ((a, 2, 1), (a, 6, 2), (b, 4, 3)):
+        site.store.submit(team, "test", _predictions(small_truth, offset=offset, seed=seed), f"p{seed}.csv")
+    site.store.submit(b, "test", _bad_predictions(small_truth), "x.csv", scorer=Scorer())
+    assert work(site.store, Scorer(), once=True) == 3
+    dump = tmp_path / "dump.json"
+    assert main(["serve", "export", str(site.root), "--out", str(dump)]) == 0
+    url = backend.fresh_url() if backend.cluster else None
+    assert main(["serve", "init", str(tmp_path / "old"), "--from", str(dump),
+                 *(["--db", url] if url else [])]) == 0
+    _back_to_schema_0001(tmp_path / "old", url)
+    capsys.readouterr()
+    with open_site(tmp_path / "old") as old:
+        phase = old.store.phase("test")
+        assert phase.partition_digest is None and old.store.board("test") == []
+        assert old.store.without_parts(phase.id) == 3
+        from starlette.testclient import TestClient
+
+        from ul14tools.serve.web import create_app
+
+        with TestClient(create_app(old)) as client:
+            page, rules = client.get("/board/test").text, client.get("/rules").text
+            api = client.get("/api/board/test").json()
+        for text_ in (page, rules, api["rule"]):
+            assert "no recorded public/private partition" in text_ and "ul14 serve rescore SITE --phase test" in text_
+        assert "3 scored submissions of this phase" in " ".join(page.split())
+        assert api["partitioned"] is False and api["without_parts"] == 3 and api["rows"] == []
+
+        assert main(["serve", "rescore", str(old.root), "--phase", "test"]) == 0
+        out = capsys.readouterr().out
+        assert "had no partition digest" in out and "3 scored submissions rescored" in out and "3 changed" in out
+        assert old.store.phase("test").partition_digest == site.store.phase("test").partition_digest
+        assert old.store.board("test") == site.store.board("test")
+        fresh = _results(site.store)
+        rescored = _results(old.store)
+        keys = ("submission_id", "result_json", "rds", "public_json", "public_rds", "private_json", "private_rds")
+        assert [{k: r[k] for k in keys} for r in rescored] == [{k: r[k] for k in keys} for r in fresh]
+        assert old.store.without_parts(phase.id) == 0
+        with TestClient(create_app(old)) as client:
+            assert "no recorded" not in client.get("/board/test").text
+
+        assert main(["serve", "rescore", str(old.root), "--phase", "test"]) == 0  # idempotent
+        assert "0 changed, 3 unchanged" in capsys.readouterr().out
+        assert _results(old.store) == rescored
+        site.store.reveal("test")
+        old.store.reveal("test")
+        assert old.store.board("test") == site.store.board("test")
+    assert main(["serve", "rescore", str(tmp_path / "old"), "--phase", "dev"]) == 2
+    assert "no phase 'dev'" in capsys.readouterr().err
+
+
 # --- export and init --from ---------------------------------------------------------------------
 
 @pytest.fixture(params=["same", "other"])

@@ -318,6 +318,29 @@ def run_reveal(args) -> int:
     return 0
 
 
+def fill_rescore(p) -> None:
+    _site_arg(p)
+    p.add_argument("--phase", required=True, help="the phase whose scored submissions are scored again")
+    p.set_defaults(func=_database_errors_in_one_line(run_rescore))
+
+
+def run_rescore(args) -> int:
+    import sys
+
+    site, scorer = _serve()
+    with site.open_site(args.site) as opened:
+        done = scorer.rescore(opened.store, args.phase)
+    if done.digest_recorded:
+        print(f"phase {args.phase!r} had no partition digest (a site made before partitions existed); "
+              "recorded the one its seed draws now")
+    for line in done.refused:
+        _say(f"ul14 serve rescore: {line}", sys.stderr)
+    print(f"phase {args.phase!r}: {done.changed + done.unchanged} scored submissions rescored on the whole "
+          f"split and each part, {done.changed} changed, {done.unchanged} unchanged"
+          + (f", {len(done.refused)} left as they were (above)" if done.refused else ""))
+    return 1 if done.refused else 0
+
+
 def fill_export(p) -> None:
     _site_arg(p)
     p.add_argument("--out", required=True, type=Path,
@@ -356,6 +379,10 @@ def fill_serve(p) -> None:
                ("reveal", "show a phase's private part", "Mark a phase revealed (the time is recorded): "
                 "its board then ranks by the private part and teams see their whole results; the "
                 "phase takes no more submissions. Once only: a second reveal is refused.", fill_reveal),
+               ("rescore", "score a phase's submissions again", "Score every scored submission of a "
+                "phase again from its stored file, on the whole split and each part (a site upgraded "
+                "from schema 0001 gets its parts so); one transaction per submission, and a second run "
+                "changes nothing.", fill_rescore),
                ("export", "write a site to one file", "Write every row of the site and its submitted "
                 "files to one JSON file, for a backup or the archive of a finished challenge; 'ul14 "
                 "serve init NEW --from DUMP' recreates it (docs/serve.md).", fill_export))

@@ -205,3 +205,69 @@ def work(store, scorer: Scorer | None = None, worker_id: str | None = None, once
         if log is not None:
             log(f"submission {lease.submission_id}: {outcome}")
     return done
+
+
+@dataclass(frozen=True)
+class Rescored:
+    changed: int  # results whose stored figures differed and were replaced
+    unchanged: int
+    refused: tuple[str, ...]  # one line per submission that the current code finds invalid
+    digest_recorded: bool  # the phase had no partition digest (a site of schema 0001): recorded now
+
+
+def rescore(store, phase_name: str, scorer: Scorer | None = None, log=None) -> Rescored:
+    """Score every scored submission of the phase again from its stored file, on the whole split
+    and on each part, and store what differs: one transaction per submission, the result row
+    locked and compared first, so that running it again changes nothing. A phase without a
+    partition digest (made before partitions existed, schema 0001) gets the digest of the
+    partition its seed draws now, before any result is written: from then on workers check it.
+    ValueError in one line for an unknown phase or a split that cannot be read."""
+    from sqlalchemy import select, update
+
+    from ..layout import read_finished_split
+    from .models import Phase, Result, Submission
+
+    scorer = scorer or Scorer()
+    phase = store.phase(phase_name)  # Refused (a ValueError) for an unknown phase
+    try:
+        scorer.truths(phase)
+    except PhaseUnavailable as exc:
+        raise ValueError(f"{exc}; nothing was rescored") from None
+    recorded = False
+    if phase.partition_digest is None:
+        drawn = partition.digest(phase_partition(phase, read_finished_split(phase.split_path)))
+        with store.Session.begin() as s:
+            recorded = s.execute(update(Phase).where(Phase.id == phase.id, Phase.partition_digest.is_(None))
+                                 .values(partition_digest=drawn)).rowcount == 1
+        phase = store.phase(phase_name)
+        scorer = Scorer()  # the truths again, now checked against the recorded digest
+        scorer.truths(phase)
+    with store.Session() as s:
+        subs = list(s.scalars(select(Submission).where(Submission.phase_id == phase.id,
+                                                       Submission.status == "scored").order_by(Submission.id)))
+    changed, unchanged, refused = 0, 0, []
+    for sub in subs:
+        try:
+            scored = scorer.score(phase, store.file_path(sub.sha256, sub.suffix), sub.filename)
+        except SubmissionError as exc:
+            refused.append(f"submission {sub.id}: this ul14tools finds the file invalid now "
+                           f"({exc.problems[0] if exc.problems else 'no reason given'}); its result kept")
+            continue
+        values = {"result_json": scored.whole[0], "rds": scored.whole[1],
+                  "public_json": scored.public[0], "public_rds": scored.public[1],
+                  "private_json": scored.private[0], "private_rds": scored.private[1]}
+        with store.Session.begin() as s:
+            result = s.scalar(select(Result).where(Result.submission_id == sub.id).with_for_update())
+            if result is None:
+                refused.append(f"submission {sub.id}: scored but no result is stored; left as it is")
+                continue
+            if all(getattr(result, k) == v for k, v in values.items()):
+                unchanged += 1
+                continue
+            for k, v in values.items():
+                setattr(result, k, v)
+            result.worker_id, result.scored_at = f"rescore:{default_worker_id()}", store.clock()
+            changed += 1
+        if log is not None:
+            log(f"submission {sub.id}: rescored")
+    return Rescored(changed, unchanged, tuple(refused), recorded)

@@ -407,6 +407,14 @@ class Store:
         with self.Session() as s:
             return s.scalar(select(column).where(Result.submission_id == submission_id))
 
+    def without_parts(self, phase_id: int) -> int:
+        """Scored submissions of the phase whose result has no parts (stored before the partition
+        existed, a site of schema 0001): not on the board until ``ul14 serve rescore``."""
+        with self.Session() as s:
+            return s.scalar(select(func.count()).select_from(Result)
+                            .join(Submission, Submission.id == Result.submission_id)
+                            .where(Submission.phase_id == phase_id, Result.public_rds.is_(None)))
+
     def board(self, phase_name: str) -> list[BoardRow]:
         """Each team's counted submission on the phase, best first. The one that counts is the
         team's best on the public part (the highest public RDS, the earliest of equal ones):

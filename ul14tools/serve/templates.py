@@ -29,6 +29,10 @@ section.result { margin-top: 28px; } section.result h4 { margin: 16px 0 6px; }
 BOARD = """{% extends "base.html" %}{% block body %}
 <h1>{{ phase.name }}</h1>
 <p class="lead">{{ rule }}</p>
+{% if unparted %}<p class="problems">{{ unparted }} scored submission{{ "s" if unparted != 1 }} of this phase
+{{ "have" if unparted != 1 else "has" }} no public or private part (scored before the site had a partition) and
+{{ "are" if unparted != 1 else "is" }} not on this board until the organiser runs
+<code>ul14 serve rescore SITE --phase {{ phase.name }}</code>.</p>{% endif %}
 <p class="meta">Split fingerprint <code>{{ phase.fingerprint }}</code>{% if phase.labels_hidden %};
 labels hidden: only aggregates are shown{% endif %}. The figures are of {{ part }}. {{ interval_note }}.</p>
 <div class="scroll"><table class="entries"><thead><tr>

@@ -46,7 +46,17 @@ def rule_text(phase) -> str:
     else:
         ranks = (f"The phase was revealed at {_utc(phase.revealed_at)}: the board ranks that submission "
                  "by its private part (the other queries) and shows the private part's figures.")
-    return f"{counts}. {ranks} Invalid and failed submissions never count."
+    text = f"{counts}. {ranks} Invalid and failed submissions never count."
+    if phase.partition_digest is None:
+        text += (f" {NO_PARTITION} The results scored before have no public or private part and are not "
+                 "on the board until the organiser runs 'ul14 serve rescore SITE --phase "
+                 f"{phase.name}'.")
+    return text
+
+
+#: said on every page of a phase whose partition was never recorded (a site of schema 0001)
+NO_PARTITION = ("This phase has no recorded public/private partition: the site was made before partitions "
+                "existed.")
 
 
 def rule(phase) -> str:
@@ -403,16 +413,17 @@ def create_app(site, inline_worker: bool = False, throttle: Throttle | None = No
             rows.append({"rank": rank, "team": row.team, "method": row.method, "submitted_at": row.created_at,
                          "interval": intervals.of(row.submission_id, row.part), "summary": report.overall,
                          "columns": metric_columns(report.thresholds)})
-        return phase, rows
+        return phase, rows, store.without_parts(phase.id)
 
     async def api_board(request: Request):
         try:
-            phase, rows = await run_in_threadpool(board_rows, request.path_params["phase"])
+            phase, rows, unparted = await run_in_threadpool(board_rows, request.path_params["phase"])
         except Refused as exc:
             return _error(404, str(exc))
         return _secure_headers(JSONResponse({
             "phase": phase.name, "fingerprint": phase.fingerprint, "rule": rule(phase),
             "part": "public" if phase.revealed_at is None else "private", "revealed_at": phase.revealed_at,
+            "partitioned": phase.partition_digest is not None, "without_parts": unparted,
             "rows": [{"rank": r["rank"], "team": r["team"], "method": r["method"],
                       "submitted_at": r["submitted_at"], "rds": r["summary"].rds_fraction,
                       "rds_ci95": r["interval"], "ma": {str(k): v for k, v in r["summary"].ma_fraction.items()},
@@ -440,7 +451,7 @@ def create_app(site, inline_worker: bool = False, throttle: Throttle | None = No
         from ..leaderboard.tables import CI_HEADING, INTERVAL_NOTE, interval_text, metric_columns
 
         try:
-            phase, rows = await run_in_threadpool(board_rows, request.path_params["phase"])
+            phase, rows, unparted = await run_in_threadpool(board_rows, request.path_params["phase"])
         except Refused as exc:
             return PlainTextResponse(str(exc), status_code=404)
         columns = rows[0]["columns"] if rows else metric_columns()
@@ -449,7 +460,7 @@ def create_app(site, inline_worker: bool = False, throttle: Throttle | None = No
                   "cells": [c.text(c.value(r["summary"])) for c in r["columns"]]} for r in rows]
         part = "public" if phase.revealed_at is None else "private"
         return render("board.html", title=f"board: {phase.name}", phase=phase, rule=rule(phase), rows=shown,
-                      columns=columns, part=PART_NAMES[part],
+                      columns=columns, part=PART_NAMES[part], unparted=unparted,
                       ci_heading=CI_HEADING, interval_note=INTERVAL_NOTE.split(", from")[0])
 
     async def rules_page(request: Request):
