@@ -1218,3 +1218,58 @@ def test_init_from_refuses_a_site_that_is_not_empty(site, backend, tmp_path, cap
     assert "--name is taken from the dump" in capsys.readouterr().err
     assert main(["serve", "init", str(tmp_path / "o"), "--from", str(tmp_path / "none.json")]) == 2
     assert "cannot be read" in capsys.readouterr().err and not (tmp_path / "o").exists()
+
+
+@pytest.mark.parametrize("fails", ["files", "config", "rename"])
+def test_init_from_that_fails_after_the_rows_are_committed_leaves_nothing(site, small_truth, backend, tmp_path,
+                                                                         capsys, monkeypatch, fails):
+    """All or nothing: the rows are committed with the migration, the files written after; a
+    failure then (the disk full while the files are restored, the config or the final rename
+    refused) leaves no folder, no half-built sibling and no table. Before, the folder was removed
+    but the PostgreSQL database kept every table and row (a second try was refused: 'already
+    holds tables'), and a SQLite --db elsewhere kept its file."""
+    from ul14tools.serve import site as site_module
+    from ul14tools.serve.store import Store
+
+    for name in ("A", "B"):
+        site.store.submit(site.store.add_team(name)[0], "test", _predictions(small_truth, seed=ord(name)), "p.csv")
+    dump = tmp_path / "dump.json"
+    assert main(["serve", "export", str(site.root), "--out", str(dump)]) == 0
+    capsys.readouterr()
+    real_restore, real_rename = Store.restore_file, os.rename
+    written = []
+
+    def restore_then_fail(self, data, sha, suffix):
+        if written:
+            raise OSError(28, "No space left on device")
+        written.append(sha)
+        real_restore(self, data, sha, suffix)
+
+    if fails == "files":
+        monkeypatch.setattr(Store, "restore_file", restore_then_fail)
+    elif fails == "config":
+        monkeypatch.setattr(site_module, "_toml_config", lambda *a: (_ for _ in ()).throw(OSError(13, "Permission denied")))
+    else:
+        monkeypatch.setattr(site_module.os, "rename",
+                            lambda a, b: (_ for _ in ()).throw(OSError(18, "Invalid cross-device link"))
+                            if str(b).endswith("new") else real_rename(a, b))
+    urls = [backend.fresh_url()] + ([None] if backend.cluster is None else [])  # SQLite: elsewhere, and in SITE
+    for url in urls:
+        before = sorted(p.name for p in tmp_path.iterdir())
+        code = main(["serve", "init", str(tmp_path / "new"), "--from", str(dump), *(["--db", url] if url else [])])
+        err = capsys.readouterr().err.strip()
+        assert code == 2 and len(err.splitlines()) == 1 and "nothing was left" in err, err
+        assert not (tmp_path / "new").exists()
+        assert sorted(p.name for p in tmp_path.iterdir()) == before  # no half-built sibling either
+        if url is not None and backend.cluster is not None:
+            engine = db.make_engine(url)
+            try:
+                assert db.tables(engine) == []
+            finally:
+                engine.dispose()
+        elif url is not None:
+            assert not Path(url.removeprefix("sqlite:///")).exists()
+    monkeypatch.undo()
+    assert main(["serve", "init", str(tmp_path / "new"), "--from", str(dump), "--db", urls[0]]) == 0  # a retry works
+    with open_site(tmp_path / "new") as new:
+        assert [t.name for t in new.store.teams()] == ["A", "B"]

@@ -3,6 +3,7 @@ database is SQLite). ``init`` creates one and never touches an existing site or 
 from __future__ import annotations
 
 import os
+import secrets
 import shutil
 import tomllib
 from dataclasses import dataclass
@@ -72,36 +73,68 @@ def _refuse_existing(root: Path) -> None:
 
 def _create(root: Path, url: str, name: str, rows=None, fill=None) -> Site:
     """The site folder and its database at head; ``rows(connection)`` runs in the migration's
-    transaction, ``fill(store)`` after it. On any failure the folder is left as it was found."""
+    transaction, ``fill(store)`` after it. All or nothing: the folder is built as a hidden
+    sibling and renamed into place at the very end, and on any failure before that (a file that
+    cannot be written after the rows were committed, say) the sibling is removed and what was
+    created in a database outside it is dropped (its tables; a SQLite file made here, deleted)."""
     _refuse_existing(root)
-    engine = db.make_engine(_db_url(root, url))
-    made = not root.exists()
+    root.parent.mkdir(parents=True, exist_ok=True)
+    build = root.parent / f".{root.name}.partial-{secrets.token_hex(4)}"
+    build.mkdir()
+    engine = db.make_engine(_db_url(build, url))
+    parsed = make_url(engine.url)
+    sqlite_file = Path(parsed.database) if parsed.get_backend_name() == "sqlite" and parsed.database else None
+    inside = sqlite_file is not None and build in sqlite_file.parents
+    sqlite_was_there = sqlite_file is not None and sqlite_file.exists()
+    migrated = False
     try:
-        root.mkdir(parents=True, exist_ok=True)
         existing = db.tables(engine)
         if existing:
             raise ValueError(f"the database {make_url(url).render_as_string(hide_password=True)} already "
                              f"holds tables ({', '.join(existing[:5])}); init never overwrites: give an "
                              "empty database")
         db.migrate(engine, then=rows)
-        store = Store(engine, root / "files")
-        (root / "files").mkdir()
+        migrated = True
+        store = Store(engine, build / "files")
+        (build / "files").mkdir()
         if fill is not None:
             fill(store)
-        tmp = root / f".{CONFIG}.partial"
+        tmp = build / f".{CONFIG}.partial"
         tmp.write_text(_toml_config(name, url), encoding="utf-8")
         os.chmod(tmp, 0o600)  # a PostgreSQL URL may carry a password
         config = tomllib.loads(tmp.read_text(encoding="utf-8"))  # read back before it counts
-        os.replace(tmp, root / CONFIG)
-    except BaseException:
-        engine.dispose()
-        if made:
-            shutil.rmtree(root, ignore_errors=True)
-        else:  # the folder was empty: empty it again
-            for child in root.iterdir():
-                shutil.rmtree(child) if child.is_dir() else child.unlink()
+        os.replace(tmp, build / CONFIG)
+        engine.dispose()  # SQLite's file moves with the folder: no connection may hold it
+        os.rename(build, root)  # an empty folder at root is replaced; the site exists from now on
+    except BaseException as exc:
+        try:
+            if migrated and not inside:
+                _drop_created(engine, sqlite_file if not sqlite_was_there else None)
+        finally:
+            engine.dispose()
+            shutil.rmtree(build, ignore_errors=True)
+        if isinstance(exc, OSError):
+            raise ValueError(f"{root}: cannot be created ({exc.strerror or exc}); nothing was left, neither "
+                             "the folder nor tables in the database") from None
         raise
-    return Site(root, config, store)
+    return Site(root, config, Store(db.make_engine(_db_url(root, url)), root / "files"))
+
+
+def _drop_created(engine, sqlite_file: Path | None) -> None:
+    """Undo a migration that committed: the SQLite file made here deleted, or every table of the
+    schema (and Alembic's) dropped, so that the database is as empty as init found it."""
+    from sqlalchemy import text
+
+    from .models import Base
+
+    if sqlite_file is not None:
+        engine.dispose()
+        for suffix in ("", "-wal", "-shm", "-journal"):
+            Path(f"{sqlite_file}{suffix}").unlink(missing_ok=True)
+        return
+    with engine.begin() as conn:
+        Base.metadata.drop_all(conn)
+        conn.execute(text("DROP TABLE IF EXISTS alembic_version"))
 
 
 def init_site(root, split, name: str, db_url: str | None = None, quota_per_day: int = 5,
