@@ -57,6 +57,15 @@ def _pg_bindir() -> Path | None:
 class Cluster:
     base: Path
     user: str
+    pg_ctl: tuple = ()  # the pg_ctl command of this cluster, for the restart tests
+    start_args: tuple = ()
+
+    def stop(self) -> None:
+        subprocess.run([*self.pg_ctl, "-m", "fast", "-w", "-t", "60", "stop"], check=True, capture_output=True,
+                       timeout=120)
+
+    def start(self) -> None:
+        subprocess.run([*self.pg_ctl, *self.start_args], check=True, capture_output=True, timeout=120)
 
     def url(self, database: str) -> str:
         return f"postgresql://{self.user}@/{database}?host={self.base}"
@@ -86,10 +95,10 @@ def pg_cluster():
     try:
         subprocess.run([*run_as, str(bindir / "initdb"), "-D", str(data), "-U", user, "--auth=trust",
                         "-E", "UTF8", "--no-sync"], check=True, capture_output=True, timeout=120)
-        subprocess.run([*pg_ctl, "-l", str(base / "log"), "-w", "-t", "60", "-o",
-                        f"-k {base} -c listen_addresses='' -c fsync=off -c max_connections=200",
-                        "start"], check=True, capture_output=True, timeout=120)
-        yield Cluster(base, user)
+        start = ("-l", str(base / "log"), "-w", "-t", "60", "-o",
+                 f"-k {base} -c listen_addresses='' -c fsync=off -c max_connections=200", "start")
+        subprocess.run([*pg_ctl, *start], check=True, capture_output=True, timeout=120)
+        yield Cluster(base, user, tuple(pg_ctl), start)
     finally:  # stopped and removed whatever the tests did
         subprocess.run([*pg_ctl, "-m", "immediate", "-w", "stop"], capture_output=True, timeout=60)
         shutil.rmtree(base, ignore_errors=True)

@@ -192,3 +192,151 @@ def test_children_stop_and_hand_back_when_the_parent_is_killed(site, small_truth
         assert time.time() < deadline
         time.sleep(0.1)
     assert site.store.submission(sid).status == "queued"
+
+
+# --- reliability: the database restarts, workers on two machines ------------------------------------
+
+def _pg_site(pg_cluster, tmp_path, small_split_dir, name="site"):
+    from test_serve_store import Backend
+
+    from ul14tools.serve.site import init_site
+
+    url = Backend("postgresql", tmp_path, pg_cluster, []).fresh_url()
+    return init_site(tmp_path / name, small_split_dir, "Reliability", db_url=url, quota_per_day=50), url
+
+
+def _drop(pg_cluster, url):
+    from test_serve_store import Backend, _drop_databases
+
+    _drop_databases(Backend("postgresql", Path("."), pg_cluster, [url]))
+
+
+def _results(site) -> list[tuple[int, str]]:
+    with site.store.engine.connect() as conn:
+        return [tuple(r) for r in conn.execute(text("SELECT submission_id, worker_id FROM result "
+                                                    "ORDER BY submission_id"))]
+
+
+def _attempts(site) -> set[int]:
+    with site.store.engine.connect() as conn:
+        return set(conn.execute(text("SELECT attempts FROM job")).scalars())
+
+
+def test_a_long_running_worker_rides_out_a_postgresql_restart_with_jobs_queued(pg_cluster, tmp_path,
+                                                                             small_split_dir, small_truth):
+    """PostgreSQL is stopped (pg_ctl stop) and started again while 10 jobs are queued and a
+    long-running worker (no --once) holds a pooled connection: nothing is lost, the worker says
+    it cannot reach the database, waits, and scores every job once when it is back."""
+    import threading
+
+    site, url = _pg_site(pg_cluster, tmp_path, small_split_dir)
+    worker = None
+    lines: list[str] = []
+    try:
+        team = _team(site)
+        first = site.store.submit(team, "test", _predictions(small_truth, seed=0), "p0.csv").id
+        worker = subprocess.Popen(_worker(site), env={**ENV, "PYTHONUNBUFFERED": "1"}, cwd=ROOT,
+                                  stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                                  preexec_fn=_die_with_pytest)
+        reader = threading.Thread(target=lambda: lines.extend(iter(worker.stdout.readline, "")), daemon=True)
+        reader.start()
+
+        def wait_for(what, check):
+            deadline = time.time() + 120
+            while not check():
+                assert time.time() < deadline and worker.poll() is None, f"{what}: {lines}"
+                time.sleep(0.1)
+
+        wait_for("the first job", lambda: f"submission {first}: scored\n" in lines)  # connected, working
+        os.kill(worker.pid, signal.SIGSTOP)  # so that the jobs below wait in the queue over the restart
+        ids = [site.store.submit(team, "test", _predictions(small_truth, seed=i), f"p{i}.csv").id
+               for i in range(1, 11)]
+        site.store.engine.dispose()
+        pg_cluster.stop()
+        try:
+            os.kill(worker.pid, signal.SIGCONT)
+            wait_for("the worker's retry", lambda: any("the database cannot be reached" in x for x in lines))
+        finally:
+            pg_cluster.start()
+        wait_for("the queued jobs", lambda: sum(f"scored\n" in x for x in lines) == 11)
+        assert [sid for sid, _ in _results(site)] == [first, *ids]  # each once: the result is unique
+        assert _attempts(site) == {1}  # each claimed once
+        assert {site.store.submission(i).status for i in ids} == {"scored"}
+    finally:
+        if worker is not None:
+            os.kill(worker.pid, signal.SIGCONT)
+            worker.send_signal(signal.SIGINT)
+            try:
+                worker.wait(60)
+            except subprocess.TimeoutExpired:
+                worker.kill()
+                worker.wait(30)
+            worker.stdout.close()
+        site.close()
+        _drop(pg_cluster, url)
+
+
+def test_a_worker_whose_database_goes_away_mid_job_keeps_going_and_the_job_is_scored_once(site, small_truth,
+                                                                                        monkeypatch):
+    """The database lost while the job's outcome is recorded: a long-running worker used to
+    die of the OperationalError; now it says so and goes on, and the job, its lease expired, is
+    scored once, at its second claim."""
+    import threading
+
+    from sqlalchemy.exc import OperationalError
+
+    from ul14tools.serve import jobs, scorer as scoring
+
+    sid = site.store.submit(_team(site), "test", _predictions(small_truth), "p.csv").id
+    real, failed = jobs.finish, []
+
+    def finish(store, lease, status, **kwargs):
+        if not failed:
+            failed.append(lease.attempt)
+            raise OperationalError("UPDATE job", {}, Exception("server closed the connection unexpectedly"))
+        return real(store, lease, status, **kwargs)
+
+    monkeypatch.setattr(jobs, "finish", finish)
+    stop, said = threading.Event(), []
+    thread = threading.Thread(target=scoring.work, args=(site.store, scoring.Scorer()),
+                              kwargs=dict(poll_s=0.05, lease_s=1.0, stop=stop, log=said.append))
+    thread.start()
+    try:
+        deadline = time.time() + 120
+        while site.store.submission(sid).status != "scored":
+            assert time.time() < deadline and thread.is_alive(), said
+            time.sleep(0.05)
+    finally:
+        stop.set()
+        thread.join(60)
+    assert failed == [1] and any("cannot be reached" in line for line in said)
+    assert [s for s, _ in _results(site)] == [sid] and _attempts(site) == {2}
+
+
+def test_two_machines_with_copies_of_the_site_score_each_of_10_jobs_exactly_once(pg_cluster, tmp_path,
+                                                                              small_split_dir, small_truth):
+    """Two "machines": two copies of the site folder, each site.toml naming the one PostgreSQL,
+    one worker on each, started together: each of 10 jobs is scored exactly once."""
+    import shutil
+
+    site, url = _pg_site(pg_cluster, tmp_path, small_split_dir)
+    try:
+        team = _team(site)
+        ids = [site.store.submit(team, "test", _predictions(small_truth, seed=i), f"p{i}.csv").id
+               for i in range(10)]
+        machines = [tmp_path / "machine1", tmp_path / "machine2"]
+        for folder in machines:
+            shutil.copytree(site.root, folder)
+        workers = [subprocess.Popen(_worker(type("S", (), {"root": folder}), "--once"), env=ENV, cwd=ROOT,
+                                    stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                   for folder in machines]
+        outs = [w.communicate(timeout=600) for w in workers]
+        assert [w.returncode for w in workers] == [0, 0], outs
+        finished = [int(out.strip().splitlines()[-1].rsplit(" ", 1)[1]) for out, _ in outs]
+        assert sum(finished) == 10, outs
+        results = _results(site)
+        assert [sid for sid, _ in results] == ids and _attempts(site) == {1}  # each once
+        assert {site.store.submission(i).status for i in ids} == {"scored"}
+    finally:
+        site.close()
+        _drop(pg_cluster, url)

@@ -194,6 +194,14 @@ def work(store, scorer: Scorer | None = None, worker_id: str | None = None, once
             continue
         try:
             outcome = process(store, scorer, lease, lease_s)
+        except OperationalError as exc:  # the database went away mid-job: nothing was committed
+            if once:
+                raise
+            if log is not None:
+                log(f"submission {lease.submission_id}: the database cannot be reached "
+                    f"({str(exc.orig).splitlines()[0]}); the job goes back to the queue when its lease expires")
+            time.sleep(max(poll_s, 1.0))
+            continue
         except KeyboardInterrupt:  # the worker is stopped, wherever in process(): hand the job
             # back now, not at its lease's expiry
             try:
