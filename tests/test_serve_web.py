@@ -627,3 +627,65 @@ def test_a_failed_interval_is_tried_again_later_and_a_computed_one_kept(web_site
     _set_phase(web_site, split_path=str(tmp_path / "unmounted"))
     clock[0] += 3600
     assert intervals.of(sid, "public") == (low, high)  # kept
+
+
+class _OffTheLoop:
+    """The store's session maker, failing a call made on a thread that runs an event loop: a
+    blocking database call in an async handler stalls every request of the server."""
+
+    def __init__(self, maker, calls: list):
+        self.maker, self.calls = maker, calls
+
+    def _check(self):
+        import asyncio
+
+        try:
+            asyncio.get_running_loop()
+        except RuntimeError:
+            self.calls.append(threading.current_thread().name)
+            return
+        raise AssertionError("a database call on the event loop's thread")
+
+    def __call__(self, *args, **kwargs):
+        self._check()
+        return self.maker(*args, **kwargs)
+
+    def begin(self, *args, **kwargs):
+        self._check()
+        return self.maker.begin(*args, **kwargs)
+
+
+def test_no_handler_calls_the_database_on_the_event_loop(web_site, small_truth):
+    """Every route, the pages and the API, logged in or not: each database call runs in the
+    thread pool (run_in_threadpool, or a plain def endpoint), never on the event loop's thread,
+    where one slow query would hold up every other request. Before, the pages read the settings,
+    the phases and the session's team there, and the API its submissions' results."""
+    from starlette.testclient import TestClient
+
+    from ul14tools.serve.scorer import Scorer, work
+    from ul14tools.serve.web import create_app
+
+    team, token = web_site.store.add_team("A")
+    calls: list = []
+    web_site.store.Session = _OffTheLoop(web_site.store.Session, calls)
+    bearer = {"Authorization": f"Bearer {token}"}
+    with TestClient(create_app(web_site)) as client:
+        assert client.post("/api/submissions", headers=bearer,
+                           files={"file": ("p.csv", _predictions(small_truth))}).status_code == 201
+        assert work(web_site.store, Scorer(), once=True) == 1
+        for path in ("/", "/board/test", "/api/board/test", "/rules", "/team", "/board/nope", "/api/board/nope"):
+            assert client.get(path).status_code in (200, 404), path
+        for path in ("/api/submissions", "/api/submissions/1", "/api/submissions/1/result", "/api/submissions/9"):
+            assert client.get(path, headers=bearer).status_code in (200, 404), path
+        assert client.get("/api/submissions", headers={"Authorization": "Bearer wrong"}).status_code == 401
+        assert client.post("/login", data={"token": "wrong"}).status_code == 401
+        assert client.post("/login", data={"token": token}).status_code == 200  # followed to /team
+        page = client.get("/submit").text
+        csrf = _csrf(page)
+        done = client.post("/submit", data={"csrf": csrf, "phase": "test"},
+                           files={"file": ("q.csv", _predictions(small_truth, seed=5))})
+        assert done.status_code == 201, done.text
+        web_site.store.set_settings({"max_upload_bytes": "10"})
+        assert client.post("/submit", data={"csrf": csrf}, files={"file": ("r.csv", b"x" * 100)}).status_code == 413
+        assert client.post("/logout", data={"csrf": csrf}).status_code == 200
+    assert len(calls) > 20  # the guard saw the handlers' calls, each off the loop

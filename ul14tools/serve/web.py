@@ -316,15 +316,22 @@ def create_app(site, inline_worker: bool = False, throttle: Throttle | None = No
 
     async def upload(request: Request, team, fields=None):
         """(status, JSON body) of a submission from a multipart form: file, phase, method, notes."""
-        cap = store.setting_int("max_upload_bytes")
+        cap = await run_in_threadpool(store.setting_int, "max_upload_bytes")
+        if fields is not None:
+            return await upload_fields(team, fields, cap)
+        try:
+            fields = await form_of(request, cap)
+        except TooLarge:
+            return 413, {"error": f"the upload is larger than this site takes ({cap} bytes)"}
+        except (ValueError, HTTPException) as exc:  # Starlette's 400 of a malformed form
+            return 400, {"error": f"not a multipart form: {getattr(exc, 'detail', exc)}"}
+        try:
+            return await upload_fields(team, fields, cap)
+        finally:  # the uploaded file's spooled copy, closed now rather than by the collector
+            await fields.close()
+
+    async def upload_fields(team, fields, cap: int):
         too_large = (413, {"error": f"the upload is larger than this site takes ({cap} bytes)"})
-        if fields is None:
-            try:
-                fields = await form_of(request, cap)
-            except TooLarge:
-                return too_large
-            except (ValueError, HTTPException) as exc:  # Starlette's 400 of a malformed form
-                return 400, {"error": f"not a multipart form: {getattr(exc, 'detail', exc)}"}
         file = fields.get("file")
         if not isinstance(file, UploadFile):
             return 422, {"error": "no file: send the predictions as the multipart field 'file'"}
@@ -372,9 +379,11 @@ def create_app(site, inline_worker: bool = False, throttle: Throttle | None = No
         if refusal:
             return refusal
         phase = request.query_params.get("phase")
-        views = await run_in_threadpool(store.submissions_of, team.id, phase)
-        return _secure_headers(JSONResponse([{k: v for k, v in submission_json(s).items() if k != "result"}
-                                             for s in views]))
+        def listing():
+            return [{k: v for k, v in submission_json(s).items() if k != "result"}
+                    for s in store.submissions_of(team.id, phase)]
+
+        return _secure_headers(JSONResponse(await run_in_threadpool(listing)))
 
     async def api_one(request: Request):
         team, refusal = await api_team(request)
@@ -383,7 +392,7 @@ def create_app(site, inline_worker: bool = False, throttle: Throttle | None = No
         view = await run_in_threadpool(own, team, request.path_params["id"])
         if view is None:  # another team's and an unknown id read the same
             return _error(404, "no such submission of this team")
-        return _secure_headers(JSONResponse(submission_json(view)))
+        return _secure_headers(JSONResponse(await run_in_threadpool(submission_json, view)))
 
     async def api_result(request: Request):
         """The stored result JSON as ``ul14 score --json`` wrote it, byte for byte: of the public
@@ -415,9 +424,9 @@ def create_app(site, inline_worker: bool = False, throttle: Throttle | None = No
                          "columns": metric_columns(report.thresholds)})
         return phase, rows, store.without_parts(phase.id)
 
-    async def api_board(request: Request):
+    def api_board(request: Request):
         try:
-            phase, rows, unparted = await run_in_threadpool(board_rows, request.path_params["phase"])
+            phase, rows, unparted = board_rows(request.path_params["phase"])
         except Refused as exc:
             return _error(404, str(exc))
         return _secure_headers(JSONResponse({
@@ -443,15 +452,15 @@ def create_app(site, inline_worker: bool = False, throttle: Throttle | None = No
         origin = request.headers.get("origin")
         return origin is None or origin == f"{request.url.scheme}://{request.url.netloc}"
 
-    async def index(request: Request):
+    def index(request: Request):
         names = phase_names()
         return RedirectResponse(f"/board/{names[0]}" if names else "/rules", status_code=303)
 
-    async def board_page(request: Request):
+    def board_page(request: Request):
         from ..leaderboard.tables import CI_HEADING, INTERVAL_NOTE, interval_text, metric_columns
 
         try:
-            phase, rows, unparted = await run_in_threadpool(board_rows, request.path_params["phase"])
+            phase, rows, unparted = board_rows(request.path_params["phase"])
         except Refused as exc:
             return PlainTextResponse(str(exc), status_code=404)
         columns = rows[0]["columns"] if rows else metric_columns()
@@ -463,7 +472,7 @@ def create_app(site, inline_worker: bool = False, throttle: Throttle | None = No
                       columns=columns, part=PART_NAMES[part], unparted=unparted,
                       ci_heading=CI_HEADING, interval_note=INTERVAL_NOTE.split(", from")[0])
 
-    async def rules_page(request: Request):
+    def rules_page(request: Request):
         from sqlalchemy import select
 
         from .models import Phase
@@ -493,11 +502,11 @@ def create_app(site, inline_worker: bool = False, throttle: Throttle | None = No
                   for p in phase_names() for left in [store.quota_left(team.id, p)]]
         return {"team": team, "submissions": subs, "quotas": quotas, "csrf": session.csrf}
 
-    async def team_page(request: Request):
+    def team_page(request: Request):
         session, team = session_of(request)
         if team is None:
             return render("login.html", title="team page", error=None)
-        return render("team.html", title="team page", **await run_in_threadpool(team_page_values, team, session))
+        return render("team.html", title="team page", **team_page_values(team, session))
 
     async def login(request: Request):
         if not same_origin(request):
@@ -509,8 +518,8 @@ def create_app(site, inline_worker: bool = False, throttle: Throttle | None = No
             return PlainTextResponse("not a login form", status_code=400)
         team, refusal = await team_of_token(request, form.get("token") if isinstance(form.get("token"), str) else "")
         if refusal is not None:
-            return render("login.html", title="team page", status=refusal.status_code,
-                          error=json.loads(refusal.body)["error"])
+            return await run_in_threadpool(render, "login.html", title="team page", status=refusal.status_code,
+                                           error=json.loads(refusal.body)["error"])
         sid, _ = sessions.new(team.id)
         response = RedirectResponse("/team", status_code=303)
         response.set_cookie(SESSION_COOKIE, sid, max_age=SESSION_S, httponly=True, samesite="strict",
@@ -522,7 +531,7 @@ def create_app(site, inline_worker: bool = False, throttle: Throttle | None = No
         return isinstance(sent, str) and hmac.compare_digest(sent.encode(), session.csrf.encode())
 
     async def logout(request: Request):
-        session, _ = session_of(request)
+        session, _ = await run_in_threadpool(session_of, request)
         try:
             await read_capped(request, 0)
             form = await request.form(max_files=0, max_fields=4)
@@ -539,31 +548,35 @@ def create_app(site, inline_worker: bool = False, throttle: Throttle | None = No
         return render("submit.html", title="submit", status=status, csrf=session.csrf, message=message, failed=failed,
                       cap=f"{store.setting_int('max_upload_bytes') / 2 ** 20:g} MiB")
 
-    async def submit_page(request: Request):
+    def submit_page(request: Request):
         session, team = session_of(request)
         if team is None:
             return RedirectResponse("/team", status_code=303)
         return submit_form(session)
 
     async def submit_post(request: Request):
-        session, team = session_of(request)
+        session, team = await run_in_threadpool(session_of, request)
         if team is None or not same_origin(request):
             return PlainTextResponse("log in on the team page first", status_code=403)
-        cap = store.setting_int("max_upload_bytes")
+        cap = await run_in_threadpool(store.setting_int, "max_upload_bytes")
         try:
             form = await form_of(request, cap)
         except TooLarge:
-            return submit_form(session, 413, f"the upload is larger than this site takes ({cap} bytes)", True)
+            return await run_in_threadpool(submit_form, session, 413,
+                                           f"the upload is larger than this site takes ({cap} bytes)", True)
         except (ValueError, HTTPException):
             return PlainTextResponse("not a multipart form", status_code=400)
-        if not csrf_ok(session, form):
-            return PlainTextResponse("missing or wrong CSRF token", status_code=403)
-        status, body = await upload(request, team, form)
+        try:
+            if not csrf_ok(session, form):
+                return PlainTextResponse("missing or wrong CSRF token", status_code=403)
+            status, body = await upload(request, team, form)
+        finally:
+            await form.close()
         if status == 201:
-            return submit_form(session, 201, f"submission {body['id']} {body['status']}; its result "
-                                             "appears on the team page")
+            return await run_in_threadpool(submit_form, session, 201, f"submission {body['id']} {body['status']}; "
+                                           "its result appears on the team page")
         message = "\n".join(body.get("problems") or [body.get("error", "")])
-        return submit_form(session, status, message, True)
+        return await run_in_threadpool(submit_form, session, status, message, True)
 
     def inline_work():
         """The worker loop until the server stops; a fault it does not handle (a database error
