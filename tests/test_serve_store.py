@@ -963,6 +963,14 @@ def test_reveal_wait_waits_for_the_open_jobs_then_reveals(site, small_truth, cap
     assert len(site.store.board("test")) == 1
 
 
+def test_reveal_wait_with_no_worker_gives_up_in_one_line(site, small_truth, capsys):
+    site.store.submit(_team(site), "test", _predictions(small_truth), "p.csv")
+    assert main(["serve", "reveal", str(site.root), "--phase", "test", "--wait", "1"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "has 1 submission still queued" in err and "after 1 s" in err, err
+    assert "is a worker running" in err and site.store.phase("test").revealed_at is None
+
+
 def test_the_second_revision_migrates_a_site_of_the_first(backend, small_split_dir):
     """A site made before the partition: upgraded in place, its old results (no parts) kept but
     not counted on the board, the schema then equal to the models."""

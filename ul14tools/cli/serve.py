@@ -305,8 +305,11 @@ def run_reveal(args) -> int:
                 at = opened.store.reveal(args.phase)
                 break
             except Refused as exc:
-                if exc.kind != "open" or args.wait is None or time.monotonic() > deadline:
+                if exc.kind != "open" or args.wait is None:
                     raise
+                if time.monotonic() > deadline:
+                    raise ValueError(f"{str(exc).split('; reveal it once')[0]}, still after {args.wait:g} s of "
+                                     "waiting; is a worker running? (ul14 serve worker SITE)") from None
                 if not said:
                     _say(f"{exc}; waiting up to {args.wait:g} s")
                     said = True
