@@ -8,6 +8,7 @@ import subprocess
 import sys
 import time
 from pathlib import Path
+from types import SimpleNamespace
 
 import pytest
 
@@ -258,14 +259,15 @@ def test_a_long_running_worker_rides_out_a_postgresql_restart_with_jobs_queued(p
             wait_for("the worker's retry", lambda: any("the database cannot be reached" in x for x in lines))
         finally:
             pg_cluster.start()
-        wait_for("the queued jobs", lambda: sum(f"scored\n" in x for x in lines) == 11)
+        wait_for("the queued jobs", lambda: sum(x.endswith(": scored\n") for x in lines) == 11)
         assert [sid for sid, _ in _results(site)] == [first, *ids]  # each once: the result is unique
         assert _attempts(site) == {1}  # each claimed once
         assert {site.store.submission(i).status for i in ids} == {"scored"}
     finally:
         if worker is not None:
-            os.kill(worker.pid, signal.SIGCONT)
-            worker.send_signal(signal.SIGINT)
+            if worker.poll() is None:
+                os.kill(worker.pid, signal.SIGCONT)
+                worker.send_signal(signal.SIGINT)
             try:
                 worker.wait(60)
             except subprocess.TimeoutExpired:
@@ -327,7 +329,7 @@ def test_two_machines_with_copies_of_the_site_score_each_of_10_jobs_exactly_once
         machines = [tmp_path / "machine1", tmp_path / "machine2"]
         for folder in machines:
             shutil.copytree(site.root, folder)
-        workers = [subprocess.Popen(_worker(type("S", (), {"root": folder}), "--once"), env=ENV, cwd=ROOT,
+        workers = [subprocess.Popen(_worker(SimpleNamespace(root=folder), "--once"), env=ENV, cwd=ROOT,
                                     stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
                    for folder in machines]
         outs = [w.communicate(timeout=600) for w in workers]
