@@ -26,7 +26,7 @@ import unicodedata
 from dataclasses import dataclass
 from pathlib import Path
 
-from sqlalchemy import func, select, update
+from sqlalchemy import func, select
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import sessionmaker
 
@@ -477,6 +477,7 @@ class Store:
                           f"queued or being scored; it is closed to submissions since {_utc(locked.ends_at)}; "
                           "reveal it once the workers have scored them (or give --wait SECONDS)", "open")
         return now
+
 
 def _utc(t: float) -> str:
     return time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime(t))
