@@ -933,7 +933,7 @@ def test_reveal_wait_waits_for_the_open_jobs_then_reveals(site, small_truth, cap
     team = _team(site)
     for i in range(2):
         site.store.submit(team, "test", _predictions(small_truth, seed=i), f"p{i}.csv")
-    refused, stop = threading.Event(), threading.Event()
+    refused = threading.Event()
     real = Store.reveal
 
     def reveal(self, name):
