@@ -57,6 +57,15 @@ def _pg_bindir() -> Path | None:
 class Cluster:
     base: Path
     user: str
+    pg_ctl: tuple = ()  # the pg_ctl command of this cluster, for the restart tests
+    start_args: tuple = ()
+
+    def stop(self) -> None:
+        subprocess.run([*self.pg_ctl, "-m", "fast", "-w", "-t", "60", "stop"], check=True, capture_output=True,
+                       timeout=120)
+
+    def start(self) -> None:
+        subprocess.run([*self.pg_ctl, *self.start_args], check=True, capture_output=True, timeout=120)
 
     def url(self, database: str) -> str:
         return f"postgresql://{self.user}@/{database}?host={self.base}"
@@ -86,10 +95,10 @@ def pg_cluster():
     try:
         subprocess.run([*run_as, str(bindir / "initdb"), "-D", str(data), "-U", user, "--auth=trust",
                         "-E", "UTF8", "--no-sync"], check=True, capture_output=True, timeout=120)
-        subprocess.run([*pg_ctl, "-l", str(base / "log"), "-w", "-t", "60", "-o",
-                        f"-k {base} -c listen_addresses='' -c fsync=off -c max_connections=200",
-                        "start"], check=True, capture_output=True, timeout=120)
-        yield Cluster(base, user)
+        start = ("-l", str(base / "log"), "-w", "-t", "60", "-o",
+                 f"-k {base} -c listen_addresses='' -c fsync=off -c max_connections=200", "start")
+        subprocess.run([*pg_ctl, *start], check=True, capture_output=True, timeout=120)
+        yield Cluster(base, user, tuple(pg_ctl), start)
     finally:  # stopped and removed whatever the tests did
         subprocess.run([*pg_ctl, "-m", "immediate", "-w", "stop"], capture_output=True, timeout=60)
         shutil.rmtree(base, ignore_errors=True)
@@ -819,6 +828,149 @@ def test_reveal_refuses_an_unknown_phase_and_a_second_reveal_in_one_line(site, c
     assert site.store.phase("test").revealed_at == first  # the first time is kept
 
 
+@pytest.mark.parametrize("reveal", ["done", "refused"])
+def test_a_reveal_between_a_submit_s_first_check_and_its_insert_keeps_the_submission_out(site, small_truth,
+                                                                                        reveal):
+    """The submit checks the phase when it starts and again, under the phase row's lock and at
+    the time then, in the transaction that inserts the submission: a reveal in between (here,
+    while the file is validated) closes the phase to it, whether the reveal is done or refused
+    for an open job (which closes the phase at its own, later, time). Before, the submission
+    was accepted into the closed phase."""
+    now = [3_000_000.0]
+    site.store.clock = lambda: now[0]
+    team, other = _team(site), _team(site, "B")
+    if reveal == "refused":
+        site.store.submit(other, "test", _predictions(small_truth, seed=7), "open.csv")
+    scorer = Scorer()
+    real = scorer.problems
+
+    def reveal_meanwhile(*args):
+        now[0] += 1
+        try:
+            site.store.reveal("test")
+        except Refused as exc:
+            assert reveal == "refused" and exc.kind == "open"
+        return real(*args)
+
+    scorer.problems = reveal_meanwhile
+    with pytest.raises(Refused, match="closed at|was revealed at") as refused:
+        site.store.submit(team, "test", _predictions(small_truth), "p.csv", scorer=scorer)
+    assert refused.value.kind == "closed"
+    assert site.store.submissions_of(team) == [] and len(_files(site)) == (reveal == "refused")
+    phase = site.store.phase("test")
+    assert (phase.revealed_at is not None) == (reveal == "done") and phase.ends_at == now[0]
+
+
+def test_parallel_submits_and_a_reveal_never_leave_a_submission_open_in_a_revealed_phase(site, small_truth):
+    """20 submits and a reveal at once (no worker runs): either the reveal saw the accepted
+    submissions' open jobs and refused (the phase closed), or it went first and every submit was
+    refused; never a revealed phase with a submission taken after the reveal."""
+    _set_phase(site, quota_per_day=50)
+    teams = [_team(site, f"T{i}") for i in range(4)]
+    go = threading.Barrier(21)
+    outcomes, revealed = [], []
+
+    def submit(i):
+        go.wait()
+        try:
+            outcomes.append(site.store.submit(teams[i % 4], "test", _predictions(small_truth, seed=i), "p.csv"))
+        except Refused as exc:
+            outcomes.append(exc)
+
+    def reveal():
+        go.wait()
+        try:
+            revealed.append(site.store.reveal("test"))
+        except Refused as exc:
+            revealed.append(exc)
+
+    threads = [threading.Thread(target=submit, args=(i,)) for i in range(20)] + [threading.Thread(target=reveal)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join(120)
+    accepted = [o for o in outcomes if not isinstance(o, Refused)]
+    assert len(outcomes) == 20 and all(o.kind == "closed" for o in outcomes if isinstance(o, Refused))
+    phase = site.store.phase("test")
+    if isinstance(revealed[0], Refused):
+        assert revealed[0].kind == "open" and f"has {len(accepted)} submission" in str(revealed[0])
+        assert phase.revealed_at is None and phase.ends_at is not None
+    else:
+        assert accepted == [] and phase.revealed_at == revealed[0]
+    assert site.store.open_jobs(phase.id) == len(accepted)
+    with pytest.raises(Refused, match="closed at|was revealed at"):
+        site.store.submit(teams[0], "test", _predictions(small_truth, seed=99), "late.csv")
+
+
+def test_reveal_refuses_while_jobs_are_open_naming_how_many_and_closes_the_phase(site, small_truth, capsys):
+    team = _team(site)
+    for i in range(2):
+        site.store.submit(team, "test", _predictions(small_truth, seed=i), f"p{i}.csv")
+    assert main(["serve", "reveal", str(site.root), "--phase", "test"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "has 2 submissions still queued or being scored" in err, err
+    phase = site.store.phase("test")
+    assert phase.revealed_at is None and phase.ends_at is not None  # closed, not revealed
+    with pytest.raises(Refused, match="closed at"):
+        site.store.submit(team, "test", _predictions(small_truth, seed=5), "late.csv")
+    jobs.claim(site.store, "w1")  # one being scored counts as open too
+    assert main(["serve", "reveal", str(site.root), "--phase", "test"]) == 2
+    assert "has 2 submissions" in capsys.readouterr().err
+    assert work(site.store, Scorer(), once=True) == 1  # the unclaimed one
+    assert main(["serve", "reveal", str(site.root), "--phase", "test"]) == 2
+    assert "has 1 submission still" in capsys.readouterr().err
+    with site.store.engine.begin() as conn:  # the first worker's lease ends: it is scored again
+        conn.execute(text("UPDATE job SET lease_expires_at = 0 WHERE done = :no"), {"no": False})
+    assert work(site.store, Scorer(), once=True) == 1
+    assert main(["serve", "reveal", str(site.root), "--phase", "test"]) == 0
+    assert site.store.phase("test").ends_at == phase.ends_at  # the end the first try recorded
+    assert [r.part for r in site.store.board("test")] == ["private"]
+
+
+def test_reveal_wait_waits_for_the_open_jobs_then_reveals(site, small_truth, capsys, monkeypatch):
+    from ul14tools.serve.store import Store
+
+    team = _team(site)
+    for i in range(2):
+        site.store.submit(team, "test", _predictions(small_truth, seed=i), f"p{i}.csv")
+    refused = threading.Event()
+    real = Store.reveal
+
+    def reveal(self, name):
+        try:
+            return real(self, name)
+        except Refused:
+            refused.set()  # the worker below starts only once the reveal has been refused
+            raise
+
+    monkeypatch.setattr(Store, "reveal", reveal)
+
+    def worker():
+        refused.wait(120)
+        work(site.store, Scorer(), once=True)
+
+    thread = threading.Thread(target=worker)
+    thread.start()
+    try:
+        assert main(["serve", "reveal", str(site.root), "--phase", "test", "--wait", "300"]) == 0
+    finally:
+        refused.set()
+        thread.join(120)
+    out = capsys.readouterr().out
+    assert "has 2 submissions still queued" in out and "waiting up to 300 s" in out and "revealed at" in out
+    phase = site.store.phase("test")
+    assert phase.revealed_at is not None and site.store.open_jobs(phase.id) == 0
+    assert len(site.store.board("test")) == 1
+
+
+def test_reveal_wait_with_no_worker_gives_up_in_one_line(site, small_truth, capsys):
+    site.store.submit(_team(site), "test", _predictions(small_truth), "p.csv")
+    assert main(["serve", "reveal", str(site.root), "--phase", "test", "--wait", "1"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "has 1 submission still queued" in err and "after 1 s" in err, err
+    assert "is a worker running" in err and site.store.phase("test").revealed_at is None
+
+
 def test_the_second_revision_migrates_a_site_of_the_first(backend, small_split_dir):
     """A site made before the partition: upgraded in place, its old results (no parts) kept but
     not counted on the board, the schema then equal to the models."""
@@ -853,6 +1005,86 @@ def test_the_second_revision_migrates_a_site_of_the_first(backend, small_split_d
         assert Store(engine, "/nonexistent").board("test") == []
     finally:
         engine.dispose()
+
+
+def _back_to_schema_0001(site_root: Path, url: str | None) -> None:
+    """The site's database as a site of schema 0001 holds it (no partition columns: the phase's
+    digest and each result's parts dropped), then upgraded to head again, as an organiser's
+    upgrade does. The downgrade on an engine of its own (SQLite: foreign keys off, as alembic's
+    table copies need)."""
+    from alembic import command
+
+    plain = create_engine(db.normal_url(url or f"sqlite:///{site_root / 'site.db'}"))
+    try:
+        with plain.begin() as conn:
+            command.downgrade(db.alembic_config(conn), "0001")
+        assert db.current_revision(plain) == "0001"
+        db.migrate(plain)
+    finally:
+        plain.dispose()
+
+
+def _results(store) -> list[dict]:
+    with store.Session() as s:
+        return [{c: getattr(r, c) for c in Result.__table__.columns.keys()}
+                for r in s.scalars(select(Result).order_by(Result.submission_id))]
+
+
+def test_rescore_gives_a_site_of_schema_0001_the_parts_a_fresh_site_has(site, small_truth, backend, tmp_path,
+                                                                        capsys):
+    """A site made before partitions (schema 0001) and upgraded: its phase has no digest, its
+    results no parts, its board is empty and its pages say why. ``ul14 serve rescore`` records
+    the digest and recomputes every scored result from its file: the board and every figure are
+    then a fresh site's, and a second run changes nothing."""
+    a, b = _team(site, "A"), _team(site, "B")
+    for team, offset, seed in ((a, 2, 1), (a, 6, 2), (b, 4, 3)):
+        site.store.submit(team, "test", _predictions(small_truth, offset=offset, seed=seed), f"p{seed}.csv")
+    site.store.submit(b, "test", _bad_predictions(small_truth), "x.csv", scorer=Scorer())
+    assert work(site.store, Scorer(), once=True) == 3
+    dump = tmp_path / "dump.json"
+    assert main(["serve", "export", str(site.root), "--out", str(dump)]) == 0
+    url = backend.fresh_url() if backend.cluster else None
+    assert main(["serve", "init", str(tmp_path / "old"), "--from", str(dump),
+                 *(["--db", url] if url else [])]) == 0
+    _back_to_schema_0001(tmp_path / "old", url)
+    capsys.readouterr()
+    with open_site(tmp_path / "old") as old:
+        phase = old.store.phase("test")
+        assert phase.partition_digest is None and old.store.board("test") == []
+        assert old.store.without_parts(phase.id) == 3
+        from starlette.testclient import TestClient
+
+        from ul14tools.serve.web import create_app
+
+        with TestClient(create_app(old)) as client:
+            page, rules = client.get("/board/test").text, client.get("/rules").text
+            api = client.get("/api/board/test").json()
+        for text_ in (page, rules, api["rule"]):
+            assert "no recorded public/private partition" in text_ and "ul14 serve rescore SITE --phase test" in text_
+        assert "3 scored submissions of this phase" in " ".join(page.split())
+        assert api["partitioned"] is False and api["without_parts"] == 3 and api["rows"] == []
+
+        assert main(["serve", "rescore", str(old.root), "--phase", "test"]) == 0
+        out = capsys.readouterr().out
+        assert "had no partition digest" in out and "3 scored submissions rescored" in out and "3 changed" in out
+        assert old.store.phase("test").partition_digest == site.store.phase("test").partition_digest
+        assert old.store.board("test") == site.store.board("test")
+        fresh = _results(site.store)
+        rescored = _results(old.store)
+        keys = ("submission_id", "result_json", "rds", "public_json", "public_rds", "private_json", "private_rds")
+        assert [{k: r[k] for k in keys} for r in rescored] == [{k: r[k] for k in keys} for r in fresh]
+        assert old.store.without_parts(phase.id) == 0
+        with TestClient(create_app(old)) as client:
+            assert "no recorded" not in client.get("/board/test").text
+
+        assert main(["serve", "rescore", str(old.root), "--phase", "test"]) == 0  # idempotent
+        assert "0 changed, 3 unchanged" in capsys.readouterr().out
+        assert _results(old.store) == rescored
+        site.store.reveal("test")
+        old.store.reveal("test")
+        assert old.store.board("test") == site.store.board("test")
+    assert main(["serve", "rescore", str(tmp_path / "old"), "--phase", "dev"]) == 2
+    assert "no phase 'dev'" in capsys.readouterr().err
 
 
 # --- export and init --from ---------------------------------------------------------------------
@@ -907,7 +1139,8 @@ def test_export_then_init_from_recreates_the_site(site, small_truth, target_url,
     waiting = site.store.submit(team_b, "test", _predictions(small_truth, seed=4), "w.csv").id
     assert jobs.claim(site.store, "w1").submission_id == claimed  # mid-scoring: imported as queued
     public_board = site.store.board("test")
-    site.store.reveal("test")
+    # revealed with jobs open: reveal refuses that now, but a site may hold it from before
+    _set_phase(site, revealed_at=time.time(), ends_at=time.time())
     before = _site_state(site.store)
     assert before["phase"]["revealed_at"] and [r.part for r in before["board"]] == ["private"] * 2
     dump = tmp_path / "dump.json"
@@ -1002,3 +1235,58 @@ def test_init_from_refuses_a_site_that_is_not_empty(site, backend, tmp_path, cap
     assert "--name is taken from the dump" in capsys.readouterr().err
     assert main(["serve", "init", str(tmp_path / "o"), "--from", str(tmp_path / "none.json")]) == 2
     assert "cannot be read" in capsys.readouterr().err and not (tmp_path / "o").exists()
+
+
+@pytest.mark.parametrize("fails", ["files", "config", "rename"])
+def test_init_from_that_fails_after_the_rows_are_committed_leaves_nothing(site, small_truth, backend, tmp_path,
+                                                                         capsys, monkeypatch, fails):
+    """All or nothing: the rows are committed with the migration, the files written after; a
+    failure then (the disk full while the files are restored, the config or the final rename
+    refused) leaves no folder, no half-built sibling and no table. Before, the folder was removed
+    but the PostgreSQL database kept every table and row (a second try was refused: 'already
+    holds tables'), and a SQLite --db elsewhere kept its file."""
+    from ul14tools.serve import site as site_module
+    from ul14tools.serve.store import Store
+
+    for name in ("A", "B"):
+        site.store.submit(site.store.add_team(name)[0], "test", _predictions(small_truth, seed=ord(name)), "p.csv")
+    dump = tmp_path / "dump.json"
+    assert main(["serve", "export", str(site.root), "--out", str(dump)]) == 0
+    capsys.readouterr()
+    real_restore, real_rename = Store.restore_file, os.rename
+    written = []
+
+    def restore_then_fail(self, data, sha, suffix):
+        if written:
+            raise OSError(28, "No space left on device")
+        written.append(sha)
+        real_restore(self, data, sha, suffix)
+
+    if fails == "files":
+        monkeypatch.setattr(Store, "restore_file", restore_then_fail)
+    elif fails == "config":
+        monkeypatch.setattr(site_module, "_toml_config", lambda *a: (_ for _ in ()).throw(OSError(13, "Permission denied")))
+    else:
+        monkeypatch.setattr(site_module.os, "rename",
+                            lambda a, b: (_ for _ in ()).throw(OSError(18, "Invalid cross-device link"))
+                            if str(b).endswith("new") else real_rename(a, b))
+    urls = [backend.fresh_url()] + ([None] if backend.cluster is None else [])  # SQLite: elsewhere, and in SITE
+    for url in urls:
+        before = sorted(p.name for p in tmp_path.iterdir())
+        code = main(["serve", "init", str(tmp_path / "new"), "--from", str(dump), *(["--db", url] if url else [])])
+        err = capsys.readouterr().err.strip()
+        assert code == 2 and len(err.splitlines()) == 1 and "nothing was left" in err, err
+        assert not (tmp_path / "new").exists()
+        assert sorted(p.name for p in tmp_path.iterdir()) == before  # no half-built sibling either
+        if url is not None and backend.cluster is not None:
+            engine = db.make_engine(url)
+            try:
+                assert db.tables(engine) == []
+            finally:
+                engine.dispose()
+        elif url is not None:
+            assert not Path(url.removeprefix("sqlite:///")).exists()
+    monkeypatch.undo()
+    assert main(["serve", "init", str(tmp_path / "new"), "--from", str(dump), "--db", urls[0]]) == 0  # a retry works
+    with open_site(tmp_path / "new") as new:
+        assert [t.name for t in new.store.teams()] == ["A", "B"]

@@ -184,6 +184,59 @@ def test_ul14_submit_prints_an_invalid_file_s_problems_and_exits_2(server, small
     assert no_server.returncode == 3 and "cannot be reached" in no_server.stderr
 
 
+def test_ul14_submit_takes_the_token_from_a_file_or_ul14_token(server, small_truth, tmp_path):
+    """--token shows in 'ps': the token may come from --token-file (stripped, 0600) or UL14_TOKEN
+    instead; whichever way, the submission is the team's."""
+    token = server.team("Team A")
+    pred = tmp_path / "p.csv"
+    pred.write_bytes(_predictions(small_truth))
+    token_file = tmp_path / "token"
+    token_file.write_text(f"\n  {token}  \n")
+    token_file.chmod(0o600)
+    base = [sys.executable, "-m", "ul14tools.cli", "submit", "--server", server.url, str(pred), "--no-wait"]
+    env = {k: v for k, v in _env().items() if k != "UL14_TOKEN"}
+    by_file = subprocess.run([*base, "--token-file", str(token_file)], env=env, cwd=ROOT,
+                             capture_output=True, text=True, timeout=120)
+    by_env = subprocess.run(base, env={**env, "UL14_TOKEN": token}, cwd=ROOT, capture_output=True, text=True,
+                            timeout=120)
+    for done in (by_file, by_env):
+        assert done.returncode == 0 and re.fullmatch(r"submission \d+: queued\n", done.stdout), done.stderr
+    with server.client(token) as c:
+        assert len(c.get("/api/submissions").json()) == 2
+
+
+@pytest.mark.parametrize("how, says", [
+    ({}, "exactly one way"),
+    ({"env": "TOKEN", "--token": "TOKEN"}, "got UL14_TOKEN and --token"),
+    ({"--token-file": "TOKEN", "--token": "TOKEN"}, "got --token-file and --token"),
+    ({"--token-file": "  \n"}, "the token is empty"),
+    ({"env": " "}, "UL14_TOKEN: the token is empty"),
+    ({"--token": ""}, "--token: the token is empty"),
+    ({"--token-file": "a b"}, "white space inside"),
+    ({"--token-file": "TOKEN", "mode": 0o644}, "others may read it (mode 0644); chmod 600"),
+    ({"--token-file": None}, "cannot be read"),
+])
+def test_ul14_submit_refuses_no_token_two_tokens_or_an_empty_one_in_one_line(how, says, tmp_path, capsys,
+                                                                             monkeypatch):
+    pred = tmp_path / "p.csv"
+    pred.write_text("query,satellite,row,col\n")
+    args = ["submit", "--server", "http://127.0.0.1:1", str(pred)]
+    monkeypatch.delenv("UL14_TOKEN", raising=False)
+    if "env" in how:
+        monkeypatch.setenv("UL14_TOKEN", how["env"])
+    if "--token" in how:
+        args += ["--token", how["--token"]]
+    if "--token-file" in how:
+        path = tmp_path / "token"
+        if how["--token-file"] is not None:
+            path.write_text(how["--token-file"])
+            path.chmod(how.get("mode", 0o600))
+        args += ["--token-file", str(path)]
+    assert main(args) == 2  # before any connection: port 1 would be exit 3
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and says in err, err
+
+
 def test_without_the_inline_worker_a_separate_worker_scores(web_site, small_truth):
     srv = _start(web_site, "--no-inline-worker")
     try:
@@ -549,3 +602,90 @@ def test_every_answer_carries_the_security_headers(server):
         if answer.headers.get("content-type", "").startswith("text/html"):
             assert "script-src" not in answer.headers["content-security-policy"]
             assert answer.headers["content-security-policy"].startswith("default-src 'none'")
+
+
+def test_a_failed_interval_is_tried_again_later_and_a_computed_one_kept(web_site, small_truth, small_split_dir,
+                                                                        tmp_path):
+    """The board's bootstrap interval: a failure (the split unreadable for a while) used to be
+    kept for the server's life, the board showing '-' for ever; now it is tried again after
+    retry_s, and only a computed interval is kept."""
+    from ul14tools.serve.scorer import Scorer, work
+    from ul14tools.serve.web import Intervals
+
+    sid = web_site.store.submit(web_site.store.add_team("A")[0], "test", _predictions(small_truth), "p.csv").id
+    assert work(web_site.store, Scorer(), once=True) == 1
+    clock = [100.0]
+    intervals = Intervals(web_site.store, Scorer(), retry_s=30, clock=lambda: clock[0])
+    _set_phase(web_site, split_path=str(tmp_path / "unmounted"))
+    assert intervals.of(sid, "public") is None
+    _set_phase(web_site, split_path=str(small_split_dir))  # back
+    clock[0] += 29
+    assert intervals.of(sid, "public") is None  # not tried again yet: a board view costs no re-score
+    clock[0] += 2
+    low, high = intervals.of(sid, "public")
+    assert 0 <= low <= high <= 1
+    _set_phase(web_site, split_path=str(tmp_path / "unmounted"))
+    clock[0] += 3600
+    assert intervals.of(sid, "public") == (low, high)  # kept
+
+
+class _OffTheLoop:
+    """The store's session maker, failing a call made on a thread that runs an event loop: a
+    blocking database call in an async handler stalls every request of the server."""
+
+    def __init__(self, maker, calls: list):
+        self.maker, self.calls = maker, calls
+
+    def _check(self):
+        import asyncio
+
+        try:
+            asyncio.get_running_loop()
+        except RuntimeError:
+            self.calls.append(threading.current_thread().name)
+            return
+        raise AssertionError("a database call on the event loop's thread")
+
+    def __call__(self, *args, **kwargs):
+        self._check()
+        return self.maker(*args, **kwargs)
+
+    def begin(self, *args, **kwargs):
+        self._check()
+        return self.maker.begin(*args, **kwargs)
+
+
+def test_no_handler_calls_the_database_on_the_event_loop(web_site, small_truth):
+    """Every route, the pages and the API, logged in or not: each database call runs in the
+    thread pool (run_in_threadpool, or a plain def endpoint), never on the event loop's thread,
+    where one slow query would hold up every other request. Before, the pages read the settings,
+    the phases and the session's team there, and the API its submissions' results."""
+    from starlette.testclient import TestClient
+
+    from ul14tools.serve.scorer import Scorer, work
+    from ul14tools.serve.web import create_app
+
+    team, token = web_site.store.add_team("A")
+    calls: list = []
+    web_site.store.Session = _OffTheLoop(web_site.store.Session, calls)
+    bearer = {"Authorization": f"Bearer {token}"}
+    with TestClient(create_app(web_site)) as client:
+        assert client.post("/api/submissions", headers=bearer,
+                           files={"file": ("p.csv", _predictions(small_truth))}).status_code == 201
+        assert work(web_site.store, Scorer(), once=True) == 1
+        for path in ("/", "/board/test", "/api/board/test", "/rules", "/team", "/board/nope", "/api/board/nope"):
+            assert client.get(path).status_code in (200, 404), path
+        for path in ("/api/submissions", "/api/submissions/1", "/api/submissions/1/result", "/api/submissions/9"):
+            assert client.get(path, headers=bearer).status_code in (200, 404), path
+        assert client.get("/api/submissions", headers={"Authorization": "Bearer wrong"}).status_code == 401
+        assert client.post("/login", data={"token": "wrong"}).status_code == 401
+        assert client.post("/login", data={"token": token}).status_code == 200  # followed to /team
+        page = client.get("/submit").text
+        csrf = _csrf(page)
+        done = client.post("/submit", data={"csrf": csrf, "phase": "test"},
+                           files={"file": ("q.csv", _predictions(small_truth, seed=5))})
+        assert done.status_code == 201, done.text
+        web_site.store.set_settings({"max_upload_bytes": "10"})
+        assert client.post("/submit", data={"csrf": csrf}, files={"file": ("r.csv", b"x" * 100)}).status_code == 413
+        assert client.post("/logout", data={"csrf": csrf}).status_code == 200
+    assert len(calls) > 20  # the guard saw the handlers' calls, each off the loop

@@ -285,19 +285,63 @@ def run_run(args) -> int:
 def fill_reveal(p) -> None:
     _site_arg(p)
     p.add_argument("--phase", required=True, help="the phase whose private part the board shows from now on")
+    p.add_argument("--wait", type=ranged(WAIT_S), default=None,
+                   help=f"while submissions of the phase are still queued or being scored, wait up to this "
+                        f"many seconds for the workers to score them, {WAIT_S.phrase()} (default: refuse at "
+                        "once, the phase closed to submissions)")
     p.set_defaults(func=_database_errors_in_one_line(run_reveal))
 
 
 def run_reveal(args) -> int:
-    site, _ = _serve()
-    with site.open_site(args.site) as opened:
-        at = opened.store.reveal(args.phase)
     import time
+
+    site, _ = _serve()
+    from ..serve.store import Refused
+
+    with site.open_site(args.site) as opened:
+        deadline, said = time.monotonic() + (args.wait or 0), False
+        while True:
+            try:
+                at = opened.store.reveal(args.phase)
+                break
+            except Refused as exc:
+                if exc.kind != "open" or args.wait is None:
+                    raise
+                if time.monotonic() > deadline:
+                    raise ValueError(f"{str(exc).split('; reveal it once')[0]}, still after {args.wait:g} s of "
+                                     "waiting; is a worker running? (ul14 serve worker SITE)") from None
+                if not said:
+                    _say(f"{exc}; waiting up to {args.wait:g} s")
+                    said = True
+                time.sleep(1.0)
 
     print(f"phase {args.phase!r} revealed at {time.strftime('%Y-%m-%d %H:%M:%S UTC', time.gmtime(at))}: "
           "the board ranks each team's counted submission by its private part; the phase takes no "
           "more submissions")
     return 0
+
+
+def fill_rescore(p) -> None:
+    _site_arg(p)
+    p.add_argument("--phase", required=True, help="the phase whose scored submissions are scored again")
+    p.set_defaults(func=_database_errors_in_one_line(run_rescore))
+
+
+def run_rescore(args) -> int:
+    import sys
+
+    site, scorer = _serve()
+    with site.open_site(args.site) as opened:
+        done = scorer.rescore(opened.store, args.phase)
+    if done.digest_recorded:
+        print(f"phase {args.phase!r} had no partition digest (a site made before partitions existed); "
+              "recorded the one its seed draws now")
+    for line in done.refused:
+        _say(f"ul14 serve rescore: {line}", sys.stderr)
+    print(f"phase {args.phase!r}: {done.changed + done.unchanged} scored submissions rescored on the whole "
+          f"split and each part, {done.changed} changed, {done.unchanged} unchanged"
+          + (f", {len(done.refused)} left as they were (above)" if done.refused else ""))
+    return 1 if done.refused else 0
 
 
 def fill_export(p) -> None:
@@ -338,6 +382,10 @@ def fill_serve(p) -> None:
                ("reveal", "show a phase's private part", "Mark a phase revealed (the time is recorded): "
                 "its board then ranks by the private part and teams see their whole results; the "
                 "phase takes no more submissions. Once only: a second reveal is refused.", fill_reveal),
+               ("rescore", "score a phase's submissions again", "Score every scored submission of a "
+                "phase again from its stored file, on the whole split and each part (a site upgraded "
+                "from schema 0001 gets its parts so); one transaction per submission, and a second run "
+                "changes nothing.", fill_rescore),
                ("export", "write a site to one file", "Write every row of the site and its submitted "
                 "files to one JSON file, for a backup or the archive of a finished challenge; 'ul14 "
                 "serve init NEW --from DUMP' recreates it (docs/serve.md).", fill_export))
@@ -357,7 +405,11 @@ def fill_submit(p) -> None:
                      "ran out.")
     p.add_argument("pred", type=Path, help="the predictions file (any format 'ul14 score' reads)")
     p.add_argument("--server", required=True, help="the server's URL, http(s)://HOST[:PORT]")
-    p.add_argument("--token", required=True, help="the team's token, as 'ul14 serve team add' printed it")
+    p.add_argument("--token-file", type=Path,
+                   help="a file holding the team's token (one line; readable by its owner only, "
+                        "chmod 600); or set UL14_TOKEN, or give --token: exactly one of the three (default: none)")
+    p.add_argument("--token", help="the team's token, as 'ul14 serve team add' printed it; other "
+                                   "users of the machine see it in 'ps': prefer --token-file or UL14_TOKEN (default: none)")
     p.add_argument("--phase", default="test", help="the phase to submit to")
     p.add_argument("--method", help="the method's name, as the board shows it (default: none)")
     p.add_argument("--notes", help="notes shown on the team page (default: none)")
@@ -382,9 +434,10 @@ def run_submit(args) -> int:
 
     if not args.server.startswith(("http://", "https://")):
         raise ValueError(f"--server {args.server!r}: give an http:// or https:// URL")
+    token = _token_of(args)
     data = args.pred.read_bytes()
     base = args.server.rstrip("/")
-    headers = {"Authorization": f"Bearer {args.token.strip()}"}
+    headers = {"Authorization": f"Bearer {token}"}
     fields = {"phase": args.phase, **{k: v for k, v in (("method", args.method), ("notes", args.notes)) if v}}
     try:
         with httpx.Client(base_url=base, headers=headers, timeout=httpx.Timeout(60.0, read=600.0)) as client:
@@ -432,6 +485,45 @@ def run_submit(args) -> int:
     print(f"submission {sid}: scored", file=sys.stderr)  # the stdout is what 'ul14 score' prints
     print(to_markdown(read_result(json.loads(result.content), "result")))
     return EXIT_SCORED
+
+
+TOKEN_ENV = "UL14_TOKEN"
+
+
+def _token_of(args) -> str:
+    """The team's token from exactly one of --token-file, the UL14_TOKEN environment variable
+    and --token; a ValueError in one line (exit 2) for none, several, an empty one, or a token
+    file that others may read."""
+    import os
+    import stat
+
+    env = os.environ.get(TOKEN_ENV)
+    given = [name for name, value in (("--token-file", args.token_file), (TOKEN_ENV, env),
+                                      ("--token", args.token)) if value is not None]
+    if len(given) != 1:
+        raise ValueError(f"ul14 submit: give the team's token in exactly one way, --token-file PATH, "
+                         f"{TOKEN_ENV} or --token (got {' and '.join(given) if given else 'none'})")
+    if args.token_file is not None:
+        path = args.token_file
+        try:
+            mode = path.stat().st_mode
+            text = path.read_text(encoding="utf-8")
+        except (OSError, UnicodeDecodeError) as exc:
+            raise ValueError(f"--token-file {path}: cannot be read "
+                             f"({getattr(exc, 'strerror', None) or exc}); give the file 'ul14 serve team add' "
+                             "printed the token into") from None
+        if mode & (stat.S_IRWXG | stat.S_IRWXO):
+            raise ValueError(f"--token-file {path}: others may read it (mode {stat.S_IMODE(mode):04o}); "
+                             f"chmod 600 {path}")
+        token, where = text.strip(), f"--token-file {path}"
+    else:
+        token, where = (env if args.token is None else args.token).strip(), given[0]
+    if not token:
+        raise ValueError(f"{where}: the token is empty; give the token 'ul14 serve team add' printed")
+    if len(token.split()) != 1:
+        raise ValueError(f"{where}: the token holds white space inside; give the one token "
+                         "'ul14 serve team add' printed, on one line")
+    return token
 
 
 def _json_of(response) -> dict:
