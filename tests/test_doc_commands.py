@@ -45,7 +45,7 @@ NOT_RUN = [
     (r"^(\.venv/bin/)?python benchmarks/", "a benchmark (minutes); its flags are checked by --help"),
     (r"--experiment runs/", "needs the results of a whole plan"),
     (r"--heatmaps", "needs the heat maps of a trained model's predict"),
-    (r"^ul14 submit\b|^ul14 serve (run|export|reveal)\b", "needs a running scoring server"),
+    (r"^ul14 submit\b|^ul14 serve (run|export|reveal|archive)\b", "needs a running scoring server (and, to archive, scored submissions: tests/test_serve_archive.py)"),
     (r"^ul14 serve init \S+ --from\b", "needs the dump of an export (tests/test_serve_store.py makes and imports them)"),
     (r"^curl\b", "the scoring server's API (tests/test_serve_web.py drives it over HTTP)"),
     (r"--db postgresql://", "a PostgreSQL server of the reader's (tests/test_serve_store.py runs one)"),

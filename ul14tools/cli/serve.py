@@ -368,6 +368,25 @@ def run_export(args) -> int:
     return 0
 
 
+def fill_archive(p) -> None:
+    _site_arg(p)
+    p.add_argument("--out", required=True, type=Path,
+                   help="the board folder to create (must not exist): entries/, board.json, README.md, "
+                        "index.html; a site of its own, served by any static web server")
+    p.set_defaults(func=_database_errors_in_one_line(run_archive))
+
+
+def run_archive(args) -> int:
+    site, _ = _serve()
+    from ..serve.archive import archive
+
+    with site.open_site(args.site) as opened:
+        counted = archive(opened, args.out)
+    print(f"archived {args.site} to {args.out}: " + ", ".join(f"phase {p!r}: {n} teams" for p, n in counted.items())
+          + f"; open {args.out / 'index.html'}")
+    return 0
+
+
 def fill_serve(p) -> None:
     fill_group(p, "A scoring server with hidden labels: the site, teams, scoring workers and the "
                   "web server. See docs/serve.md.", "serve_command", "COMMAND",
@@ -388,7 +407,11 @@ def fill_serve(p) -> None:
                 "changes nothing.", fill_rescore),
                ("export", "write a site to one file", "Write every row of the site and its submitted "
                 "files to one JSON file, for a backup or the archive of a finished challenge; 'ul14 "
-                "serve init NEW --from DUMP' recreates it (docs/serve.md).", fill_export))
+                "serve init NEW --from DUMP' recreates it (docs/serve.md).", fill_export),
+               ("archive", "write the boards as a static leaderboard", "Write every phase's board as "
+                "the site shows it (the private part once revealed) to a new 'ul14 leaderboard' board, "
+                "rendered (README.md, index.html): what stays of a finished challenge with no server.",
+                fill_archive))
 
 
 COMMAND = Command("serve", "a scoring server with hidden labels: site, teams, workers, web server",
