@@ -228,10 +228,12 @@ def interval_text(interval: tuple[float, float] | None) -> str:
 # --- what the data set is ----------------------------------------------------------------
 
 _SYNTH_NAMES = frozenset(name for name, _, _ in SYNTH_PLACES)
-SYNTHETIC_NOTE = ("These results are on the synthetic world of 'ul14 synth', not on UL14. Its UAV "
-                  "photos are flat warps of the ground (no parallax, no building lean), which "
-                  "flatters keypoint matching (SIFT) far above what it reaches on real imagery. "
-                  "Compare the rows with each other, not with figures measured on UL14.")
+SYNTHETIC_NOTE = ("These results are on the synthetic world of 'ul14 synth', not on UL14. Its imagery "
+                  "is rendered: the UAV photos and the satellite views come from one renderer with "
+                  "the same textures (with 'ul14 synth --realism ul14' also relief, off-nadir "
+                  "satellites, facades and a lens), which flatters keypoint matching (SIFT) far above "
+                  "what it reaches on real imagery. Compare the rows with each other, not with figures "
+                  "measured on UL14.")
 
 
 def synthetic_world(s: Section) -> bool:
