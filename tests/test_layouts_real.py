@@ -234,16 +234,19 @@ def test_mosaic_gap_in_finds_a_pixel_under_no_tile_and_none_where_tiles_cover(tm
 
 
 def test_mosaic_the_part_pixel_at_its_edge_is_no_gap(tmp_path):
-    """Tiles whose union is no whole number of the finest pixels: the mosaic's last column
-    reaches past them by a part of a pixel, an edge like any orthophoto's, not a gap."""
+    """Tiles whose union is no whole number of the finest pixels: each tile's edges are snapped
+    to the nearest pixel edge, so the mosaic has no part pixel at its edge (no column that reads
+    black yet is no gap)."""
     from ul14tools.sources.mosaic import open_mosaic
 
     fine = _tile(tmp_path / "a.tif", _flat(64, 64, 50), 0.0, 1.0, 1.0, 0.0)
     coarse = _tile(tmp_path / "b.tif", _flat(30, 30, 90), 1.0, 1.0, 1.49, 0.0)
     mosaic = open_mosaic([fine, coarse], "m", 2020)
-    assert mosaic.width == 96 and (95 + 0.5) / 64 > 1.49  # its last column's centre is past b
-    assert mosaic.gap_in(0, 64, 0, 96) is None
+    assert mosaic.width == 95  # b spans 31.36 fine pixels: 31
+    assert mosaic.gap_in(0, 64, 0, 95) is None
     assert mosaic.gap_in(0, 64, 0, 200) is None
+    image = mosaic.read()
+    assert (image[:, :64] == 50).all() and (image[:, 64:] == 90).all()  # no black column
 
 
 def test_a_visloc_photo_whose_views_could_reach_a_gap_is_skipped_and_counted(world, tmp_path, capsys):

@@ -1,0 +1,106 @@
+"""Mosaics of in-memory tiles: the size classes and grid under rounded corners, the mosaic's
+edges, and gap_in against a per-pixel reference."""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from ul14tools.geo import Corners
+from ul14tools.sources.mosaic import open_mosaic
+from ul14tools.sources.orthophoto import Orthophoto
+
+
+@dataclass(frozen=True)
+class _Flat(Orthophoto):
+    colour: int = 0
+
+    def read_strip(self, r0, r1, c0, c1):
+        return np.full((r1 - r0, c1 - c0, 3), self.colour, np.uint8)
+
+
+@dataclass(frozen=True, eq=False)
+class _Cut(Orthophoto):
+    """A tile cut from ``image`` at (row, col)."""
+    image: np.ndarray = None
+    row: int = 0
+    col: int = 0
+
+    def read_strip(self, r0, r1, c0, c1):
+        return self.image[self.row + r0:self.row + r1, self.col + c0:self.col + c1].copy()
+
+
+D = 1.2e-6  # degrees per pixel (~0.13 m), as AerialVL's maps
+LON0, LAT0 = 120.1000004, 30.2000004
+
+
+def _rounded(west, north, east, south):
+    """Corners as an AerialVL file name gives them: 6 decimals."""
+    return Corners(tl_lon=round(west, 6), tl_lat=round(north, 6), br_lon=round(east, 6),
+                   br_lat=round(south, 6))
+
+
+def _flat(name, west, north, h, w, colour, d_lat=D, d_lon=D, rounded=True):
+    c = (west, north, west + w * d_lon, north - h * d_lat)
+    corners = _rounded(*c) if rounded else Corners(*c)
+    return _Flat(Path(name), "m", 0, h, w, 3, 0, 0, corners, None, colour=colour)
+
+
+@pytest.mark.parametrize("off", np.linspace(0, 1, 11))
+def test_same_size_tiles_with_rounded_corners_the_last_by_name_wins(off):
+    a = _flat("@m@a.png", LON0 + off * D, LAT0, 512, 512, 10)
+    b = _flat("@m@b.png", LON0 + 400 * D, LAT0, 512, 512, 200)  # overlaps a; last by name
+    for order in ([a, b], [b, a]):
+        m = open_mosaic(order, "m", 0)
+        assert m.paint_order == (0, 1)
+        assert m.read_strip(100, 101, 450, 451)[0, 0, 0] == 200
+
+
+def test_a_coarser_tile_beyond_the_tolerance_still_loses_an_overlap():
+    fine = _flat("@m@a.png", LON0, LAT0, 512, 512, 10)
+    coarse = _flat("@m@b.png", LON0 + 400 * D, LAT0, 512, 512, 200, d_lat=1.02 * D, d_lon=1.02 * D)
+    m = open_mosaic([fine, coarse], "m", 0)
+    assert m.paint_order == (1, 0)
+    assert m.read_strip(100, 101, 450, 451)[0, 0, 0] == 10
+
+
+def test_abutting_same_size_tiles_with_rounded_corners_are_copied_unchanged():
+    rng = np.random.default_rng(0)
+    image = rng.integers(0, 256, (1024, 1024, 3), dtype=np.uint8)
+    tiles = []
+    for i in range(2):
+        for j in range(2):
+            c = _rounded(LON0 + j * 512 * D, LAT0 - i * 512 * D, LON0 + (j + 1) * 512 * D,
+                         LAT0 - (i + 1) * 512 * D)
+            tiles.append(_Cut(Path(f"@m@{i}{j}.png"), "m", 0, 512, 512, 3, 0, 0, c, None,
+                              image=image, row=i * 512, col=j * 512))
+    m = open_mosaic(tiles, "m", 0)
+    assert (m.height, m.width) == (1024, 1024)
+    assert m.cells == ((0, 512, 0, 512), (0, 512, 512, 1024), (512, 1024, 0, 512),
+                       (512, 1024, 512, 1024))
+    assert np.array_equal(m.read(), image)
+    assert np.array_equal(m.read_strip(500, 530, 490, 540), image[500:530, 490:540])
+    assert m.gap_in(0, 1024, 0, 1024) is None
+
+
+def _black_is_gap(m):
+    """Every virtual pixel reads black exactly where gap_in reports a gap (tiles not black)."""
+    image = m.read()
+    for r in range(m.height):
+        for c in range(m.width):
+            assert (image[r, c, 0] == 0) == (m.gap_in(r, r + 1, c, c + 1) is not None), (r, c)
+
+
+def test_the_last_row_beside_a_coarser_taller_tile_reads_its_imagery():
+    d = 1 / 1024
+    a = _flat("a", 0.0, 1.0, 64, 64, 50, d, d, rounded=False)
+    # a coarser tile to the east, 31 px of 2.1 d: 65.1 fine pixels, no whole number of them
+    b = _flat("b", 64 * d, 1.0, 31, 30, 200, 2.1 * d, 2.1 * d, rounded=False)
+    m = open_mosaic([a, b], "m", 0)
+    assert (m.height, m.width) == (65, 127)
+    assert (m.read_strip(0, 65, 64, 127) == 200).all()
+    assert m.gap_in(0, 65, 64, 127) is None
+    assert m.gap_in(0, 65, 0, 64) == pytest.approx((1 - 64.5 * d, 0.5 * d))  # under a: a gap
+    _black_is_gap(m)
