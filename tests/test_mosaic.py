@@ -104,3 +104,45 @@ def test_the_last_row_beside_a_coarser_taller_tile_reads_its_imagery():
     assert m.gap_in(0, 65, 64, 127) is None
     assert m.gap_in(0, 65, 0, 64) == pytest.approx((1 - 64.5 * d, 0.5 * d))  # under a: a gap
     _black_is_gap(m)
+
+
+# --- off_gaps checks what the plan draws ---------------------------------------------------
+
+def _off_gaps_case(kind="test", year=None, covers=True):
+    from types import SimpleNamespace
+
+    from ul14tools.builder.sources import Discovery, UavItem
+    from ul14tools.layouts.common import off_gaps
+    from ul14tools.sources.exif import GpsFix
+
+    d = 1 / 1024
+    gappy = open_mosaic([_flat("a", 0.0, 1.0, 64, 64, 50, d, d, rounded=False),
+                         _flat("b", 80 * d, 1.0, 64, 64, 50, d, d, rounded=False)], "m", 2020)
+    whole = open_mosaic([_flat("c", 0.0, 1.0, 64, 144, 50, d, d, rounded=False),
+                         _flat("e", 0.0, 1.0, 64, 10, 50, d, d, rounded=False)], "m", 2021)
+    found = Discovery(orthos=[gappy, whole], places={"m"})
+    item = UavItem("photo.jpg", "m", 150, -1, GpsFix(1 - 32.5 * d, 60.5 * d, None))
+    opts = SimpleNamespace(kind=kind, year=year, cover_rate=0.5, downsample=1,
+                           map_sizes_px=lambda o: (20,), train_window_px=lambda o: 20,
+                           covers=lambda place: covers or place is None)
+    kept = off_gaps(found, [item], opts)
+    return kept, found.skipped
+
+
+def test_off_gaps_checks_every_year_a_plan_could_draw():
+    kept, skipped = _off_gaps_case()
+    assert not kept and len(skipped) == 1 and "could reach a gap" in skipped[0].message
+    kept, skipped = _off_gaps_case(kind="train", year=2021)  # a train query has a view of each year
+    assert not kept and len(skipped) == 1
+
+
+def test_off_gaps_checks_only_the_year_a_test_split_is_limited_to():
+    kept, skipped = _off_gaps_case(year=2021)
+    assert len(kept) == 1 and not skipped
+    kept, skipped = _off_gaps_case(year=2020)
+    assert not kept and len(skipped) == 1
+
+
+def test_off_gaps_reports_nothing_for_a_place_the_build_does_not_cover():
+    kept, skipped = _off_gaps_case(covers=False)
+    assert len(kept) == 1 and not skipped  # the plan drops it, unreported

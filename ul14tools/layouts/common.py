@@ -95,13 +95,27 @@ def off_gaps(found: Discovery, items: list[UavItem], opts) -> list[UavItem]:
     """``items`` less those any of whose views could reach a gap (no tile) of a mosaic they lie
     on: reported as skipped, each naming the mosaic and where the gap is; the views are never
     drawn on pixels with no imagery. The reach is that of every box the plan could draw (not
-    the one it draws), so whether an item is kept does not depend on its name or seed."""
+    the one it draws), so whether an item is kept does not depend on its name or seed. Only
+    the orthophotos the plan (:func:`ul14tools.builder.plan.plan_all`) could draw on are
+    checked, with its filters: none for an item off every orthophoto or of a place the build
+    does not cover (the plan skips or drops it), and for a test split with ``opts.year`` only
+    that year's (an item with none of that year is left to the plan to report)."""
     kept = []
     for item in items:
         hits = [o for o in found.orthos if o.contains(item.gps.lat, item.gps.lon)]
-        place = place_of(item.place_hint if item.place_hint in found.places else None, item.gps, hits)
+        if not hits:
+            kept.append(item)
+            continue
+        place = place_of(item.place_hint, item.gps, hits)
+        mine = [o for o in hits if o.place == place]
+        if not opts.covers(place) or (
+                opts.year is not None and all(o.year != opts.year for o in mine)):
+            kept.append(item)
+            continue
+        if opts.kind == "test" and opts.year is not None:
+            mine = [o for o in mine if o.year == opts.year]
         gap = None
-        for ortho in (o for o in hits if o.place == place and hasattr(o, "gap_in")):
+        for ortho in (o for o in mine if hasattr(o, "gap_in")):
             r, c = ortho.latlon_to_source_px(item.gps.lat, item.gps.lon)
             reach = reach_px(opts, ortho)
             at = ortho.gap_in(math.floor(r - reach), math.ceil(r + reach), math.floor(c - reach),
