@@ -146,3 +146,68 @@ def test_off_gaps_checks_only_the_year_a_test_split_is_limited_to():
 def test_off_gaps_reports_nothing_for_a_place_the_build_does_not_cover():
     kept, skipped = _off_gaps_case(covers=False)
     assert len(kept) == 1 and not skipped  # the plan drops it, unreported
+
+
+# --- gap_in on many tiles: the same answers as the plain loop -------------------------------
+
+def _gap_in_loop(m, row0, row1, col0, col1):
+    """The plain gap_in: every tile's cell, the cuts found by list.index."""
+    row0, row1 = max(row0, 0), min(row1, m.height)
+    col0, col1 = max(col0, 0), min(col1, m.width)
+    if row0 >= row1 or col0 >= col1:
+        return None
+    spans = []
+    for r0, r1, c0, c1 in m.cells:
+        a, b, c, d = max(row0, r0), min(row1, r1), max(col0, c0), min(col1, c1)
+        if a < b and c < d:
+            spans.append((a, b, c, d))
+    r_cuts = sorted({row0, row1, *(v for s in spans for v in s[:2])})
+    c_cuts = sorted({col0, col1, *(v for s in spans for v in s[2:])})
+    covered = np.zeros((len(r_cuts) - 1, len(c_cuts) - 1), bool)
+    for r_a, r_b, c_a, c_b in spans:
+        covered[r_cuts.index(r_a):r_cuts.index(r_b), c_cuts.index(c_a):c_cuts.index(c_b)] = True
+    if covered.all():
+        return None
+    i, j = (int(v[0]) for v in np.nonzero(~covered))
+    return m._centre(r_cuts[i], c_cuts[j])
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_gap_in_and_contains_match_the_plain_loop_on_random_layouts(seed):
+    rng = np.random.default_rng(seed)
+    d = 1 / 4096
+    tiles = []
+    for k in range(int(rng.integers(1, 40))):
+        h, w = (int(v) for v in rng.integers(1, 60, 2))
+        scale = 1.0 if rng.random() < 0.6 else float(rng.uniform(1, 3))
+        r, c = (float(v) for v in rng.uniform(0, 200, 2))
+        tiles.append(_flat(f"t{k:02d}", c * d, 1 - r * d, h, w, 50, scale * d, scale * d, rounded=False))
+    m = open_mosaic(tiles, "m", 0)
+    for _ in range(300):
+        r0, c0 = (int(v) for v in rng.integers(-20, max(m.height, m.width) + 20, 2))
+        r1, c1 = r0 + int(rng.integers(0, 80)), c0 + int(rng.integers(0, 80))
+        assert m.gap_in(r0, r1, c0, c1) == _gap_in_loop(m, r0, r1, c0, c1), (r0, r1, c0, c1)
+    c = m.corners
+    for lat, lon in zip(rng.uniform(c.br_lat - 0.01, c.tl_lat + 0.01, 300),
+                        rng.uniform(c.tl_lon - 0.01, c.br_lon + 0.01, 300)):
+        assert m.contains(lat, lon) == any(t.contains(lat, lon) for t in tiles)
+    for t in tiles[:5]:  # on the edges too
+        e = t.corners
+        for lat, lon in ((e.tl_lat, e.tl_lon), (e.br_lat, e.br_lon), (e.br_lat, e.tl_lon)):
+            assert m.contains(lat, lon) == any(u.contains(lat, lon) for u in tiles)
+
+
+def test_gap_in_on_2500_tiles_is_fast():
+    import time
+
+    d = 1e-5
+    tiles = [_flat(f"t{i:03d}_{j:03d}", j * 128 * d, 1 - i * 128 * d, 256, 256, 50, d, d, rounded=False)
+             for i in range(50) for j in range(50)]  # overlapping by half
+    m = open_mosaic(tiles, "m", 0)
+    m.gap_in(0, 1, 0, 1)
+    t = time.perf_counter()
+    for k in range(20):
+        r = 2000 + k * 100
+        assert m.gap_in(r - 600, r + 600, r - 600, r + 600) is None
+    assert (time.perf_counter() - t) / 20 < 0.01  # the loop over every tile: ~40 ms
+    assert m.gap_in(m.height - 1, m.height, 0, 200) is None

@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import cached_property
 
 import cv2
 import numpy as np
@@ -55,9 +56,6 @@ class MosaicOrthophoto(Orthophoto):
     def source_files(self) -> tuple:
         return tuple(t.path for t in self.tiles)
 
-    def contains(self, lat: float, lon: float) -> bool:
-        return any(t.contains(lat, lon) for t in self.tiles)
-
     def read_strip(self, row0: int, row1: int, col0: int, col1: int) -> np.ndarray:
         out = np.zeros((row1 - row0, col1 - col0, 3), np.uint8)
         for i in self.paint_order or range(len(self.tiles)):
@@ -87,29 +85,47 @@ class MosaicOrthophoto(Orthophoto):
         return (float(c.tl_lat - (row + 0.5) * (c.tl_lat - c.br_lat) / self.height),
                 float(c.tl_lon + (col + 0.5) * (c.br_lon - c.tl_lon) / self.width))
 
+    @cached_property
+    def _cell_array(self) -> np.ndarray:
+        """``cells`` as an (n, 4) array, once per mosaic (row0, row1, col0, col1)."""
+        return np.array(self.cells, np.int64).reshape(-1, 4)
+
+    @cached_property
+    def _corner_array(self) -> np.ndarray:
+        """The tiles' corners as an (n, 4) array (br_lat, tl_lat, tl_lon, br_lon)."""
+        return np.array([(t.corners.br_lat, t.corners.tl_lat, t.corners.tl_lon, t.corners.br_lon)
+                         for t in self.tiles], float).reshape(-1, 4)
+
+    def contains(self, lat: float, lon: float) -> bool:
+        a = self._corner_array  # each tile's Orthophoto.contains, at once
+        return bool(np.any((a[:, 0] <= lat) & (lat < a[:, 1]) & (a[:, 2] <= lon) & (lon < a[:, 3])))
+
     def gap_in(self, row0: int, row1: int, col0: int, col1: int) -> tuple[float, float] | None:
         """(lat, lon) of the centre of a virtual pixel in [row0, row1) x [col0, col1) (clipped
         to the mosaic) under no tile's cell, None when every one lies under a tile; the first
-        such pixel by row, then column. Exact on the pixel grid: the tiles' row and column
-        ranges cut the window into cells, each checked once."""
+        such pixel by row, then column. Exact on the pixel grid: the cells that meet the window
+        (found at once on the array of cells) cut it into blocks, each checked once."""
         row0, row1 = max(row0, 0), min(row1, self.height)
         col0, col1 = max(col0, 0), min(col1, self.width)
         if row0 >= row1 or col0 >= col1:
             return None
-        spans = []
-        for r0, r1, c0, c1 in self.cells:
-            a, b, c, d = max(row0, r0), min(row1, r1), max(col0, c0), min(col1, c1)
-            if a < b and c < d:
-                spans.append((a, b, c, d))
-        r_cuts = sorted({row0, row1, *(v for s in spans for v in s[:2])})
-        c_cuts = sorted({col0, col1, *(v for s in spans for v in s[2:])})
-        covered = np.zeros((len(r_cuts) - 1, len(c_cuts) - 1), bool)
-        for r_a, r_b, c_a, c_b in spans:
-            covered[r_cuts.index(r_a):r_cuts.index(r_b), c_cuts.index(c_a):c_cuts.index(c_b)] = True
+        cells = self._cell_array
+        meet = (cells[:, 0] < row1) & (cells[:, 1] > row0) & (cells[:, 2] < col1) & (cells[:, 3] > col0)
+        spans = np.clip(cells[meet], (row0, row0, col0, col0), (row1, row1, col1, col1))
+        r_cuts = np.unique(np.concatenate(([row0, row1], spans[:, 0], spans[:, 1])))
+        c_cuts = np.unique(np.concatenate(([col0, col1], spans[:, 2], spans[:, 3])))
+        # each span's block range (bisection on the sorted cuts), then how many spans cover
+        # each block: +1/-1 at the block corners, summed along both axes
+        ra, rb = np.searchsorted(r_cuts, spans[:, 0]), np.searchsorted(r_cuts, spans[:, 1])
+        ca, cb = np.searchsorted(c_cuts, spans[:, 2]), np.searchsorted(c_cuts, spans[:, 3])
+        count = np.zeros((len(r_cuts), len(c_cuts)), np.int64)
+        for r, c, v in ((ra, ca, 1), (ra, cb, -1), (rb, ca, -1), (rb, cb, 1)):
+            np.add.at(count, (r, c), v)
+        covered = count.cumsum(0).cumsum(1)[:-1, :-1] > 0
         if covered.all():
             return None
         i, j = (int(v[0]) for v in np.nonzero(~covered))
-        return self._centre(r_cuts[i], c_cuts[j])
+        return self._centre(int(r_cuts[i]), int(c_cuts[j]))
 
 
 # Pixel sizes within this of each other (relative, by pixel area) are one size: corners parsed
