@@ -181,7 +181,8 @@ def test_gap_in_and_contains_match_the_plain_loop_on_random_layouts(seed):
         h, w = (int(v) for v in rng.integers(1, 60, 2))
         scale = 1.0 if rng.random() < 0.6 else float(rng.uniform(1, 3))
         r, c = (float(v) for v in rng.uniform(0, 200, 2))
-        tiles.append(_flat(f"t{k:02d}", c * d, 1 - r * d, h, w, 50, scale * d, scale * d, rounded=False))
+        tiles.append(_flat(f"t{k:02d}", c * d, 1 - r * d, h, w, 50, scale * d, scale * d,
+                           rounded=False))
     m = open_mosaic(tiles, "m", 0)
     for _ in range(300):
         r0, c0 = (int(v) for v in rng.integers(-20, max(m.height, m.width) + 20, 2))
@@ -201,7 +202,8 @@ def test_gap_in_on_2500_tiles_is_fast():
     import time
 
     d = 1e-5
-    tiles = [_flat(f"t{i:03d}_{j:03d}", j * 128 * d, 1 - i * 128 * d, 256, 256, 50, d, d, rounded=False)
+    tiles = [_flat(f"t{i:03d}_{j:03d}", j * 128 * d, 1 - i * 128 * d, 256, 256, 50, d, d,
+                   rounded=False)
              for i in range(50) for j in range(50)]  # overlapping by half
     m = open_mosaic(tiles, "m", 0)
     m.gap_in(0, 1, 0, 1)

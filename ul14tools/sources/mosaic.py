@@ -110,7 +110,8 @@ class MosaicOrthophoto(Orthophoto):
         if row0 >= row1 or col0 >= col1:
             return None
         cells = self._cell_array
-        meet = (cells[:, 0] < row1) & (cells[:, 1] > row0) & (cells[:, 2] < col1) & (cells[:, 3] > col0)
+        meet = ((cells[:, 0] < row1) & (cells[:, 1] > row0)
+                & (cells[:, 2] < col1) & (cells[:, 3] > col0))
         spans = np.clip(cells[meet], (row0, row0, col0, col0), (row1, row1, col1, col1))
         r_cuts = np.unique(np.concatenate(([row0, row1], spans[:, 0], spans[:, 1])))
         c_cuts = np.unique(np.concatenate(([col0, col1], spans[:, 2], spans[:, 3])))
