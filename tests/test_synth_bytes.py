@@ -47,18 +47,19 @@ SMALL_TREE_FILES = {
 }
 
 # write_synth_sources(root, seed=3, spec=UL14_TREE): the ul14 realism preset (issue 20); the PosInfo
-# files are the flat tree's (georeferenced at ground level), every image differs
+# files are the flat tree's (georeferenced at ground level), every image differs; re-recorded when
+# the UAV camera moved to stand straight above the label (its nadir)
 UL14_TREE = dataclasses.replace(SMALL_TREE, factors=FACTORS)
 UL14_TREE_FILES = {
-    "flights/Alder.mcap": "e76294ea5823a3c75722750a36340c4537417e3d1965354e49d7bfefb58848c8",
+    "flights/Alder.mcap": "67e8d38f6b04e8d7e542a3eaf97ea09691cae7657519ec387f5d2e637a8b28cc",
     "satellite/2019/Alder.tif": "09b0397619841d879b0b22020015d6ab09b8a302aa827cbd5ad89061bd59fbf1",
     "satellite/2019/PosInfo.txt": "2dca3bbd702f73f22fadae2d4a44807ecb4dd9ecf2f7013f6a9d2f3d539b3221",
     "satellite/2022/Alder.tif": "056a0250c8828c32c97f3e70b91907f58a4c807ca5ed6fdbb04c99575705c804",
     "satellite/2022/PosInfo.txt": "2dca3bbd702f73f22fadae2d4a44807ecb4dd9ecf2f7013f6a9d2f3d539b3221",
     "synth.json": "8c46e8b0e163c7c4e87a8b8b7ecfb36b6d8fa7f7c35f38d2523d0b3d4d1dd190",
-    "uav/Alder/100/0.JPG": "33231a70fc5676fe95db4ed33ba32cd46b99ff9bdb01ba04aa4e96742b0be8ca",
-    "uav/Alder/80/0.JPG": "20862e27c68893eb53d757b5ca0ea72306441691d1725f40f4575925aeb15ab2",
-    "uav/Alder/90/0.JPG": "ff8a03c441512e57b7f22214ae9ba377ac2f162df050bdd8e7f55e833cd4ab9c",
+    "uav/Alder/100/0.JPG": "61b2eea4ffca8b7500bea02aae5d8a7dde7a3299bd1da50254df145f123c28dc",
+    "uav/Alder/80/0.JPG": "72677a05d4c394b3312cd20eb0f8a8eac7cf8b0190e34d4c9530e1e6a3fdfe0b",
+    "uav/Alder/90/0.JPG": "1d34f0637e372c67acf0618d123da4fe1854b1bd8f20da371eb5fea57c52d24c",
 }
 
 

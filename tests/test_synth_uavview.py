@@ -1,15 +1,16 @@
 """UAV photos through a pinhole camera over the height field (ul14tools/synth/uavview.py),
 against the geometry: today's warp over a flat world, the relief displacement of a roof, the
-radial distortion of a lens, and the label at the image centre."""
+radial distortion of a lens, and the label at the camera's nadir."""
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
 from ul14tools.synth import WorldSpec, render_world
-from ul14tools.synth.camera import CameraEffects, UavShot, render_uav_view_with
+from ul14tools.synth.camera import CameraEffects, UavShot, camera_rotation, render_uav_view_with
 from ul14tools.synth.facades import CONCRETE, GLASS
-from ul14tools.synth.uavview import Lens, distort, focal_px, ray_grid, render_uav_photo, undistort
+from ul14tools.synth.uavview import (Lens, distort, focal_px, nadir_pixel, ray_grid, render_uav_photo,
+                                     undistort)
 from ul14tools.synth.world.common import METRES_PER_PX
 
 ROOF, GROUND = (220, 40, 40), (60, 120, 60)
@@ -23,10 +24,17 @@ def world():
 @pytest.mark.parametrize("tilt, heading", [((0.0, 0.0), 0.0), ((2.5, -3.0), 37.0), ((-1.0, 4.0), 250.0)])
 def test_over_a_flat_world_the_rays_give_today_s_warp(world, tilt, heading):
     """Heights all 0: every ray ends on the ground plane where camera.py's homography puts the
-    pixel, so the picture is today's, up to remap against warpPerspective rounding."""
+    pixel for the same camera, so the picture is today's warp of that camera, up to remap against
+    warpPerspective rounding. camera.py places its camera so that the optical axis meets the
+    label; this one stands above the label, so its axis meets the ground h tan(tilt) further:
+    today's warp of the shot moved there is the same camera."""
     shot = UavShot(452.3, 431.7, 90.0, heading)
     fx = CameraEffects(tilt_deg=tilt, blur_px=0.6)
-    today = render_uav_view_with(world, shot, fx, None, 192)
+    R = camera_rotation(heading, tilt)
+    axis = np.array([R[0, 2], R[1, 2]]) / R[2, 2] * shot.altitude_m / METRES_PER_PX   # ortho px
+    assert np.hypot(*axis) * METRES_PER_PX == pytest.approx(90.0 * np.sqrt(1 / R[2, 2] ** 2 - 1))
+    same = UavShot(shot.centre_row + axis[1], shot.centre_col + axis[0], 90.0, heading)
+    today = render_uav_view_with(world, same, fx, None, 192)
     rays = render_uav_photo(world, shot, fx, None, 192, heights=np.zeros(world.shape[:2], np.float32))
     diff = np.abs(today.astype(int) - rays)
     assert diff.mean() < 0.05 and diff.max() <= 2
@@ -120,20 +128,59 @@ def test_the_lens_moves_a_point_by_the_radial_polynomial(xn, yn):
 
 
 @pytest.mark.parametrize("lens", [Lens(), Lens(-0.1, 0.02)])
-def test_the_image_centre_sees_the_label(lens):
-    """Whatever the heading, tilt and lens, the centre pixel's ray meets the ground at the shot's
-    point: the label; a dot there shows at the centre with relief on and a building nearby."""
-    shot = UavShot(480.25, 515.75, 80.0, 123.0)
-    gx, gy, _, _ = ray_grid(shot, 129, tilt_deg=(3.0, -2.0), lens=lens)
-    assert (gx[64, 64], gy[64, 64]) == pytest.approx((515.75, 480.25), abs=1e-9)
+def test_the_camera_s_nadir_is_the_label(lens):
+    """Whatever the heading, tilt and lens, the camera stands straight above the shot's point
+    (the label, the EXIF GPS): the ray of nadir_pixel meets the ground there; a dot there shows at
+    that pixel with relief on and a building nearby, and not at the image centre under tilt."""
+    shot, tilt, N = UavShot(480.25, 515.75, 80.0, 123.0), (3.0, -2.0), 129
+    gx, gy, cam_x, cam_y = ray_grid(shot, N, tilt_deg=tilt, lens=lens)
+    assert (cam_x, cam_y) == (515.75, 480.25)
+    px, py = nadir_pixel(123.0, N, 60.0, tilt, lens)
+    assert np.hypot(px - 64, py - 64) > 4                     # h tan(tilt) away from the centre
+    # the ground points of the pixels round the nadir pixel, interpolated there: the label
+    i, j = int(np.floor(py)), int(np.floor(px))
+    a, b = py - i, px - j
+    bil = lambda g: ((1 - a) * (1 - b) * g[i, j] + (1 - a) * b * g[i, j + 1] + a * (1 - b) * g[i + 1, j]
+                     + a * b * g[i + 1, j + 1])
+    assert (bil(gx), bil(gy)) == pytest.approx((515.75, 480.25), abs=0.02)
+    assert nadir_pixel(123.0, N, 60.0, (0.0, 0.0), lens) == pytest.approx((64.0, 64.0), abs=1e-12)
     ortho, heights = _box_world(1000, 600, 660, 380, 440, 25.0)
     ortho[ortho[..., 0] != ROOF[0]] = 0
     ortho[..., 2] = 0
     ortho[478:483, 513:519] = 255                  # the dot: the only blue in the world
-    photo = render_uav_photo(ortho, UavShot(480.0, 515.5, 80.0, 123.0), CameraEffects(tilt_deg=(3.0, -2.0)),
-                             None, 129, heights=heights, lens=lens, facades=False)
+    photo = render_uav_photo(ortho, UavShot(480.0, 515.5, 80.0, 123.0), CameraEffects(tilt_deg=tilt),
+                             None, N, heights=heights, lens=lens, facades=False)
     assert (photo[..., 0] > 150).sum() > 20        # the building is in the picture
     w = photo[..., 2].astype(float)
-    ys, xs = np.mgrid[0:129, 0:129]
-    assert (w * xs).sum() / w.sum() == pytest.approx(64.0, abs=0.3)
-    assert (w * ys).sum() / w.sum() == pytest.approx(64.0, abs=0.3)
+    ys, xs = np.mgrid[0:N, 0:N]
+    px, py = nadir_pixel(123.0, N, 60.0, tilt, lens)
+    assert (w * xs).sum() / w.sum() == pytest.approx(px, abs=0.3)
+    assert (w * ys).sum() / w.sum() == pytest.approx(py, abs=0.3)
+
+
+@pytest.mark.parametrize("tilt, heading", [((4.0, -4.0), 0.0), ((-3.0, 2.5), 211.0)])
+def test_a_mast_at_the_label_shows_top_and_foot_at_one_pixel(tilt, heading):
+    """A tall thin box standing exactly at the label, under tilt: its roof (30 m up) shows where
+    its footprint shows without relief, at nadir_pixel, and no wall of it shows: true only when
+    the camera is straight above the label (a camera 5.6 m off would see the roof lean 3 m)."""
+    n, H, N = 1000, 80.0, 257
+    c = (n - 1) / 2.0
+    ortho, heights = _box_world(n, 492, 508, 492, 508, 30.0)   # 2 m square, centred on c
+    shot = UavShot(c, c, H, heading)
+    fx = CameraEffects(tilt_deg=tilt)
+    ys, xs = np.mgrid[0:N, 0:N]
+
+    def centroid(photo):
+        roof = (photo == ROOF).all(axis=2)
+        assert roof.sum() > 10
+        return np.array([xs[roof].mean(), ys[roof].mean()])
+
+    relief = render_uav_photo(ortho, shot, fx, None, N, heights=heights)
+    foot = render_uav_photo(ortho, shot, fx, None, N)
+    top = centroid(relief)
+    assert top == pytest.approx(centroid(foot), abs=0.3)
+    assert top == pytest.approx(nadir_pixel(heading, N, 60.0, tilt), abs=0.3)
+    # no wall shows: the only pixels neither roof nor ground are the roof's edge, as many as the
+    # footprint's edge (the roof is nearer, so a little larger)
+    mixed = lambda p: int((~((p == ROOF).all(axis=2) | (p == GROUND).all(axis=2))).sum())
+    assert mixed(relief) <= 1.7 * mixed(foot)

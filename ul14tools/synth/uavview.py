@@ -8,9 +8,12 @@ displacement), the walls that face the camera show (as facades, facades.py, when
 ground behind what stands up is hidden. Tops take their colour from the orthophoto, prefiltered
 against aliasing the way camera.py does it.
 
-The label does not move: the camera sits where camera.py puts it, so that the image centre's ray
-meets the ground plane at the shot's (centre_row, centre_col), whatever stands there; a lens
-leaves the image centre where it is (r = 0).
+The label is the UAV's nadir: the camera stands at the shot's altitude straight above the shot's
+(centre_row, centre_col), which is where the EXIF GPS, the flight log and the label put the UAV.
+With a tilt the optical axis then meets the ground ``h * tan(tilt)`` from the label (camera.py's
+flat warp instead moves the camera so that the axis meets the label); the camera's nadir shows
+at :func:`nadir_pixel`, and whatever stands exactly at the label shows its top and its foot at
+that one pixel.
 
 Lens distortion (Brown-Conrady, radial k1, k2) in OpenCV's normalised coordinates (x/z, y/z, in
 units of the focal length): an ideal ray at radius r shows at radius r (1 + k1 r^2 + k2 r^4).
@@ -85,12 +88,34 @@ def _ideal_grid(N: int, fov_deg: float, lens: Lens):
     return xn, yn
 
 
+def nadir_pixel(heading_deg: float, out_size: int = 512, fov_deg: float = 60.0,
+                tilt_deg: tuple[float, float] = (0.0, 0.0), lens: Lens = Lens()) -> tuple[float, float]:
+    """The output pixel (x, y; cv2 convention) that shows the point straight below the camera:
+    the label's pixel. The image centre without tilt."""
+    R = camera_rotation(heading_deg, tilt_deg)
+    xn, yn = distort(np.float64(R[2, 0] / R[2, 2]), np.float64(R[2, 1] / R[2, 2]), lens)
+    f, c = focal_px(out_size, fov_deg), (int(out_size) - 1) / 2.0
+    return float(c + f * xn), float(c + f * yn)
+
+
+def nadir_homography(shot: UavShot, out_size: int = 512, metres_per_px: float = METRES_PER_PX,
+                     fov_deg: float = 60.0, tilt_deg: tuple[float, float] = (0.0, 0.0)) -> np.ndarray:
+    """camera.uav_homography for a camera straight above the shot's point (this module's camera):
+    that homography moved by the axis's offset from the nadir, ``h * R[:2, 2] / R[2, 2]``."""
+    R = camera_rotation(shot.heading_deg, tilt_deg)
+    h = float(shot.altitude_m)
+    shift = np.array([[1.0, 0.0, h * R[0, 2] / R[2, 2] / metres_per_px],
+                      [0.0, 1.0, h * R[1, 2] / R[2, 2] / metres_per_px], [0.0, 0.0, 1.0]])
+    H = shift @ uav_homography(shot, out_size, metres_per_px, fov_deg, tilt_deg)
+    return H / H[2, 2]
+
+
 def ray_grid(shot: UavShot, out_size: int = 512, metres_per_px: float = METRES_PER_PX,
              fov_deg: float = 60.0, tilt_deg: tuple[float, float] = (0.0, 0.0), lens: Lens = Lens()):
     """Where each output pixel's ray meets the ground plane, and the camera's nadir, in
     orthophoto pixels (cv2 convention, pixel i centred on i): (gx, gy, cam_x, cam_y), gx and gy
-    (N, N). The same geometry as :func:`camera.uav_homography` (which it equals for an ideal
-    lens), pixel by pixel."""
+    (N, N). The camera stands straight above the shot's point (the label); the same geometry as
+    :func:`nadir_homography` (which it equals for an ideal lens), pixel by pixel."""
     N = int(out_size)
     xn, yn = _ideal_grid(N, float(fov_deg), lens)
     R = camera_rotation(shot.heading_deg, tilt_deg)
@@ -100,9 +125,8 @@ def ray_grid(shot: UavShot, out_size: int = 512, metres_per_px: float = METRES_P
     dz = R[2, 0] * xn + R[2, 1] * yn + R[2, 2]
     if (dz <= 0).any():
         raise ValueError(f"tilt {tilt_deg} with fov {fov_deg} degrees sees above the horizon")
-    # the camera stands so that the optical axis meets the ground at the shot's point
-    cam_x = shot.centre_col - h * R[0, 2] / R[2, 2] / metres_per_px
-    cam_y = shot.centre_row - h * R[1, 2] / R[2, 2] / metres_per_px
+    # the camera stands straight above the shot's point: the label is its nadir
+    cam_x, cam_y = float(shot.centre_col), float(shot.centre_row)
     gx = cam_x + h * dx / dz / metres_per_px
     gy = cam_y + h * dy / dz / metres_per_px
     return gx, gy, cam_x, cam_y
@@ -117,14 +141,16 @@ def render_uav_photo(ortho: np.ndarray, shot: UavShot, effects: CameraEffects,
     effects, through ``lens``; with ``heights`` (metres, ortho's grid) over the relief, walls
     drawn as facades when ``facades`` (else in the orthophoto's colour where the ray meets them).
     ``kind`` (heights.py): tree sides as foliage. Without heights and with an ideal lens this is
-    camera.render_uav_view_with up to interpolation (remap instead of warpPerspective)."""
+    camera.render_uav_view_with up to interpolation (remap instead of warpPerspective) of the
+    shot whose optical axis meets the ground where this camera's does (the same shot without
+    tilt: the label at the image centre, :func:`nadir_pixel`)."""
     if ortho.ndim != 3 or ortho.shape[2] != 3 or ortho.dtype != np.uint8:
         raise ValueError(f"ortho must be HxWx3 uint8, got {ortho.shape} {ortho.dtype}")
     if heights is not None and heights.shape != ortho.shape[:2]:
         raise ValueError(f"heights {heights.shape} must match the orthophoto {ortho.shape[:2]}")
     N = int(out_size)
     gx, gy, cam_x, cam_y = ray_grid(shot, N, metres_per_px, fov_deg, effects.tilt_deg, lens)
-    H = uav_homography(shot, N, metres_per_px, fov_deg, effects.tilt_deg)
+    H = nadir_homography(shot, N, metres_per_px, fov_deg, effects.tilt_deg)
     e = N - 0.5
     corners = H @ np.array([[-0.5, -0.5, 1], [e, -0.5, 1], [e, e, 1], [-0.5, e, 1]], float).T
     corners = (corners[:2] / corners[2]).T
