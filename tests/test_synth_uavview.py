@@ -184,3 +184,36 @@ def test_a_mast_at_the_label_shows_top_and_foot_at_one_pixel(tilt, heading):
     # footprint's edge (the roof is nearer, so a little larger)
     mixed = lambda p: int((~((p == ROOF).all(axis=2) | (p == GROUND).all(axis=2))).sum())
     assert mixed(relief) <= 1.7 * mixed(foot)
+
+
+def _wall_windows(shot, N=385):
+    """(y, window) of the pixels that show the west wall (x = 639.5) of a 20 m box east of the
+    shot at the height of a window row: where their rays cross the wall's plane (metres along
+    the wall = world y), and whether they show a window."""
+    ortho, heights = _box_world(1000, 640, 700, 440, 560, 20.0)
+    photo = render_uav_photo(ortho, shot, CameraEffects(), None, N, heights=heights).astype(float)
+    gx, gy, cx, cy = ray_grid(shot, N)
+    wall = ~((photo == ROOF).all(axis=2) | (photo == GROUND).all(axis=2)) & (gx > 639.5)
+    z = np.where(wall, shot.altitude_m * (gx - 639.5) / np.where(wall, gx - cx, 1.0), 0.0)
+    y = gy + (cy - gy) * z / shot.altitude_m
+    window_colour = 0.35 * (0.5 * np.array(ROOF) + 0.5 * CONCRETE) * 0.78 + 0.65 * GLASS
+    window = np.abs(photo - window_colour).sum(axis=2) < 12
+    keep = wall & (z > 0.5) & (z < 19.5) & (np.mod(z, 3.0) > 1.3) & (np.mod(z, 3.0) < 1.9)
+    return y[keep] * METRES_PER_PX, window[keep]
+
+
+def test_facade_windows_stand_at_the_same_world_positions_in_every_photo():
+    """Two photos whose crops start at different points see the same wall: each window bay is
+    where the other photo (and the satellite, which works on the whole orthophoto) puts it, in
+    world coordinates, not in each photo's own crop's."""
+    cells = []
+    for shot in (UavShot(499.5, 430.5, 100.0, 0.0), UavShot(511.3, 407.9, 100.0, 0.0)):
+        y, window = _wall_windows(shot)
+        assert window.sum() > 20 and (~window).sum() > 20
+        votes = {}
+        for key, w in zip(np.floor(y / 0.1).astype(int), window):
+            votes.setdefault(key, []).append(w)
+        cells.append({k: np.mean(v) > 0.5 for k, v in votes.items()})
+    shared = set(cells[0]) & set(cells[1])
+    assert len(shared) > 60
+    assert np.mean([cells[0][k] == cells[1][k] for k in shared]) > 0.9

@@ -17,10 +17,14 @@ CONCRETE = np.array([178.0, 176.0, 170.0], np.float32)
 GLASS = np.array([62.0, 74.0, 92.0], np.float32)
 
 
-def shade_walls(seen: np.ndarray, ortho: np.ndarray, heights: np.ndarray, hits, kind=None) -> np.ndarray:
+def shade_walls(seen: np.ndarray, ortho: np.ndarray, heights: np.ndarray, hits, kind=None,
+                origin: tuple[float, float] = (0.0, 0.0)) -> np.ndarray:
     """``seen`` (the orthophoto looked up at the hit points) with wall pixels drawn as facades.
     ``kind`` (heights.py's map of what stands where): the side of a tree crown is foliage, the
-    crown's colour a little darker, not a facade; without it every wall is a building's."""
+    crown's colour a little darker, not a facade; without it every wall is a building's.
+    ``origin``: (x0, y0), where ``ortho``, ``heights``, ``kind`` and the hits' coordinates start
+    in the whole orthophoto (a UAV photo's crop): the windows are laid out in the world's
+    coordinates, so that every photo and the satellite put them at the same places."""
     if not hits.wall.any():
         return seen
     out = seen.astype(np.float32)
@@ -42,7 +46,8 @@ def shade_walls(seen: np.ndarray, ortho: np.ndarray, heights: np.ndarray, hits, 
 
         what = sample_points(kind, hx - nx, hy - ny)  # a pixel inside: what the wall belongs to
         foliage = what == TREE
-    along_m = (hx * -ny + hy * nx) * METRES_PER_PX
+    wx, wy = hx + np.float32(origin[0]), hy + np.float32(origin[1])   # world px
+    along_m = (wx * -ny + wy * nx) * METRES_PER_PX
     in_floor = np.mod(hits.z[wall], FLOOR_M)
     in_bay = np.mod(along_m, BAY_M)
     window = ((in_floor >= WINDOW_ROWS[0]) & (in_floor < WINDOW_ROWS[1]) & (in_bay >= WINDOW_COLS[0])

@@ -176,7 +176,7 @@ def render_uav_photo(ortho: np.ndarray, shot: UavShot, effects: CameraEffects,
     img = cv2.remap(crop, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REFLECT_101)
     if facades and hits is not None and hits.wall.any():
         sub = [np.ascontiguousarray(a[box]) if a is not None else None for a in (ortho, heights, kind)]
-        img = shade_walls(img, sub[0], sub[1].astype(np.float32), hits, sub[2])
+        img = shade_walls(img, sub[0], sub[1].astype(np.float32), hits, sub[2], origin=(x0, y0))
         if effects.blur_px > 0.15:
             # facades are drawn per output pixel, after the crop's blur: the lens's blur on them
             # and their edges too, so that they are not the only sharp thing in the photo
