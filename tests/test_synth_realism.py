@@ -110,3 +110,28 @@ def test_synth_command_realism_and_factors(tmp_path, capsys):
         err = capsys.readouterr().err.strip().splitlines()
         assert err[-1].startswith("ul14 synth: error:"), bad
     assert not (tmp_path / "x").exists()
+
+
+def test_off_nadir_heights_are_those_of_the_year_rendered(tmp_path, monkeypatch):
+    """Years given out of order: each year's satellite view is cast over the campus as the render
+    drew it that year (its index among the sorted years, world/look.py), not the position in
+    the list given."""
+    import ul14tools.synth.tree as tree
+
+    seen = []
+    real = tree.height_field
+
+    def recording(layout, year_index, kinds=False):
+        seen.append(year_index)
+        return real(layout, year_index, kinds=kinds)
+
+    written = []
+    real_tiff = tree.write_tiled_tiff
+    monkeypatch.setattr(tree, "height_field", recording)
+    monkeypatch.setattr(tree, "write_tiled_tiff", lambda path, *a, **k: (written.append(path.parent.name),
+                                                                         real_tiff(path, *a, **k)))
+    spec = SynthSpec(places=1, queries=1, world_px=512, uav_size=32, years=(2022, 2019, 2020),
+                     factors=("offnadir",))
+    write_synth_sources(tmp_path / "src", seed=2, spec=spec)
+    assert written == ["2022", "2019", "2020"]
+    assert seen == [2, 0, 1]

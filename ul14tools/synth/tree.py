@@ -178,10 +178,11 @@ def _write(root: Path, seed: int, spec: SynthSpec, progress) -> dict:
         truth["places"][place] = {"tl_lat": corners.tl_lat, "tl_lon": corners.tl_lon,
                                   "br_lat": corners.br_lat, "br_lon": corners.br_lon,
                                   "size_px": spec.world_px}
-        for year_index, (year, image) in enumerate(worlds.items()):
+        for year, image in worlds.items():
             if "offnadir" in factors:
                 view_deg, azimuth_deg = draws["satellite_views"][place][year]
-                heights, kind = height_field(layout, year_index, kinds=True)
+                # the campus as the render drew it that year: its index among the sorted years
+                heights, kind = height_field(layout, sorted(spec.years).index(year), kinds=True)
                 image = off_nadir(image, heights, view_deg, azimuth_deg, kind, facades="facades" in factors)
             write_tiled_tiff(root / "satellite" / str(year) / f"{place}.tif", image,
                              date_time=f"{year}:06:01 12:00:00")  # the imagery year, reproducibly
