@@ -48,17 +48,18 @@ SMALL_TREE_FILES = {
 
 # write_synth_sources(root, seed=3, spec=UL14_TREE): the ul14 realism preset (issue 20); the PosInfo
 # files are the flat tree's (georeferenced at ground level), every image differs; re-recorded when
-# the UAV camera moved to stand straight above the label (its nadir)
+# the UAV camera moved to stand straight above the label (its nadir), and when facades.py
+# looked kinds up nearest, not bilinearly
 UL14_TREE = dataclasses.replace(SMALL_TREE, factors=FACTORS)
 UL14_TREE_FILES = {
-    "flights/Alder.mcap": "67e8d38f6b04e8d7e542a3eaf97ea09691cae7657519ec387f5d2e637a8b28cc",
-    "satellite/2019/Alder.tif": "09b0397619841d879b0b22020015d6ab09b8a302aa827cbd5ad89061bd59fbf1",
+    "flights/Alder.mcap": "d97d49f0cf6565aa705aa6eb8a068c51de5e07e821f7f574d242439af4d69fee",
+    "satellite/2019/Alder.tif": "e01d7fb477f8175387308bc6b1158f059fa9ad229da06484dd1b61d2f83d119e",
     "satellite/2019/PosInfo.txt": "2dca3bbd702f73f22fadae2d4a44807ecb4dd9ecf2f7013f6a9d2f3d539b3221",
     "satellite/2022/Alder.tif": "056a0250c8828c32c97f3e70b91907f58a4c807ca5ed6fdbb04c99575705c804",
     "satellite/2022/PosInfo.txt": "2dca3bbd702f73f22fadae2d4a44807ecb4dd9ecf2f7013f6a9d2f3d539b3221",
     "synth.json": "8c46e8b0e163c7c4e87a8b8b7ecfb36b6d8fa7f7c35f38d2523d0b3d4d1dd190",
-    "uav/Alder/100/0.JPG": "61b2eea4ffca8b7500bea02aae5d8a7dde7a3299bd1da50254df145f123c28dc",
-    "uav/Alder/80/0.JPG": "72677a05d4c394b3312cd20eb0f8a8eac7cf8b0190e34d4c9530e1e6a3fdfe0b",
+    "uav/Alder/100/0.JPG": "6f6957de9d3bb5f7f6c19dcd5c7882865b9b34387f44085ae062465d6f3e7753",
+    "uav/Alder/80/0.JPG": "dc40f2828f7648e1aca21869f1cf1f0f783bfefdddedd6625b9b3fb03e0ef499",
     "uav/Alder/90/0.JPG": "1d34f0637e372c67acf0618d123da4fe1854b1bd8f20da371eb5fea57c52d24c",
 }
 

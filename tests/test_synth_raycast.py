@@ -119,3 +119,21 @@ def test_a_pinhole_camera_skipping_empty_space_finds_the_same_hits():
     assert (full.z > 0).mean() > 0.05 and full.wall.sum() > 100
     for name in ("x", "y", "z", "wall"):
         assert np.array_equal(getattr(full, name), getattr(skipping, name)), name
+
+
+def test_kinds_are_looked_up_nearest_not_blended():
+    """heights.py's kinds are categories: halfway between ground (0) and tree (2) is one of the
+    two, never building (1), which a bilinear sample would read (facades.py asks what a wall
+    belongs to this way)."""
+    from ul14tools.synth.raycast import nearest_points, sample_points
+    from ul14tools.synth.world.heights import BUILDING, GROUND, TREE
+
+    kind = np.full((4, 6), GROUND, np.uint8)
+    kind[:, 3:] = TREE
+    x = np.linspace(0.0, 6.0, 121)
+    y = np.full_like(x, 2.0)
+    assert (sample_points(kind, np.array([3.0]), np.array([2.0])) == BUILDING).all()   # the old way
+    got = nearest_points(kind, x, y)
+    assert set(got.tolist()) == {GROUND, TREE}
+    assert (got == np.where(x < 3.0, GROUND, TREE)).all()        # the pixel the point lies in
+    assert nearest_points(kind, np.array([-2.0, 9.0]), np.array([-1.0, 7.0])).tolist() == [GROUND, TREE]

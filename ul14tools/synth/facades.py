@@ -7,7 +7,7 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-from .raycast import sample_points
+from .raycast import nearest_points, sample_points
 from .world.common import METRES_PER_PX
 
 FLOOR_M, BAY_M = 3.0, 2.5
@@ -44,7 +44,7 @@ def shade_walls(seen: np.ndarray, ortho: np.ndarray, heights: np.ndarray, hits, 
     if kind is not None:
         from .world.heights import TREE
 
-        what = sample_points(kind, hx - nx, hy - ny)  # a pixel inside: what the wall belongs to
+        what = nearest_points(kind, hx - nx, hy - ny)  # a pixel inside: what the wall belongs to
         foliage = what == TREE
     wx, wy = hx + np.float32(origin[0]), hy + np.float32(origin[1])   # world px
     along_m = (wx * -ny + wy * nx) * METRES_PER_PX

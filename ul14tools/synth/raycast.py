@@ -200,6 +200,17 @@ def sample_points(image: np.ndarray, x: np.ndarray, y: np.ndarray) -> np.ndarray
     return out.reshape(rows * 4096, *image.shape[2:])[:k]
 
 
+def nearest_points(image: np.ndarray, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """``image`` at K scattered pixel-centre points (1-D ``x``, ``y``), nearest neighbour: the
+    value of the pixel each point lies in (pixel i spans [i, i + 1)), the border's beyond it. For
+    maps of categories (heights.py's kinds), which a bilinear sample would blend into another
+    category (halfway between ground, 0, and tree, 2, reads building, 1)."""
+    h, w = image.shape[:2]
+    cols = np.clip(np.floor(np.asarray(x, np.float64)).astype(np.int64), 0, w - 1)
+    rows = np.clip(np.floor(np.asarray(y, np.float64)).astype(np.int64), 0, h - 1)
+    return image[rows, cols]
+
+
 def look_up(image: np.ndarray, hits: Hits) -> np.ndarray:
     """The image (the orthophoto, drawn at ground positions) at the points the rays see."""
     return cv2.remap(image, hits.x - 0.5, hits.y - 0.5, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REFLECT)
