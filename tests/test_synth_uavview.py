@@ -217,3 +217,33 @@ def test_facade_windows_stand_at_the_same_world_positions_in_every_photo():
     shared = set(cells[0]) & set(cells[1])
     assert len(shared) > 60
     assert np.mean([cells[0][k] == cells[1][k] for k in shared]) > 0.9
+
+
+def test_a_tilt_beyond_the_limit_is_refused_in_one_line():
+    shot = UavShot(500.0, 500.0, 100.0, 10.0)
+    ray_grid(shot, 33, tilt_deg=(20.0, 20.0))                       # 27.9 degrees off the vertical
+    for tilt in ((31.0, 0.0), (0.0, -31.0), (22.0, 22.0)):
+        with pytest.raises(ValueError, match=r"off the vertical: give at most 30") as refused:
+            ray_grid(shot, 33, tilt_deg=tilt)
+        assert "\n" not in str(refused.value)
+    with pytest.raises(ValueError, match="above the horizon"):
+        ray_grid(shot, 33, fov_deg=140.0, tilt_deg=(25.0, 0.0))
+
+
+def test_a_tower_between_the_nadir_and_a_tilted_footprint_shows_its_roof():
+    """Tilted 25 degrees with a 20 degree lens the camera's nadir lies outside what it sees: the
+    rays that meet a 60 m tower 15 m from the nadir see its roof there, outside the footprint;
+    the photo's crop holds the nadir too, so the roof shows in its own colour."""
+    n, H, N = 1000, 100.0, 129
+    c = (n - 1) / 2.0
+    shot, tilt = UavShot(c, c, H, 0.0), (-25.0, 0.0)
+    R = camera_rotation(0.0, tilt)
+    axis = np.array([R[0, 2], R[1, 2]]) / np.hypot(R[0, 2], R[1, 2])
+    tx, ty = np.round(np.array([c, c]) + axis * 15.0 / METRES_PER_PX).astype(int)
+    ortho, heights = _box_world(n, tx - 20, tx + 20, ty - 20, ty + 20, 60.0)
+    gx, gy, _, _ = ray_grid(shot, N, fov_deg=20.0, tilt_deg=tilt)
+    near = np.hypot(gx - c, gy - c).min() * METRES_PER_PX
+    assert near > 25                                                # the nadir is out of the picture
+    photo = render_uav_photo(ortho, shot, CameraEffects(tilt_deg=tilt), None, N, fov_deg=20.0,
+                             heights=heights, facades=False)
+    assert (photo == ROOF).all(axis=2).sum() > 100

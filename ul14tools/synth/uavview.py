@@ -35,6 +35,10 @@ from .raycast import cast
 from .world import METRES_PER_PX
 
 
+#: the most the optical axis may lean off the vertical: a UAV's gimbal holds a few degrees
+MAX_TILT_DEG = 30.0
+
+
 @dataclass(frozen=True)
 class Lens:
     """Radial Brown-Conrady distortion; ``Lens()`` is an ideal pinhole."""
@@ -117,8 +121,10 @@ def ray_grid(shot: UavShot, out_size: int = 512, metres_per_px: float = METRES_P
     (N, N). The camera stands straight above the shot's point (the label); the same geometry as
     :func:`nadir_homography` (which it equals for an ideal lens), pixel by pixel."""
     N = int(out_size)
-    xn, yn = _ideal_grid(N, float(fov_deg), lens)
     R = camera_rotation(shot.heading_deg, tilt_deg)
+    if (lean := math.degrees(math.acos(min(1.0, float(R[2, 2]))))) > MAX_TILT_DEG:
+        raise ValueError(f"tilt {tilt_deg} leans the camera {lean:.1f} degrees off the vertical: give at most {MAX_TILT_DEG:g}")
+    xn, yn = _ideal_grid(N, float(fov_deg), lens)
     h = float(shot.altitude_m)
     dx = R[0, 0] * xn + R[0, 1] * yn + R[0, 2]
     dy = R[1, 0] * xn + R[1, 1] * yn + R[1, 2]
@@ -154,7 +160,9 @@ def render_uav_photo(ortho: np.ndarray, shot: UavShot, effects: CameraEffects,
     e = N - 0.5
     corners = H @ np.array([[-0.5, -0.5, 1], [e, -0.5, 1], [e, e, 1], [-0.5, e, 1]], float).T
     corners = (corners[:2] / corners[2]).T
-    extent = np.vstack([corners, [[gx.min(), gy.min()], [gx.max(), gy.max()]]])
+    # the crop holds every ray's ground point and the camera's nadir: a ray meets what stands up
+    # between the two (over a tall building near the nadir, outside the footprint under tilt)
+    extent = np.vstack([corners, [[gx.min(), gy.min()], [gx.max(), gy.max()], [cam_x, cam_y]]])
     crop, to_crop = prefiltered_crop(ortho, corners, extent, N, effects.blur_px)
     sx, sy, hits, box = gx, gy, None, None
     if heights is not None:
