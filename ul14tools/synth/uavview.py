@@ -1,9 +1,9 @@
 """UAV photos through a pinhole camera over the world's height field (issue 20).
 
 camera.py warps the flat orthophoto plane to plane; here every output pixel casts its own ray
-instead: from the camera (at the shot's altitude, heading and tilt, exactly as camera.py places
-it) through the pixel, down to the first surface of the height field it meets (raycast.py).
-Roofs and crowns then lean away from the image centre by ``d = r * h / (H - h)`` (relief
+instead: from the camera (at the shot's altitude, heading and tilt, straight above the shot's
+point: see below) through the pixel, down to the first surface of the height field it meets
+(raycast.py). Roofs and crowns then lean away from the camera's nadir by ``d = r * h / (H - h)`` (relief
 displacement), the walls that face the camera show (as facades, facades.py, when asked), and the
 ground behind what stands up is hidden. Tops take their colour from the orthophoto, prefiltered
 against aliasing the way camera.py does it.
