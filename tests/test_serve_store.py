@@ -222,7 +222,7 @@ def test_a_site_named_beyond_ascii_or_with_quotes_opens_again(backend, tmp_path,
 
 def test_init_creates_the_schema_at_head_as_the_models_declare(site, backend):
     engine = site.store.engine
-    assert db.current_revision(engine) == db.head_revision() == "0002"
+    assert db.current_revision(engine) == db.head_revision() == "0003"
     assert set(db.tables(engine)) == set(Base.metadata.tables) | {"alembic_version"}
     from alembic.autogenerate import compare_metadata
     from alembic.migration import MigrationContext
@@ -1183,7 +1183,7 @@ def test_export_then_init_from_recreates_the_site(site, small_truth, target_url,
     (lambda b: b"[1, 2]", "not a ul14 serve export"),
     (lambda b: b.replace(b'"ul14tools-serve-export/1"', b'"ul14tools-serve-export/9"'),
      "format 'ul14tools-serve-export/9'"),
-    (lambda b: b.replace(b'"schema": "0002"', b'"schema": "0001"'), "schema revision '0001'"),
+    (lambda b: b.replace(b'"schema": "0003"', b'"schema": "0001"'), "schema revision '0001'"),
     (lambda b: b.replace(b'"name": "A"', b'"name": 7'), "tables.team[0]: a column is int where str is stored"),
     (lambda b: b.replace(b'"token_hash"', b'"token_hush"'), "tables.team[0] must have the columns"),
     (lambda b: b.replace(b'"name": "B"', b'"name": "A"'), "its rows break the schema"),

@@ -128,6 +128,139 @@ def fill_team(p) -> None:
                 fill_team_add))
 
 
+def iso_time(text: str) -> float | None:
+    """An ISO 8601 time (``2027-03-01``, ``2027-03-01T12:00Z``, ``...+02:00``) as UTC epoch
+    seconds; one without an offset is UTC. ``none`` clears it (no start: open now; no end)."""
+    from datetime import datetime, timezone
+
+    if text.strip().lower() == "none":
+        return None
+    try:
+        when = datetime.fromisoformat(text.strip().replace("Z", "+00:00").replace("z", "+00:00"))
+    except ValueError:
+        raise ValueError(f"{text!r} is not an ISO 8601 time; give e.g. 2027-03-01T12:00Z (UTC), or none") from None
+    if when.tzinfo is None:
+        when = when.replace(tzinfo=timezone.utc)
+    return when.timestamp()
+
+
+def utc_text(t: float | None) -> str:
+    """A time as ISO 8601 UTC, as the phase commands print it back."""
+    import time
+
+    return "none" if t is None else time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime(t))
+
+
+def _time_arg(text: str):
+    import argparse
+
+    try:
+        when = iso_time(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+    return CLEAR if when is None else when
+
+
+def _phase_flags(p, adding: bool) -> None:
+    keep = "(default: unchanged)"
+    p.add_argument("--starts", type=_time_arg, default=None,
+                   help="when the phase opens, ISO 8601, UTC unless an offset is given (2027-03-01T12:00Z); "
+                        f"none: open at once {'(default: open at once)' if adding else keep}")
+    p.add_argument("--ends", type=_time_arg, default=None,
+                   help="when the phase closes to submissions, ISO 8601 as --starts; none: no end "
+                        f"{'(default: no end)' if adding else keep}")
+    p.add_argument("--quota-per-day", type=ranged(QUOTA), default=5 if adding else None,
+                   help=f"submissions per team per UTC day, {QUOTA.phrase()}" + ("" if adding else f" {keep}"))
+    p.add_argument("--quota-total", type=ranged(QUOTA), default=100 if adding else None,
+                   help=f"submissions per team in all, {QUOTA.phrase()}" + ("" if adding else f" {keep}"))
+    p.add_argument("--final", choices=FINAL_RULES, default="best-public" if adding else None,
+                   help="which submission of a team counts: best-public, its best on the public part; chosen, "
+                        "the one the team chooses (its best on the public part until it chooses); "
+                        "not changed once the phase ended" + ("" if adding else f" {keep}"))
+    p.add_argument("--labels", choices=("hidden", "visible"), default="hidden" if adding else None,
+                   help="hidden: teams see aggregates only; visible: the teams have the split's labels (a dev "
+                        "split) and each result offers its per-pair table"
+                        + ("" if adding else f"; not changed once the phase has submissions {keep}"))
+    p.add_argument("--public-fraction", type=ranged(FRACTION), default=0.5 if adding else None,
+                   help=f"the share of the queries in the public part that ranks until the reveal, "
+                        f"{FRACTION.phrase()}" + (" (default: 0.5)" if adding else
+                                                  f"; needs --split, refused once the phase has submissions {keep}"))
+
+
+#: --starts none / --ends none: no start (open at once) / no end; a flag not given is None
+CLEAR = "none"
+FINAL_RULES = ("best-public", "chosen")
+
+
+def fill_phase_add(p) -> None:
+    _site_arg(p)
+    p.add_argument("name", help="the phase's name (dev, test, ...): lower-case letters, digits, - and _")
+    p.add_argument("--split", type=Path, required=True,
+                   help="the split the phase scores on (its fingerprint and partition are recorded)")
+    _phase_flags(p, adding=True)
+    p.set_defaults(func=_database_errors_in_one_line(run_phase_add))
+
+
+def fill_phase_set(p) -> None:
+    _site_arg(p)
+    p.add_argument("name", help="the phase to change")
+    p.add_argument("--split", type=Path, default=None,
+                   help="another split (a new partition is drawn); refused once the phase has "
+                        "submissions (default: unchanged)")
+    _phase_flags(p, adding=False)
+    p.set_defaults(func=_database_errors_in_one_line(run_phase_set))
+
+
+def _phase_summary(phase) -> str:
+    return (f"phase {phase.name!r}: split {phase.split_path} ({phase.fingerprint}), labels "
+            f"{'hidden' if phase.labels_hidden else 'visible'}, starts {utc_text(phase.starts_at)}, ends "
+            f"{utc_text(phase.ends_at)}, {phase.quota_per_day} submissions a day, {phase.quota_total} in all, "
+            f"{100 * phase.public_fraction:g} % of the queries public, final: {phase.final_rule}")
+
+
+def run_phase_add(args) -> int:
+    site, _ = _serve()
+    path, fingerprint, names = site.read_phase_split(args.split)
+    with site.open_site(args.site) as opened:
+        opened.store.add_phase(args.name, path, fingerprint, args.quota_per_day, args.quota_total,
+                               starts_at=_cleared(args.starts), ends_at=_cleared(args.ends), labels_hidden=args.labels == "hidden",
+                               query_names=names, public_fraction=args.public_fraction, final_rule=args.final)
+        phase = opened.store.phase(args.name)
+    print(f"added {_phase_summary(phase)}")
+    return 0
+
+
+def run_phase_set(args) -> int:
+    site, _ = _serve()
+    changes = {key: value for key, value in (
+        ("starts_at", args.starts), ("ends_at", args.ends), ("quota_per_day", args.quota_per_day),
+        ("quota_total", args.quota_total), ("final_rule", args.final), ("public_fraction", args.public_fraction),
+        ("labels_hidden", None if args.labels is None else args.labels == "hidden"))
+        if value is not None}
+    changes = {key: _cleared(value) for key, value in changes.items()}
+    if not changes and args.split is None:
+        raise ValueError(f"phase set {args.name}: nothing to change; give --starts, --ends, --quota-per-day, "
+                         "--quota-total, --final, --labels, --public-fraction or --split")
+    split = site.read_phase_split(args.split) if args.split is not None else None
+    with site.open_site(args.site) as opened:
+        phase = opened.store.set_phase(args.name, split=split, **changes)
+    print(f"changed {_phase_summary(phase)}")
+    return 0
+
+
+def _cleared(value):
+    return None if value == CLEAR else value
+
+
+def fill_phase(p) -> None:
+    fill_group(p, "Add and change the phases of a site; the database holds them (docs/serve.md).",
+               "phase_command", "COMMAND",
+               ("add", "add a phase on a split", "Add a phase: its split, labels hidden or visible, window, "
+                "quotas, public fraction and final submission rule.", fill_phase_add),
+               ("set", "change a phase", "Change a phase's window, quotas or final rule (and, while it has "
+                "no submissions, its split, labels or public fraction); prints the phase back.", fill_phase_set))
+
+
 def fill_worker(p) -> None:
     _site_arg(p)
     p.add_argument("--once", action="store_true",
@@ -393,6 +526,8 @@ def fill_serve(p) -> None:
                ("init", "create a site for a split", "Create a site: its config, database schema "
                 "(migrated to the newest revision) and the phase 'test'. Never overwrites.", fill_init),
                ("team", "manage teams", "Manage the teams of a site.", fill_team),
+               ("phase", "add and change phases", "Add and change the phases of a site (dev, test, ...): "
+                "split, labels, window, quotas, final submission rule.", fill_phase),
                ("run", "the web server", "Serve the board, team pages, submit form and the JSON "
                 "API of 'ul14 submit' (uvicorn); scores in-process unless --no-inline-worker.", fill_run),
                ("worker", "score queued submissions", "Claim queued submissions with a lease and "

@@ -49,6 +49,9 @@ class Phase(Base):
     partition_digest: Mapped[str | None] = mapped_column(String(64), nullable=True)
     #: when ``ul14 serve reveal`` showed the private part; None: not revealed
     revealed_at: Mapped[float | None] = mapped_column(Float, nullable=True)
+    #: which submission of a team counts: "best-public" (its best on the public part) or "chosen"
+    #: (the one the team marked final; its best on the public part until it chooses)
+    final_rule: Mapped[str] = mapped_column(String(16), server_default="best-public")
 
 
 class Submission(Base):
@@ -69,6 +72,9 @@ class Submission(Base):
     counts_against_quota: Mapped[bool] = mapped_column(Boolean)
     created_at: Mapped[float] = mapped_column(Float)
     updated_at: Mapped[float] = mapped_column(Float)
+    #: when the team chose this submission as its final one (phases of final_rule "chosen");
+    #: None: not chosen. At most one per team and phase (Store.choose_final keeps it so)
+    chosen_at: Mapped[float | None] = mapped_column(Float, nullable=True)
     __table_args__ = (Index("ix_submission_team_phase", "team_id", "phase_id", "created_at"),
                       Index("ix_submission_status", "status"))
 

@@ -102,6 +102,14 @@ class Scorer:
         results, _ = api.score(truths.whole, path)
         return summarize(restricted(results, truths.parts[part]), DEFAULT_THRESHOLDS_M)
 
+    def pairs_csv(self, phase, path: Path) -> str:
+        """The per-pair CSV of a valid file on the whole split, what ``ul14 score --pairs`` writes
+        for it. Only for a phase whose labels the teams have (the web server checks)."""
+        from ..scoring.pairs import pair_table, to_pairs_csv
+
+        results, _ = api.score(self.truth(phase), path)
+        return to_pairs_csv(pair_table(results))
+
     def problems(self, phase, path: Path, filename: str) -> list[str] | None:
         """The one-line problems of an invalid file, None for a valid one (the whole split decides)."""
         try:

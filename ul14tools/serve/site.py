@@ -137,6 +137,17 @@ def _drop_created(engine, sqlite_file: Path | None) -> None:
         conn.execute(text("DROP TABLE IF EXISTS alembic_version"))
 
 
+def read_phase_split(split) -> tuple[str, str, list[str]]:
+    """(absolute path, fingerprint, query names) of a finished split for a phase; a bad split
+    is refused (ValueError in one line) by the reader."""
+    from ..layout import read_finished_split
+    from ..scoring.truth import GroundTruth
+
+    split = Path(split).absolute()
+    test_split = read_finished_split(split)
+    return str(split), GroundTruth.from_split(test_split).fingerprint, [q.name for q in test_split.queries]
+
+
 def init_site(root, split, name: str, db_url: str | None = None, quota_per_day: int = 5,
               quota_total: int = 100, phase: str = "test", invalid_counts: bool = False,
               public_fraction: float = 0.5) -> Site:

@@ -49,6 +49,9 @@ DEFAULT_SETTINGS = {
 MAX_NAME = 128
 MAX_METHOD = 200
 MAX_NOTES = 2000
+#: which submission of a team counts on a phase's board (Phase.final_rule)
+FINAL_RULES = ("best-public", "chosen")
+PHASE_NAME = re.compile(r"[a-z0-9][a-z0-9_-]{0,63}")
 
 
 class Refused(ValueError):
@@ -85,6 +88,7 @@ class SubmissionView:
     part: str
     public_rds: float | None
     private_rds: float | None  # None until the phase is revealed
+    chosen: bool = False  # the team chose it as its final submission (phases of rule "chosen")
 
 
 @dataclass(frozen=True)
@@ -95,6 +99,7 @@ class BoardRow:
     rds: float  # of ``part``
     created_at: float
     part: str  # what ranks: "public" before the phase is revealed, "private" after
+    chosen: bool = False  # counted because the team chose it (rule "chosen"), not as its best
 
 
 def clean_text(value: str | None, what: str, limit: int, required: bool = False) -> str | None:
@@ -167,19 +172,88 @@ class Store:
     def add_phase(self, name: str, split_path: str, fingerprint: str, quota_per_day: int,
                   quota_total: int, starts_at=None, ends_at=None, labels_hidden=True,
                   partition_seed: int | None = None, query_names=None,
-                  public_fraction: float = DEFAULT_PUBLIC_FRACTION) -> int:
+                  public_fraction: float = DEFAULT_PUBLIC_FRACTION, final_rule: str = "best-public") -> int:
         """``query_names`` (the split's): the partition is drawn now and its digest recorded, so
-        that a bad fraction or a split too small is refused here, not by every worker."""
+        that a bad fraction or a split too small is refused here, not by every worker. Refused
+        (one line) for a bad name, a phase of that name, bad quotas or window, an unknown rule."""
+        if not PHASE_NAME.fullmatch(name or ""):
+            raise Refused(f"phase name {name!r}: give 1-64 lower-case letters, digits, '-' or '_', "
+                          "starting with a letter or digit (dev, test, final-2027)", "text")
+        _check_phase_values(name, quota_per_day, quota_total, starts_at, ends_at, final_rule)
         seed = secrets.randbelow(2 ** 31) if partition_seed is None else partition_seed
         drawn = None if query_names is None else digest(partition(query_names, seed, public_fraction))
+        try:
+            with self.Session.begin() as s:
+                phase = Phase(name=name, split_path=str(split_path), fingerprint=fingerprint,
+                              quota_per_day=quota_per_day, quota_total=quota_total, starts_at=starts_at,
+                              ends_at=ends_at, labels_hidden=labels_hidden, partition_seed=seed,
+                              public_fraction=public_fraction, partition_digest=drawn, final_rule=final_rule)
+                s.add(phase)
+                s.flush()
+                return phase.id
+        except IntegrityError:
+            raise Refused(f"a phase named {name!r} exists already; change it with 'ul14 serve phase set' "
+                          "or give another name", "refused") from None
+
+    def phases(self) -> list[Phase]:
+        with self.Session() as s:
+            return list(s.scalars(select(Phase).order_by(Phase.id)))
+
+    def set_phase(self, name: str, split=None, **changes) -> Phase:
+        """Change a phase's ``starts_at``, ``ends_at`` (None: none), ``quota_per_day``,
+        ``quota_total``, ``final_rule``, ``labels_hidden`` or ``public_fraction``; ``split``:
+        (path, fingerprint, query names) of another split. Returns the phase as changed. In one
+        transaction holding the phase's row lock; refused (one line, nothing changed) when:
+
+        - the split, the public fraction or the labels change on a phase that has submissions
+          (their results were scored on the old split and parts);
+        - the final rule changes after the phase ended (its end passed, or it was revealed):
+          the teams chose under the rule they were shown;
+        - a phase that was revealed would be opened again (its end moved or cleared);
+        - the values are bad (quotas below 1, an end before the start, an unknown rule)."""
+        known = {"starts_at", "ends_at", "quota_per_day", "quota_total", "final_rule", "labels_hidden",
+                 "public_fraction"}
+        if set(changes) - known:
+            raise ValueError(f"unknown phase setting(s): {', '.join(sorted(set(changes) - known))}")
+        phase = self.phase(name)
         with self.Session.begin() as s:
-            phase = Phase(name=name, split_path=str(split_path), fingerprint=fingerprint,
-                          quota_per_day=quota_per_day, quota_total=quota_total, starts_at=starts_at,
-                          ends_at=ends_at, labels_hidden=labels_hidden, partition_seed=seed,
-                          public_fraction=public_fraction, partition_digest=drawn)
-            s.add(phase)
+            locked = s.execute(select(Phase).where(Phase.id == phase.id).with_for_update()).scalar_one()
+            now = self.clock()
+            values = {k: getattr(locked, k) for k in known} | changes
+            _check_phase_values(name, values["quota_per_day"], values["quota_total"], values["starts_at"],
+                                values["ends_at"], values["final_rule"])
+            repartition = split is not None or ("public_fraction" in changes
+                                                and changes["public_fraction"] != locked.public_fraction)
+            relabel = "labels_hidden" in changes and changes["labels_hidden"] != locked.labels_hidden
+            if repartition or relabel:
+                held = s.scalar(select(func.count()).select_from(Submission)
+                                .where(Submission.phase_id == locked.id))
+                if held:
+                    what = " and ".join(w for w, changed in (
+                        ("split", split is not None), ("public fraction", "public_fraction" in changes and
+                                                       changes["public_fraction"] != locked.public_fraction),
+                        ("labels", relabel)) if changed)
+                    raise Refused(f"phase {name!r} has {held} submission{'s' if held != 1 else ''}: its {what} "
+                                  "cannot change (they were scored on the old one); add a new phase "
+                                  "('ul14 serve phase add')", "refused")
+            if "final_rule" in changes and changes["final_rule"] != locked.final_rule and _ended(locked, now):
+                raise Refused(f"phase {name!r} ended at {_utc(_end_of(locked))}: its final rule "
+                              f"({locked.final_rule}) cannot change any more", "closed")
+            if locked.revealed_at is not None and ("ends_at" in changes and changes["ends_at"] != locked.ends_at):
+                raise Refused(f"phase {name!r} was revealed at {_utc(locked.revealed_at)}: its end cannot "
+                              "change (a revealed phase takes no more submissions)", "closed")
+            for key, value in changes.items():
+                setattr(locked, key, value)
+            if repartition:
+                if split is None:
+                    raise Refused(f"phase {name!r}: give --split with --public-fraction (the partition "
+                                  "is drawn on the split's queries; the same split again is fine)", "text")
+                path, fingerprint, names = split
+                seed = secrets.randbelow(2 ** 31)
+                locked.partition_digest = digest(partition(names, seed, values["public_fraction"]))
+                locked.split_path, locked.fingerprint, locked.partition_seed = str(path), fingerprint, seed
             s.flush()
-            return phase.id
+            return locked
 
     def phase(self, name: str) -> Phase:
         with self.Session() as s:
@@ -373,7 +447,7 @@ class Store:
                     sub.id, phase, sub.status, sub.filename, sub.method, sub.notes,
                     tuple(sub.problems.split("\n")) if sub.problems else (), sub.counts_against_quota,
                     sub.created_at, rds if revealed else public_rds, "whole" if revealed else "public",
-                    public_rds, private_rds if revealed else None))
+                    public_rds, private_rds if revealed else None, sub.chosen_at is not None))
             return views
 
     def result_json(self, submission_id: int) -> str | None:
@@ -416,15 +490,17 @@ class Store:
                             .where(Submission.phase_id == phase_id, Result.public_rds.is_(None)))
 
     def board(self, phase_name: str) -> list[BoardRow]:
-        """Each team's counted submission on the phase, best first. The one that counts is the
-        team's best on the public part (the highest public RDS, the earliest of equal ones):
-        chosen without the private part, as a team could. Before the reveal it ranks by its
-        public RDS; after, by its private RDS. Results without parts (stored before the
-        partition existed) do not count."""
+        """Each team's counted submission on the phase, best first. Which one counts is the
+        phase's final rule: "best-public", the team's best on the public part (the highest
+        public RDS, the earliest of equal ones), chosen without the private part, as a team
+        could; "chosen", the one the team chose (:meth:`choose_final`), and its best on the
+        public part while it has chosen none. Before the reveal it ranks by its public RDS;
+        after, by its private RDS. Results without parts (stored before the partition existed)
+        do not count."""
         phase = self.phase(phase_name)
         with self.Session() as s:
             rows = s.execute(select(Team.name, Submission.id, Submission.method, Result.public_rds,
-                                    Submission.created_at, Result.private_rds)
+                                    Submission.created_at, Result.private_rds, Submission.chosen_at)
                              .join(Submission, Submission.team_id == Team.id)
                              .join(Result, Result.submission_id == Submission.id)
                              .where(Submission.phase_id == phase.id, Result.public_rds.is_not(None))
@@ -432,10 +508,52 @@ class Store:
         chosen: dict[str, tuple] = {}
         for row in rows:
             chosen.setdefault(row[0], row)
+        if phase.final_rule == "chosen":
+            for row in rows:
+                if row[6] is not None:
+                    chosen[row[0]] = row
+        picked = sorted(chosen.values(), key=lambda r: (-r[3], r[4], r[1]))
         if phase.revealed_at is None:
-            return [BoardRow(t, sid, m, public, at, "public") for t, sid, m, public, at, _ in chosen.values()]
-        ranked = sorted(chosen.values(), key=lambda r: (-r[5], r[4], r[1]))
-        return [BoardRow(t, sid, m, private, at, "private") for t, sid, m, _, at, private in ranked]
+            return [BoardRow(t, sid, m, public, at, "public", c is not None and phase.final_rule == "chosen")
+                    for t, sid, m, public, at, _, c in picked]
+        ranked = sorted(picked, key=lambda r: (-r[5], r[4], r[1]))
+        return [BoardRow(t, sid, m, private, at, "private", c is not None and phase.final_rule == "chosen")
+                for t, sid, m, _, at, private, c in ranked]
+
+    def choose_final(self, team_id: int, submission_id: int) -> float:
+        """Mark the team's scored submission as its final one on its phase (rule "chosen"):
+        the board counts it from now on, and any earlier choice of the team on the phase is
+        undone. Returns the time recorded. Refused (one line, nothing changed): another team's
+        or an unknown submission (kind ``missing``, as the one for an unknown id), a phase whose
+        rule is not "chosen" or a submission not scored with its parts (``refused``), a phase
+        that ended (``closed``: after the end a choice no longer changes). In one transaction
+        holding the team's row lock, then the phase's (shared, as a submit's)."""
+        with self.Session.begin() as s:
+            s.execute(select(Team.id).where(Team.id == team_id).with_for_update())
+            sub = s.scalar(select(Submission).where(Submission.id == submission_id,
+                                                    Submission.team_id == team_id))
+            if sub is None:
+                raise Refused(f"no submission {submission_id} of this team", "missing")
+            phase = s.execute(select(Phase).where(Phase.id == sub.phase_id).with_for_update(read=True)).scalar_one()
+            now = self.clock()
+            if phase.final_rule != "chosen":
+                raise Refused(f"phase {phase.name!r} counts each team's best on the public part: there is no "
+                              "final submission to choose", "refused")
+            if _ended(phase, now):
+                raise Refused(f"phase {phase.name!r} ended at {_utc(_end_of(phase))}: the final choice cannot "
+                              "change any more", "closed")
+            scored = s.scalar(select(Result.public_rds).where(Result.submission_id == sub.id))
+            if sub.status != "scored" or scored is None:
+                raise Refused(f"submission {sub.id} is {sub.status}"
+                              f"{' without parts' if sub.status == 'scored' else ''}: only a scored "
+                              "submission can be the final one", "refused")
+            for other in s.scalars(select(Submission).where(Submission.team_id == team_id,
+                                                            Submission.phase_id == phase.id,
+                                                            Submission.chosen_at.is_not(None))):
+                other.chosen_at = None
+            s.flush()
+            sub.chosen_at = now
+            return now
 
     def open_jobs(self, phase_id: int, s=None) -> int:
         """The phase's submissions still queued or being scored (their jobs not done)."""
@@ -481,3 +599,25 @@ class Store:
 
 def _utc(t: float) -> str:
     return time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime(t))
+
+
+def _end_of(phase) -> float | None:
+    """When the phase ended or ends: its end, or its reveal when that came first."""
+    ends = [t for t in (phase.ends_at, phase.revealed_at) if t is not None]
+    return min(ends) if ends else None
+
+
+def _ended(phase, now: float) -> bool:
+    end = _end_of(phase)
+    return end is not None and now >= end
+
+
+def _check_phase_values(name, quota_per_day, quota_total, starts_at, ends_at, final_rule) -> None:
+    if quota_per_day < 1 or quota_total < 1:
+        raise Refused(f"phase {name!r}: the quotas must be at least 1 (got {quota_per_day} a day, "
+                      f"{quota_total} in all)", "text")
+    if starts_at is not None and ends_at is not None and ends_at <= starts_at:
+        raise Refused(f"phase {name!r}: its end {_utc(ends_at)} is not after its start {_utc(starts_at)}; "
+                      "give an end after the start", "text")
+    if final_rule not in FINAL_RULES:
+        raise Refused(f"phase {name!r}: final rule {final_rule!r}: give {' or '.join(FINAL_RULES)}", "text")

@@ -39,7 +39,7 @@ labels hidden: only aggregates are shown{% endif %}. The figures are of {{ part 
 <th class="num">#</th><th>Team</th><th>Method</th>
 {% for c in columns %}<th class="num" title="{{ c.hint }}">{{ c.heading }}</th>{% if loop.first %}<th class="num">{{ ci_heading }}</th>{% endif %}{% endfor %}
 <th>Submitted (UTC)</th></tr></thead><tbody>
-{% for r in rows %}<tr><td class="rank num">{{ r.rank }}</td><td>{{ r.team }}</td><td class="method">{{ r.method }}</td>
+{% for r in rows %}<tr><td class="rank num">{{ r.rank }}</td><td>{{ r.team }}</td><td class="method">{{ r.method }}{% if r.chosen %} <small>(chosen by the team)</small>{% endif %}</td>
 {% for v in r.cells %}<td class="num">{{ v }}</td>{% if loop.first %}<td class="num ci">{{ r.interval }}</td>{% endif %}{% endfor %}
 <td>{{ r.submitted }}</td></tr>
 {% else %}<tr><td colspan="{{ columns|length + 5 }}" class="na">no scored submission yet</td></tr>{% endfor %}
@@ -59,14 +59,18 @@ TEAM = """{% extends "base.html" %}{% block body %}
 <h1>{{ team.name }}</h1>
 <form method="post" action="/logout" class="inline"><input type="hidden" name="csrf" value="{{ csrf }}">
 <button type="submit">Log out</button></form>
-{% for q in quotas %}<p class="meta">Phase {{ q.phase }}: {{ q.today }} submissions left today, {{ q.total }} in all.</p>{% endfor %}
+{% for q in quotas %}<p class="meta">Phase {{ q.phase }}: {{ q.today }} submissions left today, {{ q.total }} in all.
+Which submission counts: {{ q.rule }}</p>{% endfor %}
 <div class="scroll"><table><thead><tr><th class="num">id</th><th>Phase</th><th>File</th><th>Method</th><th>Notes</th>
-<th>Status</th><th class="num">RDS</th><th>Scored on</th><th>Submitted (UTC)</th></tr></thead><tbody>
+<th>Status</th><th class="num">RDS</th><th>Scored on</th><th>Submitted (UTC)</th><th>Final</th></tr></thead><tbody>
 {% for s in submissions %}<tr><td class="num">{{ s.id }}</td><td>{{ s.phase }}</td><td>{{ s.filename }}</td>
 <td class="method">{{ s.method or "" }}</td><td class="notes">{{ s.notes|link }}</td><td>{{ s.status }}</td>
-<td class="num">{{ s.rds }}</td><td>{{ s.part }}</td><td>{{ s.submitted }}</td></tr>
-{% if s.problems %}<tr><td></td><td colspan="8" class="problems">{{ s.problems }}</td></tr>{% endif %}
-{% else %}<tr><td colspan="9" class="na">no submissions yet</td></tr>{% endfor %}
+<td class="num">{{ s.rds }}</td><td>{{ s.part }}{% if s.pairs %} <a href="/team/pairs/{{ s.id }}">per-pair CSV</a>{% endif %}</td><td>{{ s.submitted }}</td>
+<td>{% if s.final %}<b>chosen: counts</b>{% elif s.can_choose %}<form method="post" action="/team/final" class="inline">
+<input type="hidden" name="csrf" value="{{ csrf }}"><input type="hidden" name="submission" value="{{ s.id }}">
+<button type="submit">count this one</button></form>{% endif %}</td></tr>
+{% if s.problems %}<tr><td></td><td colspan="9" class="problems">{{ s.problems }}</td></tr>{% endif %}
+{% else %}<tr><td colspan="10" class="na">no submissions yet</td></tr>{% endfor %}
 </tbody></table></div>
 {% for s in submissions if s.result %}<section class="result"><h3>Submission {{ s.id }}{% if s.method %}: {{ s.method }}{% endif %}, on {{ s.part }}</h3>
 <dl class="facts">{% for k, v in s.result.facts %}<dt>{{ k }}</dt><dd>{{ v }}</dd>{% endfor %}</dl>
@@ -93,7 +97,7 @@ RULES = """{% extends "base.html" %}{% block body %}
 <h1>Rules</h1>
 {% for p in phase_rows %}<div class="box"><h3>{{ p.name }}</h3><dl class="facts">
 <dt>open</dt><dd>{{ p.window }}</dd><dt>quota</dt><dd>{{ p.quota_per_day }} a UTC day, {{ p.quota_total }} in all</dd>
-<dt>which submission counts</dt><dd>{{ p.rule }}</dd><dt>labels</dt><dd>{{ "hidden: results show only aggregates" if p.labels_hidden else "public" }}</dd>
+<dt>which submission counts</dt><dd>{{ p.rule }}</dd><dt>labels</dt><dd>{{ "hidden: results show only aggregates" if p.labels_hidden else "visible: the teams have them, and each result offers its per-pair table (ul14 score --pairs)" }}</dd>
 <dt>split fingerprint</dt><dd><code>{{ p.fingerprint }}</code></dd>
 <dt>invalid files</dt><dd>{{ invalid }}</dd></dl></div>{% endfor %}
 <p>Every result is what <code>ul14 score</code> prints for the same file on the phase's split, or, for a

@@ -38,8 +38,15 @@ from .store import Refused
 def rule_text(phase) -> str:
     """What decides a phase's ranking, printed on its board and rules page (Store.board's rule)."""
     pct = f"{100 * phase.public_fraction:g} %"
-    counts = (f"each team's best scored submission on the public part of the test queries ({pct} of "
-              "them, drawn by a seeded rule), the highest public-part RDS (the earliest of equal ones)")
+    best = (f"its best scored submission on the public part of the test queries ({pct} of them, drawn by "
+            "a seeded rule), the highest public-part RDS (the earliest of equal ones)")
+    if phase.final_rule == "chosen":
+        counts = ("the submission each team chose as its final one (the 'count this one' button of the team "
+                  "page, or POST /api/submissions/ID/final), which it may change until the phase ends"
+                  f"{' at ' + _utc(phase.ends_at) if phase.ends_at is not None else ''} and not after; "
+                  f"while a team has chosen none, {best}")
+    else:
+        counts = f"each team's {best}"
     if phase.revealed_at is None:
         ranks = ("Until the phase is revealed the board ranks it by its public part and shows only "
                  "the public part's figures; at the reveal it is ranked by the private part (the other queries).")
@@ -71,7 +78,10 @@ SESSION_S = 12 * 3600
 #: multipart boundaries, part headers and the small fields above the file's own cap
 MULTIPART_SLACK = 64 * 1024
 REFUSED_STATUS = {"quota": 429, "closed": 403, "size": 413, "phase": 404, "text": 422, "refused": 422,
-                  "hidden": 403}
+                  "hidden": 403, "missing": 404}
+#: said for a per-pair request on a phase of hidden labels
+HIDDEN_PAIRS = ("phase {!r} hides its labels: its results show aggregates only, never a per-pair table "
+                "(per-pair feedback is for phases of visible labels)")
 
 
 class Throttle:
@@ -361,7 +371,8 @@ def create_app(site, inline_worker: bool = False, throttle: Throttle | None = No
                 "method": view.method, "notes": view.notes, "problems": list(view.problems),
                 "counts_against_quota": view.counts_against_quota, "created_at": view.created_at,
                 "part": view.part, "rds": view.rds, "public_rds": view.public_rds,
-                "private_rds": view.private_rds, "result": json.loads(visible[1]) if visible else None}
+                "private_rds": view.private_rds, "final": view.chosen,
+                "result": json.loads(visible[1]) if visible else None}
 
     def own(team, submission_id: int):
         return next((v for v in store.submissions_of(team.id) if v.id == submission_id), None)
@@ -411,6 +422,49 @@ def create_app(site, inline_worker: bool = False, throttle: Throttle | None = No
         return _secure_headers(Response(visible[1].encode("utf-8"), media_type="application/json",
                                         headers={"X-UL14-Part": visible[0]}))
 
+    def pairs_of(team, submission_id: int):
+        """(status, CSV text or error line): the per-pair CSV of the team's scored submission, for
+        a phase of visible labels only; 403 for a phase of hidden labels, whatever its state."""
+        view = own(team, submission_id)
+        if view is None:
+            return 404, "no such submission of this team"
+        phase = store.phase(view.phase)
+        if phase.labels_hidden:
+            return 403, HIDDEN_PAIRS.format(phase.name)
+        if view.status != "scored":
+            return 404, f"submission {view.id} is {view.status}: no per-pair table"
+        sub = store.submission(view.id)
+        try:
+            return 200, scorer.pairs_csv(phase, store.file_path(sub.sha256, sub.suffix))
+        except scoring.PhaseUnavailable as exc:
+            return 503, str(exc)
+
+    def pairs_response(status: int, body: str, submission_id: int) -> Response:
+        if status != 200:
+            return _error(status, body)
+        return _secure_headers(Response(body.encode("utf-8"), media_type="text/csv; charset=utf-8", headers={
+            "Content-Disposition": f'attachment; filename="submission-{submission_id}.pairs.csv"'}))
+
+    async def api_pairs(request: Request):
+        """The per-pair CSV of ``ul14 score --pairs`` for the submission (visible labels only)."""
+        team, refusal = await api_team(request)
+        if refusal:
+            return refusal
+        sid = request.path_params["id"]
+        return pairs_response(*await run_in_threadpool(pairs_of, team, sid), sid)
+
+    async def api_final(request: Request):
+        """Choose the submission as the team's final one on its phase (rule "chosen")."""
+        team, refusal = await api_team(request)
+        if refusal:
+            return refusal
+        sid = request.path_params["id"]
+        try:
+            at = await run_in_threadpool(store.choose_final, team.id, sid)
+        except Refused as exc:
+            return _error(REFUSED_STATUS.get(exc.kind, 422), str(exc))
+        return _secure_headers(JSONResponse({"id": sid, "final": True, "chosen_at": at}))
+
     def board_rows(phase_name: str) -> tuple[object, list[dict]]:
         from ..leaderboard.tables import metric_columns
         from ..scoring.report import read_result
@@ -421,7 +475,7 @@ def create_app(site, inline_worker: bool = False, throttle: Throttle | None = No
             report = read_result(json.loads(store.part_json(row.submission_id, row.part)), "result")
             rows.append({"rank": rank, "team": row.team, "method": row.method, "submitted_at": row.created_at,
                          "interval": intervals.of(row.submission_id, row.part), "summary": report.overall,
-                         "columns": metric_columns(report.thresholds)})
+                         "columns": metric_columns(report.thresholds), "chosen": row.chosen})
         return phase, rows, store.without_parts(phase.id)
 
     def api_board(request: Request):
@@ -430,11 +484,11 @@ def create_app(site, inline_worker: bool = False, throttle: Throttle | None = No
         except Refused as exc:
             return _error(404, str(exc))
         return _secure_headers(JSONResponse({
-            "phase": phase.name, "fingerprint": phase.fingerprint, "rule": rule(phase),
+            "phase": phase.name, "fingerprint": phase.fingerprint, "rule": rule(phase), "final_rule": phase.final_rule,
             "part": "public" if phase.revealed_at is None else "private", "revealed_at": phase.revealed_at,
             "partitioned": phase.partition_digest is not None, "without_parts": unparted,
             "rows": [{"rank": r["rank"], "team": r["team"], "method": r["method"],
-                      "submitted_at": r["submitted_at"], "rds": r["summary"].rds_fraction,
+                      "submitted_at": r["submitted_at"], "chosen": r["chosen"], "rds": r["summary"].rds_fraction,
                       "rds_ci95": r["interval"], "ma": {str(k): v for k, v in r["summary"].ma_fraction.items()},
                       "median_error_m": r["summary"].median_error_m
                       if r["summary"].median_error_m != float("inf") else None} for r in rows]}))
@@ -464,7 +518,7 @@ def create_app(site, inline_worker: bool = False, throttle: Throttle | None = No
         except Refused as exc:
             return PlainTextResponse(str(exc), status_code=404)
         columns = rows[0]["columns"] if rows else metric_columns()
-        shown = [{"rank": r["rank"], "team": r["team"], "method": r["method"] or "",
+        shown = [{"rank": r["rank"], "team": r["team"], "method": r["method"] or "", "chosen": r["chosen"],
                   "submitted": _utc(r["submitted_at"], unit=False), "interval": interval_text(r["interval"]),
                   "cells": [c.text(c.value(r["summary"])) for c in r["columns"]]} for r in rows]
         part = "public" if phase.revealed_at is None else "private"
@@ -489,16 +543,25 @@ def create_app(site, inline_worker: bool = False, throttle: Throttle | None = No
     def team_page_values(team, session) -> dict:
         from ..scoring.report import read_result
 
+        from .store import _ended
+
         views = store.submissions_of(team.id)
+        phases = {p.name: p for p in store.phases()}
+        now = store.clock()
         subs = []
         for v in reversed(views):  # the public part only before the reveal (Store.visible_result)
             visible = store.visible_result(v.id) if v.status == "scored" else None
+            phase = phases[v.phase]
             subs.append({"id": v.id, "phase": v.phase, "filename": v.filename, "method": v.method,
+                         "final": v.chosen and phase.final_rule == "chosen",
+                         "can_choose": (visible is not None and phase.final_rule == "chosen" and not v.chosen
+                                        and v.public_rds is not None and not _ended(phase, now)),
+                         "pairs": visible is not None and not phase.labels_hidden,
                          "notes": v.notes, "status": v.status, "problems": "\n".join(v.problems),
                          "rds": "" if v.rds is None else f"{100 * v.rds:.2f}", "submitted": _utc(v.created_at, unit=False),
                          "part": PART_NAMES[v.part] if visible else "",
                          "result": result_view(read_result(json.loads(visible[1]), "result")) if visible else None})
-        quotas = [{"phase": p, "today": left[0], "total": left[1]}
+        quotas = [{"phase": p, "today": left[0], "total": left[1], "rule": rule_text(phases[p])}
                   for p in phase_names() for left in [store.quota_left(team.id, p)]]
         return {"team": team, "submissions": subs, "quotas": quotas, "csrf": session.csrf}
 
@@ -543,6 +606,33 @@ def create_app(site, inline_worker: bool = False, throttle: Throttle | None = No
         response = RedirectResponse("/team", status_code=303)
         response.delete_cookie(SESSION_COOKIE, path="/")
         return response
+
+    async def final_post(request: Request):
+        """The team page's 'count this one' button: the form's submission as the team's final one."""
+        session, team = await run_in_threadpool(session_of, request)
+        try:
+            await read_capped(request, 0)
+            form = await request.form(max_files=0, max_fields=4)
+        except (TooLarge, ValueError, HTTPException):
+            form = {}
+        if team is None or not same_origin(request) or not csrf_ok(session, form):
+            return PlainTextResponse("missing or wrong CSRF token", status_code=403)
+        sid = form.get("submission")
+        if not isinstance(sid, str) or not sid.isdigit():
+            return PlainTextResponse("no submission id in the form", status_code=400)
+        try:
+            await run_in_threadpool(store.choose_final, team.id, int(sid))
+        except Refused as exc:
+            return PlainTextResponse(str(exc), status_code=REFUSED_STATUS.get(exc.kind, 422))
+        return RedirectResponse("/team", status_code=303)
+
+    async def team_pairs(request: Request):
+        """The per-pair CSV for the team page's link (the session's team; visible labels only)."""
+        session, team = await run_in_threadpool(session_of, request)
+        if team is None:
+            return PlainTextResponse("log in on the team page first", status_code=403)
+        sid = request.path_params["id"]
+        return pairs_response(*await run_in_threadpool(pairs_of, team, sid), sid)
 
     def submit_form(session, status=200, message=None, failed=False):
         return render("submit.html", title="submit", status=status, csrf=session.csrf, message=message, failed=failed,
@@ -611,10 +701,13 @@ def create_app(site, inline_worker: bool = False, throttle: Throttle | None = No
         Route("/api/submissions", api_list, methods=["GET"]),
         Route("/api/submissions/{id:int}", api_one, methods=["GET"]),
         Route("/api/submissions/{id:int}/result", api_result, methods=["GET"]),
+        Route("/api/submissions/{id:int}/pairs", api_pairs, methods=["GET"]),
+        Route("/api/submissions/{id:int}/final", api_final, methods=["POST"]),
         Route("/api/board/{phase}", api_board, methods=["GET"]),
         Route("/", index), Route("/board/{phase}", board_page), Route("/rules", rules_page),
         Route("/team", team_page), Route("/login", login, methods=["POST"]),
-        Route("/logout", logout, methods=["POST"]),
+        Route("/logout", logout, methods=["POST"]), Route("/team/final", final_post, methods=["POST"]),
+        Route("/team/pairs/{id:int}", team_pairs, methods=["GET"]),
         Route("/submit", submit_page, methods=["GET"]), Route("/submit", submit_post, methods=["POST"]),
     ]
     app = Starlette(routes=routes, lifespan=lifespan, middleware=[Middleware(SecureHeaders)])
