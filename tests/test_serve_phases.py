@@ -361,3 +361,34 @@ def test_revision_0003_upgrades_a_site_of_0002(backend, small_split_dir):
         assert db.current_revision(plain) == "0002"
     finally:
         plain.dispose()
+
+
+def test_ul14_serve_upgrade_migrates_a_site_of_0002_keeping_its_rows(site, small_truth, backend, capsys):
+    """A site made by the ul14tools of schema 0002: every other command refuses it naming the fix,
+    ``ul14 serve upgrade`` migrates it in place (its rows kept, its phase counting the best on the
+    public part as before), and a second upgrade has nothing to do."""
+    from alembic import command
+
+    team = _team(site)
+    sid = site.store.submit(team, "test", _predictions(small_truth), "p.csv").id
+    assert work(site.store, Scorer(), once=True) == 1
+    board = site.store.board("test")
+    site.close()
+    plain = create_engine(db.normal_url(backend.url or f"sqlite:///{site.root / 'site.db'}"))
+    try:
+        with plain.begin() as conn:
+            command.downgrade(db.alembic_config(conn), "0002")
+    finally:
+        plain.dispose()
+    assert main(["serve", "worker", str(site.root), "--once"]) == 2
+    err = _one_line_error(capsys)
+    assert "schema revision 0002" in err and f"run 'ul14 serve upgrade {site.root}'" in err, err
+    assert main(["serve", "upgrade", str(site.root)]) == 0
+    assert "from schema revision 0002 to 0003" in capsys.readouterr().out
+    with open_site(site.root) as opened:
+        assert opened.store.phase("test").final_rule == "best-public"
+        assert opened.store.board("test") == board and board[0].submission_id == sid
+    assert main(["serve", "upgrade", str(site.root)]) == 0
+    assert "at schema revision 0003 already" in capsys.readouterr().out
+    assert main(["serve", "upgrade", str(site.root / "nope")]) == 2
+    assert "is not a site" in _one_line_error(capsys)

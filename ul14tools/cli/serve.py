@@ -454,6 +454,22 @@ def run_reveal(args) -> int:
     return 0
 
 
+def fill_upgrade(p) -> None:
+    _site_arg(p)
+    p.set_defaults(func=_database_errors_in_one_line(run_upgrade))
+
+
+def run_upgrade(args) -> int:
+    site, _ = _serve()
+    before, head = site.upgrade_site(args.site)
+    if before == head:
+        print(f"{args.site}: the database is at schema revision {head} already; nothing to do")
+    else:
+        print(f"{args.site}: the database migrated from schema revision {before} to {head} (the phases keep "
+              "their settings; each counts its teams' best on the public part, as before)")
+    return 0
+
+
 def fill_rescore(p) -> None:
     _site_arg(p)
     p.add_argument("--phase", required=True, help="the phase whose scored submissions are scored again")
@@ -536,6 +552,9 @@ def fill_serve(p) -> None:
                ("reveal", "show a phase's private part", "Mark a phase revealed (the time is recorded): "
                 "its board then ranks by the private part and teams see their whole results; the "
                 "phase takes no more submissions. Once only: a second reveal is refused.", fill_reveal),
+               ("upgrade", "migrate a site's database to this version's schema", "Migrate the database of "
+                "a site made by an older ul14tools to the newest schema revision, in one transaction (the "
+                "other commands refuse a site of an older revision and say to run this).", fill_upgrade),
                ("rescore", "score a phase's submissions again", "Score every scored submission of a "
                 "phase again from its stored file, on the whole split and each part (a site upgraded "
                 "from schema 0001 gets its parts so); one transaction per submission, and a second run "

@@ -206,8 +206,35 @@ def import_site(root, dump, db_url: str | None = None) -> Site:
     return _create(root, url, name, rows=insert, fill=fill)
 
 
-def open_site(root) -> Site:
+def _known_revisions() -> set[str]:
+    from alembic.script import ScriptDirectory
+
+    return {r.revision for r in ScriptDirectory.from_config(db.alembic_config(None)).walk_revisions()}
+
+
+def upgrade_site(root) -> tuple[str | None, str]:
+    """Migrate the site's database to this ul14tools' newest schema revision, in one transaction
+    (``ul14 serve upgrade``); returns (revision before, head). Refused (ValueError in one line)
+    for a folder that is not a site, a database of no schema or of a revision newer than this
+    ul14tools knows."""
     root = Path(root).absolute()
+    config = _read_config(root)
+    engine = db.make_engine(_db_url(root, config["db"]))
+    try:
+        revision, head = db.current_revision(engine), db.head_revision()
+        if revision is None:
+            raise ValueError(f"{root / CONFIG}: its database holds no schema; create a site with 'ul14 serve init'")
+        if revision not in _known_revisions():
+            raise ValueError(f"{root / CONFIG}: the database is at schema revision {revision}, newer than this "
+                             f"ul14tools knows ({head}); upgrade ul14tools")
+        if revision != head:
+            db.migrate(engine)
+        return revision, head
+    finally:
+        engine.dispose()
+
+
+def _read_config(root: Path) -> dict:
     path = root / CONFIG
     try:
         config = tomllib.loads(path.read_text(encoding="utf-8"))
@@ -217,6 +244,13 @@ def open_site(root) -> Site:
         raise ValueError(f"{path}: not valid TOML ({exc}); fix the file") from None
     if config.get("format") != FORMAT or not isinstance(config.get("db"), str):
         raise ValueError(f"{path}: not a ul14 serve site config (format {FORMAT!r} with a db URL)")
+    return config
+
+
+def open_site(root) -> Site:
+    root = Path(root).absolute()
+    path = root / CONFIG
+    config = _read_config(root)
     engine = db.make_engine(_db_url(root, config["db"]))
     try:
         revision, head = db.current_revision(engine), db.head_revision()
@@ -225,6 +259,8 @@ def open_site(root) -> Site:
         raise
     if revision != head:
         engine.dispose()
+        fix = ("init the site" if revision is None else f"run 'ul14 serve upgrade {root}'"
+               if revision in _known_revisions() else "upgrade ul14tools")
         raise ValueError(f"{path}: the database is at schema revision {revision}, this ul14tools "
-                         f"expects {head}; {'init the site' if revision is None else 'upgrade ul14tools'}")
+                         f"expects {head}; {fix}")
     return Site(root, config, Store(engine, root / "files"))
