@@ -217,6 +217,8 @@ def test_a_team_s_choice_changes_the_board_and_the_rule_is_printed(site, small_t
         # the rule best-public: no choice to make
         refused = client.post(f"/api/submissions/{a2}/final", headers=_bearer(token_a))
         assert refused.status_code == 422 and "no final submission to choose" in refused.json()["error"]
+        assert client.get("/api/board/test").json()["rule"].startswith(
+            "Which submission counts: each team's best scored submission on the public part")
         assert main(["serve", "phase", "set", str(site.root), "test", "--final", "chosen"]) == 0
         # until A chooses, its best on the public part counts
         assert [(r.team, r.submission_id) for r in site.store.board("test")] == best

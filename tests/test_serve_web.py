@@ -164,7 +164,9 @@ def test_ul14_submit_prints_and_writes_exactly_what_ul14_score_does(server, smal
     assert board["part"] == "public" and board["revealed_at"] is None
     (row,) = board["rows"]
     # aggregates only: nothing per pair
-    assert set(row) == {"rank", "team", "method", "submitted_at", "rds", "rds_ci95", "ma", "median_error_m"}
+    assert set(row) == {"rank", "team", "method", "submitted_at", "chosen", "rds", "rds_ci95", "ma",
+                        "median_error_m"}
+    assert row["chosen"] is False and board["final_rule"] == "best-public"
     lo, hi = row["rds_ci95"]
     assert row["team"] == "Team A" and lo <= row["rds"] <= hi and lo < hi
     assert row["rds"] == one["public_rds"]

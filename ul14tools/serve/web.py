@@ -38,13 +38,13 @@ from .store import Refused
 def rule_text(phase) -> str:
     """What decides a phase's ranking, printed on its board and rules page (Store.board's rule)."""
     pct = f"{100 * phase.public_fraction:g} %"
-    best = (f"its best scored submission on the public part of the test queries ({pct} of them, drawn by "
+    best = (f"best scored submission on the public part of the test queries ({pct} of them, drawn by "
             "a seeded rule), the highest public-part RDS (the earliest of equal ones)")
     if phase.final_rule == "chosen":
         counts = ("the submission each team chose as its final one (the 'count this one' button of the team "
                   "page, or POST /api/submissions/ID/final), which it may change until the phase ends"
                   f"{' at ' + _utc(phase.ends_at) if phase.ends_at is not None else ''} and not after; "
-                  f"while a team has chosen none, {best}")
+                  f"while a team has chosen none, its {best}")
     else:
         counts = f"each team's {best}"
     if phase.revealed_at is None:
