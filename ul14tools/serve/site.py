@@ -61,7 +61,8 @@ def _toml_string(text: str) -> str:
 
 def _toml_config(name: str, url: str) -> str:
     return ("# ul14 serve site, written by 'ul14 serve init'. Teams, phases, submissions and\n"
-            "# settings live in the database named here; files/ holds the submitted files.\n"
+            "# settings live in the database named here (change a phase with 'ul14 serve phase set',\n"
+            "# not here); files/ holds the submitted files.\n"
             f"format = {_toml_string(FORMAT)}\nname = {_toml_string(name)}\ndb = {_toml_string(url)}\n")
 
 
