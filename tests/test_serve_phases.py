@@ -394,3 +394,33 @@ def test_ul14_serve_upgrade_migrates_a_site_of_0002_keeping_its_rows(site, small
     assert "at schema revision 0003 already" in capsys.readouterr().out
     assert main(["serve", "upgrade", str(site.root / "nope")]) == 2
     assert "is not a site" in _one_line_error(capsys)
+
+
+def test_parallel_choices_leave_exactly_one_final_submission(site, small_truth):
+    """Choices of one team at once (two browsers, a script): each in a transaction holding the
+    team's row lock, so that the team ends with one final submission, never two."""
+    import threading
+
+    token_a, _, a1, a2, _ = _two_teams(site, small_truth)
+    site.store.set_phase("test", final_rule="chosen")
+    team_a = site.store.team_for_token(token_a).id
+    start = threading.Barrier(12)
+    errors = []
+
+    def choose(sid):
+        try:
+            start.wait()
+            site.store.choose_final(team_a, sid)
+        except Exception as exc:  # noqa: BLE001 - reported below
+            errors.append(exc)
+
+    threads = [threading.Thread(target=choose, args=(a1 if i % 2 else a2,)) for i in range(12)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert errors == []
+    with site.store.engine.connect() as conn:
+        chosen = conn.execute(text("SELECT id FROM submission WHERE chosen_at IS NOT NULL")).scalars().all()
+    assert len(chosen) == 1 and chosen[0] in (a1, a2)
+    assert [r.submission_id for r in site.store.board("test") if r.team == "A"] == chosen
