@@ -61,7 +61,8 @@ def _toml_string(text: str) -> str:
 
 def _toml_config(name: str, url: str) -> str:
     return ("# ul14 serve site, written by 'ul14 serve init'. Teams, phases, submissions and\n"
-            "# settings live in the database named here; files/ holds the submitted files.\n"
+            "# settings live in the database named here (change a phase with 'ul14 serve phase set',\n"
+            "# not here); files/ holds the submitted files.\n"
             f"format = {_toml_string(FORMAT)}\nname = {_toml_string(name)}\ndb = {_toml_string(url)}\n")
 
 
@@ -137,6 +138,17 @@ def _drop_created(engine, sqlite_file: Path | None) -> None:
         conn.execute(text("DROP TABLE IF EXISTS alembic_version"))
 
 
+def read_phase_split(split) -> tuple[str, str, list[str]]:
+    """(absolute path, fingerprint, query names) of a finished split for a phase; a bad split
+    is refused (ValueError in one line) by the reader."""
+    from ..layout import read_finished_split
+    from ..scoring.truth import GroundTruth
+
+    split = Path(split).absolute()
+    test_split = read_finished_split(split)
+    return str(split), GroundTruth.from_split(test_split).fingerprint, [q.name for q in test_split.queries]
+
+
 def init_site(root, split, name: str, db_url: str | None = None, quota_per_day: int = 5,
               quota_total: int = 100, phase: str = "test", invalid_counts: bool = False,
               public_fraction: float = 0.5) -> Site:
@@ -195,8 +207,35 @@ def import_site(root, dump, db_url: str | None = None) -> Site:
     return _create(root, url, name, rows=insert, fill=fill)
 
 
-def open_site(root) -> Site:
+def _known_revisions() -> set[str]:
+    from alembic.script import ScriptDirectory
+
+    return {r.revision for r in ScriptDirectory.from_config(db.alembic_config(None)).walk_revisions()}
+
+
+def upgrade_site(root) -> tuple[str | None, str]:
+    """Migrate the site's database to this ul14tools' newest schema revision, in one transaction
+    (``ul14 serve upgrade``); returns (revision before, head). Refused (ValueError in one line)
+    for a folder that is not a site, a database of no schema or of a revision newer than this
+    ul14tools knows."""
     root = Path(root).absolute()
+    config = _read_config(root)
+    engine = db.make_engine(_db_url(root, config["db"]))
+    try:
+        revision, head = db.current_revision(engine), db.head_revision()
+        if revision is None:
+            raise ValueError(f"{root / CONFIG}: its database holds no schema; create a site with 'ul14 serve init'")
+        if revision not in _known_revisions():
+            raise ValueError(f"{root / CONFIG}: the database is at schema revision {revision}, newer than this "
+                             f"ul14tools knows ({head}); upgrade ul14tools")
+        if revision != head:
+            db.migrate(engine)
+        return revision, head
+    finally:
+        engine.dispose()
+
+
+def _read_config(root: Path) -> dict:
     path = root / CONFIG
     try:
         config = tomllib.loads(path.read_text(encoding="utf-8"))
@@ -206,6 +245,13 @@ def open_site(root) -> Site:
         raise ValueError(f"{path}: not valid TOML ({exc}); fix the file") from None
     if config.get("format") != FORMAT or not isinstance(config.get("db"), str):
         raise ValueError(f"{path}: not a ul14 serve site config (format {FORMAT!r} with a db URL)")
+    return config
+
+
+def open_site(root) -> Site:
+    root = Path(root).absolute()
+    path = root / CONFIG
+    config = _read_config(root)
     engine = db.make_engine(_db_url(root, config["db"]))
     try:
         revision, head = db.current_revision(engine), db.head_revision()
@@ -214,6 +260,8 @@ def open_site(root) -> Site:
         raise
     if revision != head:
         engine.dispose()
+        fix = ("init the site" if revision is None else f"run 'ul14 serve upgrade {root}'"
+               if revision in _known_revisions() else "upgrade ul14tools")
         raise ValueError(f"{path}: the database is at schema revision {revision}, this ul14tools "
-                         f"expects {head}; {'init the site' if revision is None else 'upgrade ul14tools'}")
+                         f"expects {head}; {fix}")
     return Site(root, config, Store(engine, root / "files"))
