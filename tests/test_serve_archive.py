@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import os
+from pathlib import Path
 
 import pytest
 
@@ -78,6 +79,10 @@ def test_an_existing_folder_or_nothing_scored_is_refused_and_nothing_is_left(sit
     with pytest.raises(Exception, match="--out"):
         archive(site, site.root / "board")  # into the site itself
     assert not (site.root / "board").exists()
+    split = site.store.phase("test").split_path
+    with pytest.raises(Exception, match="--out"):
+        archive(site, Path(split) / "board")  # into the phase's split
+    assert not (Path(split) / "board").exists()
     assert not [p for p in tmp_path.iterdir() if p.name.endswith(".partial")]
 
 

@@ -41,13 +41,16 @@ def archive(site, out: Path, inputs=()) -> dict[str, int]:
     out = Path(out)
     if out.exists() or out.is_symlink():
         raise ValueError(f"{out} (--out): exists; an archive is written to a new folder, never over one")
-    check_outputs([Output(out, flag="--out", folder=True)], inputs=[site.root, *inputs])
+    phases = _phases(site.store)
+    # never into the site nor into a phase's split
+    check_outputs([Output(out, flag="--out", folder=True)],
+                  inputs=[site.root, *(Path(p.split_path) for p in phases), *inputs])
     name = site.config.get("name") or site.root.name
     staging = atomic.staging_dir(out)
     counted = {}
     try:
         board = staging / "board"
-        for phase in _phases(site.store):
+        for phase in phases:
             rows = site.store.board(phase.name)
             counted[phase.name] = len(rows)
             part = rows[0].part if rows else ("private" if phase.revealed_at is not None else "public")
