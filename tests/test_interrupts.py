@@ -87,7 +87,7 @@ def test_a_stopped_fixture_leaves_no_split_and_the_rerun_writes_it(tmp_path, sig
 def test_a_stopped_synth_leaves_no_source_tree_and_the_rerun_writes_it(tmp_path, sig):
     src = tmp_path / "src"
     argv = ["synth", src, "--seed", "1", "--places", "2", "--queries", "1", "--world-px", "512"]
-    stopped("ul14tools.synth.tree:render_world", cli(argv), sig, nth=2)  # the first place is written
+    stopped("ul14tools.synth.tree:build_world", cli(argv), sig, nth=2)  # the first place is written
     assert not src.exists()
     if sig == signal.SIGTERM:
         assert hidden(tmp_path) == []
