@@ -361,6 +361,30 @@ def test_demo_reruns_over_its_own_folder_but_keeps_a_users_file(tmp_path):
     assert (out / "results" / "my-notes.txt").read_text() == "precious"
 
 
+def test_a_demo_whose_build_leaves_a_query_out_stops_and_writes_nothing(tmp_path, monkeypatch):
+    import io
+
+    from ul14tools.builder import writer
+    from ul14tools.demo import SynthSpec, run_demo
+    from ul14tools.errors import ProblemsError
+
+    start, refused = writer.QueryWriter.start, []
+
+    def start_all_but_the_first(self, plan, uav_size):  # as a photo that cannot be read would
+        if not refused:
+            refused.append(plan.name)
+            raise ValueError("its UAV photo cannot be read")
+        return start(self, plan, uav_size)
+
+    monkeypatch.setattr(writer.QueryWriter, "start", start_all_but_the_first)
+    out = tmp_path / "demo"
+    with pytest.raises(ProblemsError, match="the demo's test split was not built whole") as exc:
+        run_demo(out, synth=SynthSpec(places=2, queries=1, world_px=1000), workers=1, models=False,
+                 stream=io.StringIO())
+    assert f"{refused[0]}: not built: its UAV photo cannot be read" in str(exc.value)
+    assert list(tmp_path.iterdir()) == []  # no --out, no staging folder left
+
+
 def test_an_interrupted_demo_folder_is_replaced_only_when_it_holds_demo_folders(tmp_path, capsys):
     import json as _json
 

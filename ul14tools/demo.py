@@ -14,6 +14,7 @@ from pathlib import Path
 from . import atomic, demofolder
 from .baselines.predict import METHODS, predict_split
 from .builder import BuildOptions, build_split
+from .errors import ProblemsError
 from .export import export_mcap
 from .layout import read_test_split
 from .outputs import Output, check_outputs
@@ -48,9 +49,9 @@ def _train_models(out: Path, data: Path, seed: int, workers: int, epochs: int) -
     from .models.infer import predict_with_model
     from .models.train import TrainConfig, load_model, train
 
-    train_split = build_split(out / "sources", out / "data",
-                              BuildOptions(kind="train", places=("Cedar",), seed=seed, train_format="jpg"),
-                              workers=workers, show_progress=False).split_dir
+    train_split = _built(build_split(out / "sources", out / "data",
+                                     BuildOptions(kind="train", places=("Cedar",), seed=seed, train_format="jpg"),
+                                     workers=workers, show_progress=False))
     preds = {}
     for name in REFERENCE_MODELS:
         run = out / "models" / name
@@ -62,6 +63,15 @@ def _train_models(out: Path, data: Path, seed: int, workers: int, epochs: int) -
         preds[name] = predict_with_model(model, data, out / "predictions" / f"{name}.csv",
                                          heatmaps=run / "heatmaps", show_progress=True)
     return preds
+
+
+def _built(result) -> Path:
+    """The folder of a split the demo built; a build that left any query out stops the demo,
+    whose tables would otherwise rest on fewer queries than the world has."""
+    if result.exit_code() == 0:
+        return result.split_dir
+    problems = result.problems + [f"{name}: {why}" for name, why in result.missing.items()]
+    raise ProblemsError(problems, what=f"the demo's {result.split_dir.name} split was not built whole")
 
 
 def _within(out: Path, path: Path) -> str:
@@ -122,8 +132,8 @@ def _run_in(out: Path, seed: int, synth: SynthSpec, workers: int, models: bool,
                         progress=lambda place: print(f"  wrote {place}", file=sys.stderr))
     stage("build test")
     test_places = tuple(p for p in TEST_PLACES if (out / "sources" / "uav" / p).is_dir()) or ("*",)
-    data = build_split(out / "sources", out / "data", BuildOptions(kind="test", places=test_places, seed=seed),
-                       workers=workers, show_progress=True).split_dir
+    data = _built(build_split(out / "sources", out / "data", BuildOptions(kind="test", places=test_places, seed=seed),
+                              workers=workers, show_progress=True))
     split = read_test_split(data)
     board = out / "leaderboard"
     reports = {}
