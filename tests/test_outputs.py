@@ -286,6 +286,40 @@ def test_atomic_replace_keeps_an_existing_files_mode(tmp_path, umask_022):
     assert mode(target) == 0o664 and target.read_text() == "new"
 
 
+@pytest.mark.parametrize("syscall", ["renameat2", "check then rename"])
+@pytest.mark.parametrize("taken_by", ["empty folder", "file"])
+def test_rename_new_never_replaces_what_took_the_name(syscall, taken_by, tmp_path, monkeypatch):
+    if syscall != "renameat2":
+        monkeypatch.setattr(atomic, "_renameat2", lambda: None)
+    staged, dest = tmp_path / "staged", tmp_path / "dest"
+    staged.mkdir()
+    (staged / "made.txt").write_text("new")
+    dest.mkdir() if taken_by == "empty folder" else dest.write_text("theirs")
+    with pytest.raises(FileExistsError):
+        atomic.rename_new(staged, dest)  # rename(2) replaces both an empty folder and a file
+    assert (dest.is_dir() and not any(dest.iterdir())) if taken_by == "empty folder" else dest.read_text() == "theirs"
+    assert (staged / "made.txt").read_text() == "new"
+    (dest.rmdir() if taken_by == "empty folder" else dest.unlink())
+    atomic.rename_new(staged, dest)
+    assert (dest / "made.txt").read_text() == "new" and not staged.exists()
+
+
+@pytest.mark.parametrize("command, writer", [("fixture", "ul14tools.fixtures._write_queries"),
+                                             ("synth", "ul14tools.synth.tree._write")])
+def test_a_new_folder_whose_name_is_taken_while_it_is_written_is_left_as_it_is(command, writer, tmp_path,
+                                                                                monkeypatch, capsys):
+    dest = tmp_path / "made"
+
+    def taken_meanwhile(*args):  # another command makes the folder while this one writes
+        dest.mkdir()
+        return [] if command == "fixture" else {}
+
+    monkeypatch.setattr(writer, taken_meanwhile)
+    assert main([command, str(dest), "--seed", "0"]) == 2
+    assert f"{dest}: made by another command meanwhile" in capsys.readouterr().err
+    assert list(dest.iterdir()) == [] and list(tmp_path.iterdir()) == [dest]  # no staging folder left
+
+
 def test_written_splits_and_results_are_readable_by_others(tmp_path, umask_022, oracle_csv,
                                                             small_split_dir):
     from ul14tools.fixtures import make_test_split

@@ -161,6 +161,45 @@ def test_a_phase_split_whose_links_loop_does_not_stop_the_archive_nor_an_out_thr
     assert "symbolic links loop" in err and str(tmp_path / "loop-a" / "board") in err, err
 
 
+def test_an_out_made_while_the_archive_is_written_is_left_as_it_is(site, small_truth, tmp_path, capsys,
+                                                                   monkeypatch):
+    """Made after the check, before the rename (by another command): a rename would replace an
+    empty folder without a word; the archive is refused in one line and the folder stays."""
+    from ul14tools.serve import archive as archiving
+
+    _scored(site, small_truth, teams=("Team A",))
+    out, render = tmp_path / "out" / "board", archiving.render
+    out.parent.mkdir()
+
+    def render_then_taken(board):
+        render(board)
+        out.mkdir()
+
+    monkeypatch.setattr(archiving, "render", render_then_taken)
+    err = _refused_in_one_line(capsys, site.root, "--out", out)
+    assert f"{out} (--out): was made by another command" in err, err
+    assert list(out.iterdir()) == [] and list(out.parent.iterdir()) == [out]  # no staging folder left
+
+
+def test_two_archives_at_once_onto_one_out_leave_one_whole_board(site, small_truth, tmp_path):
+    import subprocess
+    import sys
+
+    _scored(site, small_truth)
+    out = tmp_path / "out" / "board"
+    out.parent.mkdir()
+    command = [sys.executable, "-m", "ul14tools.cli", "serve", "archive", str(site.root), "--out", str(out)]
+    runs = [subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True) for _ in range(2)]
+    ended = sorted((run.wait(timeout=300), run.communicate()[1].strip()) for run in runs)
+    assert [code for code, _ in ended] == [0, 2], ended
+    refusal = ended[1][1].splitlines()
+    assert len(refusal) == 1 and f"{out} (--out)" in refusal[0], refusal
+    assert "exists" in refusal[0] or "made by another command" in refusal[0], refusal
+    assert list(out.parent.iterdir()) == [out]  # the loser's staging folder is gone
+    assert len(list((out / "entries").glob("*.json"))) == 3 and (out / "index.html").is_file()
+    assert json.loads((out / "archive.json").read_text())["phases"] == {"test": 3}
+
+
 def test_a_full_disk_at_any_write_leaves_nothing_and_says_so_in_one_line(site, small_truth, tmp_path, capsys,
                                                                         monkeypatch):
     """Every write of an archive, in turn, fails as on a full disk (ENOSPC): each time the

@@ -13,6 +13,7 @@ output, a FIFO, a terminal, an open descriptor) is written in place, appended, n
 from __future__ import annotations
 
 import contextlib
+import errno
 import os
 import re
 import secrets
@@ -221,6 +222,41 @@ def release(staging: str | os.PathLike) -> None:
     fd = _HELD.pop(str(staging), None)
     if fd is not None:
         os.close(fd)
+
+
+_RENAME_NOREPLACE = 1  # linux/fs.h
+_AT_FDCWD = -100  # fcntl.h
+
+
+def _renameat2():
+    """libc's renameat2, or None (not Linux, a libc without it)."""
+    import ctypes
+
+    try:
+        return ctypes.CDLL(None, use_errno=True).renameat2
+    except (OSError, AttributeError):
+        return None
+
+
+def rename_new(src: str | os.PathLike, dest: str | os.PathLike) -> None:
+    """Rename ``src`` (a staging folder or file) to ``dest``, which must not exist:
+    FileExistsError when it does, also when it appeared after the caller's own check, where
+    rename(2) would silently replace an empty folder or a file. Python's os has no
+    no-replace rename, so Linux's renameat2(RENAME_NOREPLACE) is called through libc; where it
+    is missing or the file system refuses the flag, a check just before os.rename."""
+    src, dest = os.fspath(src), os.fspath(dest)
+    call = _renameat2()
+    if call is not None:
+        import ctypes
+
+        if call(_AT_FDCWD, os.fsencode(src), _AT_FDCWD, os.fsencode(dest), _RENAME_NOREPLACE) == 0:
+            return
+        err = ctypes.get_errno()
+        if err not in (errno.EINVAL, errno.ENOSYS):  # OSError picks the subclass (FileExistsError...)
+            raise OSError(err, os.strerror(err), src, None, dest)
+    if os.path.lexists(dest):
+        raise FileExistsError(errno.EEXIST, os.strerror(errno.EEXIST), dest)
+    os.rename(src, dest)
 
 
 def is_staging_of(dest: str | os.PathLike, entry: str | os.PathLike) -> bool:

@@ -98,7 +98,10 @@ def make_test_split(dest: str | Path, seed: int = 0, spec: FixtureSpec = Fixture
     tmp = atomic.staging_dir(dest)
     try:
         queries = _write_queries(tmp, dest, rng, spec, sat_bytes, uav_bytes)
-        tmp.rename(dest)
+        try:
+            atomic.rename_new(tmp, dest)
+        except FileExistsError:  # something took the name since the check above
+            raise FileExistsError(f"{dest}: made by another command meanwhile; refusing to overwrite") from None
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise

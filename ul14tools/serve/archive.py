@@ -76,7 +76,10 @@ def archive(site, out: Path, inputs=()) -> dict[str, int]:
         render(board)
         (board / "archive.json").write_text(json.dumps(
             {"site": name, "archived_at": time.time(), "phases": counted}, indent=2) + "\n", encoding="utf-8")
-        board.rename(out)
+        atomic.rename_new(board, out)
+    except FileExistsError:  # another command wrote it since the check above: it stays as it is
+        raise ValueError(f"{out} (--out): was made by another command while this archive was being "
+                         "written; it was left as it is and this archive was not written") from None
     except OSError as exc:  # a full disk, a folder taken away: the staging folder goes, nothing is left
         raise _unwritten(out, exc) from None
     finally:

@@ -140,7 +140,10 @@ def write_synth_sources(dest: str | Path, seed: int, spec: SynthSpec = SynthSpec
     try:
         truth = _write(tmp, seed, spec, progress)
         atomic.write_text(tmp / "synth.json", json.dumps(truth, indent=1) + "\n")
-        tmp.rename(dest)
+        try:
+            atomic.rename_new(tmp, dest)
+        except FileExistsError:  # something took the name since the check above
+            raise FileExistsError(f"{dest}: made by another command meanwhile; refusing to overwrite") from None
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
