@@ -405,6 +405,25 @@ def test_train_resume_continues_the_run(run_copy, splits):
     assert state["epoch"] == 2 and state["step"] == 2 and [h["epoch"] for h in state["history"]] == [1, 2]
 
 
+def test_a_run_cut_by_max_steps_inside_an_epoch_resumes_only_to_its_limit(splits, tmp_path, capsys):
+    """Batch 1 over the 3 training pairs: 3 steps an epoch, the run ends after the first. Resumed
+    at its limit there is nothing to add (before: one more step and epoch at every resume);
+    with more steps it cannot go on as one run would have (that epoch's schedule step was
+    taken), so it is refused in one line and left as it is."""
+    run, cut = tmp_path / "run", ("--batch-size", "1", "--epochs", "3")  # --max-steps 1 (TINY)
+    assert _train(splits, run, *cut, model="fpi") == 0
+    capsys.readouterr()
+    assert _train(splits, run, *cut, "--resume", model="fpi") == 0
+    state = torch.load(run / "last.pt", weights_only=True)
+    assert (state["epoch"], state["step"], len(state["history"])) == (1, 1, 1)
+    capsys.readouterr()
+    before = _snapshot(run)
+    assert _train(splits, run, *cut, "--resume", "--max-steps", "3", model="fpi") == 2
+    err = _one_line(capsys)
+    assert str(run / "last.pt") in err and "part-way through epoch 1" in err and "--overwrite" in err
+    assert _snapshot(run) == before
+
+
 @pytest.mark.parametrize("where", ["data", "split", "query"])
 def test_train_refuses_an_out_folder_in_data(where, splits, capsys):
     train_dir, test_dir = splits

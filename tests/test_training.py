@@ -77,6 +77,25 @@ def test_resume_gives_the_same_model_as_one_run(splits, tmp_path):
         [g["lr"] for g in states[1]["optimizer"]["param_groups"]] == pytest.approx([4e-4 * 0.2, 6e-4 * 0.2])
 
 
+def test_each_seed_has_its_own_data_order_which_ddp_deals_out(splits, tmp_path):
+    from torch.utils.data import DistributedSampler
+
+    from ul14tools.models.train import epoch_loader
+
+    data = list(range(40))
+
+    def order(seed, epoch, world=1, rank=0):
+        cfg = _cfg(splits, tmp_path, seed=seed, batch_size=4)
+        sampler = DistributedSampler(data, num_replicas=world, rank=rank, seed=0) if world > 1 else None
+        return [int(i) for batch in epoch_loader(data, cfg, epoch, world, sampler, torch.Generator()) for i in batch]
+
+    assert sorted(order(0, 0)) == data and order(0, 3) == order(0, 3)
+    # seeding with seed + epoch gave seed s + 1 the order of seed s one epoch later
+    assert order(0, 1) != order(1, 0) and order(1, 5) != order(2, 4) and order(0, 0) != order(0, 1)
+    ranks = [order(0, 3, world=2, rank=r) for r in range(2)]
+    assert sorted(ranks[0] + ranks[1]) == data  # each item once, over the two processes
+
+
 def test_predict_from_a_checkpoint_and_score(splits, tmp_path, capsys):
     train_dir, test_dir = splits
     assert main(["train", "--model", "fpi", "--data", str(train_dir), "--val", str(test_dir), "--out",

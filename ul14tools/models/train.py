@@ -192,6 +192,39 @@ def epoch_seed(seed: int, epoch: int, rank: int) -> int:
     return int(np.random.SeedSequence([seed, epoch, rank]).generate_state(1)[0])
 
 
+# SeedSequence spawn key of the data order: a stream apart from epoch_seed's, whose entropy
+# [seed, epoch, 0] (rank 0) draws what [seed, epoch] alone would
+_ORDER_STREAM = (1,)
+
+
+def order_seed(seed: int, epoch: int) -> int:
+    """The seed of one epoch's data order, a function of (seed, epoch) only. Seeding with
+    ``seed + epoch`` gave seed s in epoch e the order of seed s + 1 in epoch e - 1: the seeds of
+    a plan saw the same batches shifted by an epoch, so their spread was partly shared noise."""
+    return int(np.random.SeedSequence([seed, epoch], spawn_key=_ORDER_STREAM).generate_state(1)[0])
+
+
+def epoch_loader(dataset, cfg: TrainConfig, epoch: int, world: int, sampler, generator):
+    """One epoch's batches (this process's share), in the order of :func:`order_seed`."""
+    if sampler is not None:  # a DistributedSampler orders by its seed (0 here) + its epoch
+        sampler.set_epoch(order_seed(cfg.seed, epoch))
+    else:
+        generator.manual_seed(order_seed(cfg.seed, epoch))
+    return torch.utils.data.DataLoader(dataset, batch_size=cfg.batch_size // world, sampler=sampler,
+                                       shuffle=sampler is None, generator=None if sampler else generator,
+                                       num_workers=cfg.workers, drop_last=len(dataset) >= cfg.batch_size)
+
+
+def check_not_cut(ckpt: Path, cfg: TrainConfig, epochs_done: int, step: int, per_epoch: int) -> None:
+    """A run that ``--max-steps`` ended part-way through an epoch has taken that epoch's
+    schedule step without its other batches: it cannot go on exactly, so it resumes only where
+    nothing is left to train (the same limit or a lower one)."""
+    if step < epochs_done * per_epoch and (cfg.max_steps is None or step < cfg.max_steps):
+        raise ValueError(f"{ckpt}: the run ended at step {step}, part-way through epoch {epochs_done} "
+                         f"(--max-steps); it cannot be continued exactly with more steps: train a longer "
+                         "run afresh (--overwrite, or another --out)")
+
+
 def report_unused_pretrained(model: torch.nn.Module, path: str | Path) -> None:
     """Say which tensors of a pretrained file the model does not use (its classifier, a
     distilled DeiT's distillation token and head, PCPVT-S's fourth stage): one line on stderr."""
@@ -305,23 +338,20 @@ def train(cfg: TrainConfig, resume: bool = False, overwrite: bool = False, show_
     net = model
     if world > 1:
         net = torch.nn.parallel.DistributedDataParallel(model, device_ids=[device.index] if device.type == "cuda" else None)
-    sampler = torch.utils.data.DistributedSampler(dataset, seed=cfg.seed) if world > 1 else None
+    sampler = torch.utils.data.DistributedSampler(dataset, seed=0) if world > 1 else None  # see epoch_loader
+    generator = torch.Generator()
+    if resume:
+        check_not_cut(ckpt, cfg, start_epoch, step, len(epoch_loader(dataset, cfg, 0, world, sampler, generator)))
     if rank == 0 and epoch_log:  # once the model and any weights it reads are there: a refusal stays one line
         processes = f", {world} processes (DDP over {dist.get_backend()})" if dist.is_initialized() else ""
         print(f"ul14 train: {choice.line}{processes}", file=sys.stderr, flush=True)
-    generator = torch.Generator().manual_seed(cfg.seed)
-    for epoch in range(start_epoch, cfg.epochs):
+    reached = cfg.max_steps is not None and step >= cfg.max_steps  # resumed at its limit: nothing to add
+    for epoch in range(start_epoch, start_epoch if reached else cfg.epochs):
         # drop path draws from torch's generator: seeded per epoch (and process) so that a
         # resumed run draws what the uninterrupted one would
         torch.manual_seed(epoch_seed(cfg.seed, epoch, rank))
         dataset.set_epoch(epoch)
-        if sampler is not None:
-            sampler.set_epoch(epoch)
-        else:
-            generator.manual_seed(cfg.seed + epoch)
-        loader = torch.utils.data.DataLoader(dataset, batch_size=cfg.batch_size // world, sampler=sampler,
-                                             shuffle=sampler is None, generator=None if sampler else generator,
-                                             num_workers=cfg.workers, drop_last=len(dataset) >= cfg.batch_size)
+        loader = epoch_loader(dataset, cfg, epoch, world, sampler, generator)
         net.train()
         bar = tqdm(loader, desc=f"epoch {epoch + 1}/{cfg.epochs}", disable=not show_progress or rank != 0)
         total, count = 0.0, 0
