@@ -15,7 +15,8 @@ from pathlib import Path
 from ..bounds import SEED, Range
 from ..constants import SYNTH_PLACE_COUNT, SYNTH_QUERIES, SYNTH_WORLD_PX
 from ..errors import ProblemsError
-from ..models.config import MILESTONE, OPTION_RANGES, XCORR_SCALE  # no torch
+from ..models import AUGMENTATIONS, PRETRAINED_FROM_TIMM  # names only: no torch
+from ..models.config import MAX_MILESTONES, MILESTONE, OPTION_RANGES, TrainConfig, range_problems  # no torch
 from ..scoring.compare import RESAMPLES
 from .cluster import slurm_problems
 
@@ -156,7 +157,20 @@ def _reported_problems(reported: dict, where: str, problems: list[str]) -> None:
     _number_problems(ma, dict.fromkeys(ma, REPORTED), f"{where}.ma", problems)
 
 
-def _variant(raw, k: int, path: Path, problems: list[str]) -> Variant | None:
+def _train_range_problems(budget: dict, options: dict, where: str, problems: list[str]) -> None:
+    """The ranges of ``ul14 train`` itself (models.config.range_problems) on the budget merged
+    with a variant's options, so that no cell fails on a value its plan allowed; problems of the
+    budget's own keys are left to the budget's check, which names them once."""
+    merged = {"sat_size": TrainConfig.__dataclass_fields__["sat_size"].default, **budget,
+              **{key: options[key] for key in OPTION_KEYS if key in options and key in OPTION_RANGES}}
+    if "xcorr_scale" in options:
+        merged["model_options"] = {"xcorr_scale": options["xcorr_scale"]}
+    for key, value, problem in range_problems(merged):
+        if key not in BUDGET_FLAGS:
+            problems.append(f"{where}.{key}: {problem}, got {value!r}")
+
+
+def _variant(raw, k: int, path: Path, budget: dict, problems: list[str], check_paths: bool) -> Variant | None:
     where = f"{path}: variants[{k}]"
     start = len(problems)
     if not isinstance(raw, dict):
@@ -187,10 +201,11 @@ def _variant(raw, k: int, path: Path, problems: list[str]) -> Variant | None:
                        ("upsample", (bool,)), ("hanning", (bool,)), ("branches", (list,))):
         if key in options:
             _check_type(options[key], kinds, f"{where}.options.{key}", problems)
-    # the ranges of ul14 train itself, so that no cell fails on a value its plan allowed
-    _number_problems(options, {**{key: OPTION_RANGES[key] for key in ("center_r", "negative_weight", "weight_decay",
-                                                                      "drop_path")}, "xcorr_scale": XCORR_SCALE},
-                     f"{where}.options", problems)
+    _train_range_problems(budget, options, f"{where}.options", problems)
+    if isinstance(options.get("pretrained"), str) and options["pretrained"] != PRETRAINED_FROM_TIMM \
+            and check_paths and not (path.parent / options["pretrained"]).is_file():
+        problems.append(f"{where}.options.pretrained: {options['pretrained']!r}: no such weights file "
+                        f"({(path.parent / options['pretrained']).resolve()})")
     if "uav_input" in options and options["uav_input"] not in ("square", "squash"):
         problems.append(f"{where}.options.uav_input: 'square' or 'squash', got {options['uav_input']!r}")
     if "fusion" in options and options["fusion"] not in ("learned", "equal"):
@@ -295,16 +310,18 @@ def load_plan(path: str | Path, check_paths: bool = True) -> Plan:
         budget = {}
     _check_keys(budget, tuple(BUDGET_FLAGS), f"{path}: [budget]", problems)
     # the ranges of ul14 train itself: a NaN learning rate would fail the runner at its JSON
-    _number_problems(budget, {key: OPTION_RANGES[key] for key in ("epochs", "batch_size", "sat_size", "uav_size",
-                                                                   "max_steps", "lr")},
-                     f"{path}: [budget]", problems)
-    milestones = budget.get("milestones", [])
-    if not isinstance(milestones, list) or any(MILESTONE.problem(m) is not None for m in milestones):
-        problems.append(f"{path}: [budget].milestones: must be a list of epochs, each {MILESTONE.phrase()}, "
-                        f"got {milestones!r}")
+    problems += [f"{path}: [budget].{key}: {problem}, got {value!r}"
+                 for key, value, problem in range_problems({k: v for k, v in budget.items() if k in BUDGET_FLAGS})
+                 if key != "milestones"]
+    milestones = budget.get("milestones", [1])  # ul14 train refuses an empty list (--milestones "")
+    if not isinstance(milestones, list) or not 1 <= len(milestones) <= MAX_MILESTONES \
+            or any(MILESTONE.problem(m) is not None for m in milestones):
+        problems.append(f"{path}: [budget].milestones: must be a list of epochs (1 to {MAX_MILESTONES} of them), "
+                        f"each {MILESTONE.phrase()}, got {milestones!r}")
     augment = budget.get("augment", [])
-    if not isinstance(augment, list) or not all(isinstance(a, str) for a in augment):
-        problems.append(f"{path}: [budget].augment: must be a list of augmentation names, got {augment!r}")
+    if not isinstance(augment, list) or not all(a in AUGMENTATIONS for a in augment):
+        problems.append(f"{path}: [budget].augment: must be a list of augmentation names "
+                        f"({', '.join(AUGMENTATIONS)}), got {augment!r}")
     data = _data(raw.get("data"), path, problems, check_paths)
     variants = []
     raw_variants = raw.get("variants")
@@ -312,7 +329,7 @@ def load_plan(path: str | Path, check_paths: bool = True) -> Plan:
         problems.append(f"{path}: no [[variants]]")
         raw_variants = []
     for k, rv in enumerate(raw_variants):
-        v = _variant(rv, k, path, problems)
+        v = _variant(rv, k, path, budget, problems, check_paths)
         if v is not None:
             variants.append(v)
     names = [v.name for v in variants]
