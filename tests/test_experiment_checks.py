@@ -69,3 +69,74 @@ def test_every_shipped_plan_makes_train_commands_ul14_train_accepts():
     for path in sorted((ROOT / "experiments").glob("*.toml")):
         for argv in train_argvs(load_plan(path, check_paths=False)):
             assert option_problems(train_config(build_parser().parse_args(argv))) == [], (path, argv)
+
+
+# --- the record of a cell ------------------------------------------------------------------------
+
+def cell_plan(tmp_path: Path, splits, epochs: int = 1) -> Path:
+    """One small FPI variant on the shared tiny splits."""
+    path = tmp_path / "cell.toml"
+    path.write_text(f'name = "cell"\nseeds = [0]\nresamples = 100\n[data]\ntrain = "{splits[0]}"\n'
+                    f'test = "{splits[1]}"\n[budget]\nepochs = {epochs}\nbatch_size = 2\nsat_size = 64\n'
+                    'uav_size = 32\nmilestones = [1]\n[[variants]]\nname = "fpi"\nmodel = "fpi"\n'
+                    'options = { backbone = "deit_tiny_patch16_224" }\n')
+    return path
+
+
+def test_a_resumed_training_keeps_every_attempt_and_their_seconds(splits, tmp_path):
+    pytest.importorskip("torch")
+    pytest.importorskip("timm")
+    import json
+
+    from ul14tools.cli import main
+    from ul14tools.experiment.runner import PLAN_RECORD, Runner, cells_of
+
+    plan = load_plan(cell_plan(tmp_path, splits, epochs=2))
+    out, (cell,) = tmp_path / "run", cells_of(plan)
+    folder = out / "cells" / cell.name
+    (_, argv), *_ = Runner(plan, out)._steps(cell, *splits, folder, resume=False)
+    # a first attempt that trained one epoch of two and failed, as a cell.json of before
+    # attempts were recorded holds it: one entry for the step
+    first = [*argv[:argv.index("--epochs") + 1], "1", *argv[argv.index("--epochs") + 2:]]
+    assert main(first) == 0
+    old = {"step": "train", "command": ["ul14", *argv], "seconds": 5.0, "exit": 1}
+    (folder / "cell.json").write_text(json.dumps({"name": cell.name, "done": False, "steps": [old]}))
+    (out / PLAN_RECORD).write_text(json.dumps(plan.as_dict()))  # the folder is this plan's
+    assert main(["experiment", "run", str(plan.path), "--out", str(out)]) == 0
+    record = json.loads((folder / "cell.json").read_text())
+    train = record["steps"][0]
+    assert [a["exit"] for a in train["attempts"]] == [1, 0]
+    assert {k: train["attempts"][0][k] for k in old if k != "step"} == {k: v for k, v in old.items() if k != "step"}
+    assert train["attempts"][1]["command"][-1] == "--resume" and train["command"][-1] == "--resume"
+    assert train["seconds"] == pytest.approx(5.0 + train["attempts"][1]["seconds"], abs=1e-3)
+    assert record["seconds"] == pytest.approx(sum(s["seconds"] for s in record["steps"]), abs=1e-3)
+    results = json.loads((out / "results.json").read_text())
+    assert results["cells"][0]["seconds"] == record["seconds"]
+    assert len(json.loads((folder / "run" / "history.json").read_text())) == 2
+
+
+def test_an_attempt_a_killed_runner_left_lasts_until_its_last_log_line(tmp_path):
+    import os
+
+    from ul14tools.experiment.runner import step_attempts
+
+    log = tmp_path / "log.txt"
+    log.write_text("ul14 train: epoch 1/2\n")
+    os.utime(log, (1_000_042.5, 1_000_042.5))
+    entry = {"step": "train", "command": ["ul14", "train"], "seconds": None, "exit": None,
+             "attempts": [{"command": ["ul14", "train"], "seconds": 7.0, "exit": 1},
+                          {"command": ["ul14", "train", "--resume"], "started": 1_000_000.0, "seconds": None,
+                           "exit": None}]}
+    assert [(a["seconds"], a["exit"]) for a in step_attempts(entry, log)] == [(7.0, 1), (42.5, None)]
+
+
+def test_old_cell_records_are_still_summarised():
+    import json
+
+    from ul14tools.experiment.summary import _cell_result
+
+    results = ROOT / "experiments" / "results" / "table2-cpu-long"
+    for path in sorted((results / "cells").glob("*/cell.json")):
+        record = json.loads(path.read_text())
+        entry = _cell_result(results, record)
+        assert entry["seconds"] == record["seconds"] and len(entry["commands"]) == len(record["steps"])

@@ -249,9 +249,10 @@ class Runner:
         record = self.read_cell(cell)
         # steps that succeeded before an interruption are kept while their output is intact;
         # a damaged or missing output is made again (and every step after it)
-        previous = {}
+        previous, unfinished = {}, None
         for s in (record or {}).get("steps", []):
             if s.get("exit") != 0 or not _step_output_ok(s.get("step"), folder):
+                unfinished = s
                 break
             previous[s["step"]] = s
         record = {"name": cell.name, "variant": cell.variant, "model": cell.model,
@@ -263,12 +264,18 @@ class Runner:
                 record["steps"].append(previous[step])  # finished before the interruption
                 continue
             processes = self.gpus_per_cell if step == "train" else 1
-            code, seconds = run_command(argv, folder / "log.txt", env, processes)
-            entry = {"step": step, "command": launched(argv, processes)[1], "seconds": round(seconds, 3),
-                     "exit": code}
+            # a resumed training continues the attempts before it: they are its time too
+            earlier = (step_attempts(unfinished, folder / "log.txt")
+                       if step == "train" and resume and unfinished and unfinished.get("step") == step else [])
+            attempt = {"command": launched(argv, processes)[1], "started": round(time.time(), 3),
+                       "seconds": None, "exit": None}  # recorded before it runs: a killed runner leaves it
             if "CUDA_VISIBLE_DEVICES" in env:
-                entry["gpus"] = env["CUDA_VISIBLE_DEVICES"]
-            record["steps"].append(entry)
+                attempt["gpus"] = env["CUDA_VISIBLE_DEVICES"]
+            record["steps"].append(step_entry(step, [*earlier, attempt]))
+            atomic.write_text(folder / CELL_RECORD, json.dumps(record, indent=2) + "\n")
+            code, seconds = run_command(argv, folder / "log.txt", env, processes)
+            attempt.update(seconds=round(seconds, 3), exit=code)
+            record["steps"][-1] = step_entry(step, [*earlier, attempt])
             atomic.write_text(folder / CELL_RECORD, json.dumps(record, indent=2) + "\n")
             if code != 0:
                 self.say(f"  {cell.name}: {step} failed (exit {code}); see {folder / 'log.txt'}")
@@ -303,6 +310,27 @@ class Runner:
             run_as_jobs(self, todo, train, test, len(cells))
         records = [self.read_cell(c) or {"name": c.name, "done": False} for c in cells]
         return records, {"train": str(train), "test": str(test), "commands": data_commands}
+
+
+def step_attempts(entry: dict, log: Path) -> list[dict]:
+    """The attempts of a step recorded in cell.json, oldest first: its ``attempts`` list, or the
+    entry itself (a cell.json written before attempts were recorded). An attempt that a killed
+    runner left without an exit gets the seconds from its start to the last line of ``log``."""
+    attempts = [dict(a) for a in entry.get("attempts", [entry])]
+    for attempt in attempts:
+        if attempt.get("seconds") is None:
+            ended = log.stat().st_mtime if log.is_file() else attempt.get("started", 0)
+            attempt["seconds"] = round(max(0.0, ended - attempt.get("started", ended)), 3)
+    return [{k: a[k] for k in ("command", "gpus", "started", "seconds", "exit") if k in a} for a in attempts]
+
+
+def step_entry(step: str, attempts: list[dict]) -> dict:
+    """A step of cell.json: the last attempt's command, GPUs and exit status, the seconds of all
+    of them (a resumed training's time is every attempt's), and the attempts themselves."""
+    last = attempts[-1]
+    seconds = None if last["seconds"] is None else round(sum(a["seconds"] for a in attempts), 3)
+    return {"step": step, "command": last["command"], "seconds": seconds, "exit": last["exit"],
+            **({"gpus": last["gpus"]} if "gpus" in last else {}), "attempts": attempts}
 
 
 @contextlib.contextmanager
