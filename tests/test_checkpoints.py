@@ -563,3 +563,62 @@ def test_train_refuses_a_train_split_as_val(splits, tmp_path, capsys, no_reading
     err = _one_line(capsys)
     assert err.count("--val") == 1 and "train split" in err and str(splits[0]) in err
     assert not run.exists()
+
+
+# --- training processes (DDP) --------------------------------------------------------------------
+
+def _free_port() -> int:
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def test_two_processes_log_their_mean_loss_and_resume_only_as_two(splits, tmp_path, capsys):
+    """torchrun with two CPU processes (gloo), one step of one pair each at drop path 0: the
+    epoch's loss is the mean of both processes' losses, computed here again from the same
+    weights and pairs; the checkpoint records the two, and a resume in one process is refused."""
+    import json
+    import subprocess
+    import sys
+
+    from ul14tools.cli import build_parser
+    from ul14tools.cli.train import train_config
+    from ul14tools.models.dataset import UL14TrainDataset
+    from ul14tools.models.train import build_model, epoch_loader, loss_on_batch
+
+    out = tmp_path / "ddp"
+    argv = ["train", "--model", "fpi", "--backbone", "deit_tiny_patch16_224", "--drop-path", "0", "--data",
+            str(splits[0]), "--out", str(out), "--seed", "1", *TINY]
+    cmd = [sys.executable, "-m", "torch.distributed.run", "--nproc_per_node", "2", "--master_addr", "127.0.0.1",
+           "--master_port", str(_free_port()), "-m", "ul14tools.cli", *argv]
+    done = subprocess.run(cmd, capture_output=True, text=True, timeout=600, env={**os.environ, "OMP_NUM_THREADS": "1"})
+    assert done.returncode == 0, done.stderr[-2000:]
+    (record,) = json.loads((out / "history.json").read_text())
+    assert torch.load(out / "last.pt", weights_only=True)["world"] == 2
+
+    cfg = train_config(build_parser().parse_args(argv))
+    torch.manual_seed(cfg.seed)  # the initial weights, as train() draws them
+    model = build_model(cfg).train()
+    dataset = UL14TrainDataset(cfg.data, cfg.sat_size, cfg.uav_size, seed=cfg.seed)
+    losses = []
+    for rank in range(2):
+        sampler = torch.utils.data.DistributedSampler(dataset, num_replicas=2, rank=rank, seed=0)
+        uav, sat, labels = next(iter(epoch_loader(dataset, cfg, 0, 2, sampler, torch.Generator())))
+        with torch.no_grad():
+            losses.append(loss_on_batch(model, uav, sat, labels, cfg).item())
+    assert abs(losses[0] - losses[1]) > 1e-4  # else the mean could not be told from rank 0's
+    assert record["loss"] == pytest.approx(sum(losses) / 2, rel=1e-4)
+
+    capsys.readouterr()
+    assert main([*argv, "--resume", "--epochs", "2"]) == 2
+    err = _one_line(capsys)
+    assert str(out / "last.pt") in err and "trained in 2 process(es), this resume has 1" in err
+
+
+def test_a_checkpoint_without_its_process_count_resumes_as_one_process(run_copy, splits):
+    _edited(run_copy, run_copy / "last.pt", lambda state: state.pop("world", None))  # as before it was recorded
+    assert _train(splits, run_copy, "--resume", "--epochs", "2", "--max-steps", "2") == 0
+    state = torch.load(run_copy / "last.pt", weights_only=True)
+    assert state["epoch"] == 2 and state["world"] == 1

@@ -165,6 +165,9 @@ def _structure_problem(state: Any, resume: bool, values: bool = True) -> str | N
         return "; ".join(problems)
     if resume:
         bad = [k for k, kind in RESUME_KEYS.items() if not isinstance(state.get(k), kind)]
+        world = state.get("world", 1)  # absent: a checkpoint of before it was recorded, one process
+        if isinstance(world, bool) or not isinstance(world, int) or world < 1:
+            bad.append("world")
         if bad:
             return f"cannot resume from it: {', '.join(bad)} missing or malformed"
     return None
@@ -259,8 +262,16 @@ def load_model(checkpoint: str | Path, device: str | torch.device = "cpu") -> tu
     return for_inference(model, device), cfg
 
 
-def check_resumable(path: str | Path, state_cfg: TrainConfig, cfg: TrainConfig) -> None:
-    """Refuse to resume a run with options that would change what it trains."""
+def check_resumable(path: str | Path, state_cfg: TrainConfig, cfg: TrainConfig, run_world: int = 1,
+                    world: int = 1) -> None:
+    """Refuse to resume a run with options that would change what it trains, or with another
+    number of processes than ``run_world``, the run's (the data each process draws and its
+    drop-path seeds depend on it; a checkpoint without the number is of one process)."""
+    if run_world != world:
+        raise CheckpointError([f"{path}: the run trained in {run_world} process(es), this resume has {world}: "
+                               "each process's data and drop-path draws would change; resume it with "
+                               f"{run_world} (torchrun --nproc-per-node, ul14 experiment --gpus-per-cell), "
+                               "or --overwrite to start a new run"])
     changed = resume_differences(state_cfg, cfg)
     if changed:
         raise CheckpointError([f"{path}: --resume with other options than the run's: {'; '.join(changed)}; "

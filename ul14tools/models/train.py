@@ -13,6 +13,7 @@ import json
 import os
 import sys
 from dataclasses import asdict, replace
+from datetime import timedelta
 from pathlib import Path
 from typing import Any
 
@@ -39,6 +40,10 @@ from .registry import model_options
 from .xcorr import nearest_cell
 
 HISTORY = "history.json"
+#: How long a process waits in a collective when the run validates (``--val``): rank 0 scores
+#: the val split alone while the others wait in the next collective, and a UL14-sized split
+#: takes longer than the default (10 minutes for NCCL), which would end the run.
+VAL_TIMEOUT = timedelta(hours=2)
 #: the model options that ``ul14 train`` flags set, for messages
 _OPTION_FLAGS = {"pyramid": "--no-pyramid", "branches": "--branches", "fusion": "--equal-fusion",
                  "upsample": "--no-upsample", "backbone": "--backbone", "xcorr_scale": "--xcorr-scale"}
@@ -92,13 +97,14 @@ def choose_train_device(cfg: TrainConfig, request: str = DEFAULT_DEVICE) -> Devi
     return choose_device(request, amp=cfg.amp, local_rank=local)
 
 
-def _setup_distributed(device: torch.device) -> tuple[int, int, bool]:
+def _setup_distributed(device: torch.device, validates: bool) -> tuple[int, int, bool]:
     """(world size, rank, whether this call started the process group): NCCL between GPUs,
-    gloo between CPU processes."""
+    gloo between CPU processes; collectives wait :data:`VAL_TIMEOUT` when the run ``validates``."""
     world = world_size()
     started = False
     if world > 1 and not dist.is_initialized():
-        dist.init_process_group("nccl" if device.type == "cuda" else "gloo")
+        dist.init_process_group("nccl" if device.type == "cuda" else "gloo",
+                                **({"timeout": VAL_TIMEOUT} if validates else {}))
         started = True
     rank = dist.get_rank() if dist.is_initialized() else 0
     if device.type == "cuda":
@@ -129,8 +135,10 @@ def train_step(net: torch.nn.Module, model: torch.nn.Module, opt: torch.optim.Op
 
 def save_checkpoint(path: Path, model: torch.nn.Module, opt: torch.optim.Optimizer,
                     sched: torch.optim.lr_scheduler.LRScheduler, scaler: torch.amp.GradScaler | None, epoch: int,
-                    step: int, cfg: TrainConfig, history: list[dict[str, Any]]) -> None:
-    state = {"format": FORMAT, "config": asdict(cfg), "epoch": epoch, "step": step,
+                    step: int, cfg: TrainConfig, history: list[dict[str, Any]], world: int = 1) -> None:
+    """``world``: the processes that trained it; a resume needs as many (the data each process
+    draws and its drop-path seeds depend on it)."""
+    state = {"format": FORMAT, "config": asdict(cfg), "epoch": epoch, "step": step, "world": world,
              "model": model.state_dict(), "optimizer": opt.state_dict(), "scheduler": sched.state_dict(),
              "scaler": scaler.state_dict() if scaler is not None else None, "history": history}
     with atomic.atomic_path(path) as tmp:
@@ -315,10 +323,10 @@ def train(cfg: TrainConfig, resume: bool = False, overwrite: bool = False, show_
     state = None
     if resume:
         state, run_cfg = read_checkpoint(ckpt, resume=True)
-        check_resumable(ckpt, run_cfg, cfg)
+        check_resumable(ckpt, run_cfg, cfg, run_world=state.get("world", 1), world=world_size())
     check_val_outputs(cfg, (state["epoch"] if resume else 0) + 1, resume, overwrite)
     dataset = check_inputs(cfg)
-    world, rank, started = _setup_distributed(device)
+    world, rank, started = _setup_distributed(device, validates=bool(cfg.val))
     if cfg.batch_size % world:
         raise ValueError(f"batch size {cfg.batch_size} does not split over {world} processes")
     torch.manual_seed(cfg.seed)
@@ -362,6 +370,10 @@ def train(cfg: TrainConfig, resume: bool = False, overwrite: bool = False, show_
             bar.set_postfix(loss=f"{total / count:.4f}")
             if cfg.max_steps is not None and step >= cfg.max_steps:
                 break
+        if world > 1:  # the epoch's loss over every process's batches, not rank 0's alone
+            sums = torch.tensor([total, count], dtype=torch.float64, device=device)
+            dist.all_reduce(sums)
+            total, count = sums[0].item(), int(sums[1].item())
         lr = opt.param_groups[0]["lr"]  # the backbones' lr during this epoch
         sched.step()
         record = {"epoch": epoch + 1, "step": step, "loss": total / max(count, 1)}
@@ -369,7 +381,7 @@ def train(cfg: TrainConfig, resume: bool = False, overwrite: bool = False, show_
             written += validate_epoch(model, cfg, record, device)
         history.append(record)
         if rank == 0:
-            save_checkpoint(ckpt, model, opt, sched, scaler, epoch + 1, step, recorded, history)
+            save_checkpoint(ckpt, model, opt, sched, scaler, epoch + 1, step, recorded, history, world)
             atomic.write_text(out / HISTORY, json.dumps(history, indent=2) + "\n")
             written += [ckpt, out / HISTORY]
             if epoch_log:
