@@ -71,6 +71,27 @@ def test_cells_side_by_side_get_a_gpu_each(splits, tmp_path, capsys):
     assert "GPUs 3,5: 2 cell(s) side by side" in capsys.readouterr().err
 
 
+def test_gpus_are_numbered_as_this_process_sees_them(splits, tmp_path, monkeypatch, capsys):
+    # inside an allocation of GPUs 2 and 3, --gpus 1 is the second of them: physical GPU 3
+    monkeypatch.setenv("CUDA_VISIBLE_DEVICES", "2,3")
+    plan = tiny_plan(tmp_path, splits)
+    out = tmp_path / "run"
+    assert main(["experiment", "run", str(plan), "--out", str(out), "--gpus", "1"]) == 0
+    (record,) = cell_records(out).values()
+    assert record["done"] and {s["gpus"] for s in record["steps"]} == {"3"}
+    assert "GPUs 3: 1 cell(s) side by side" in capsys.readouterr().err
+
+
+def test_a_gpu_beyond_those_this_process_sees_is_refused(splits, tmp_path, monkeypatch, capsys):
+    monkeypatch.setenv("CUDA_VISIBLE_DEVICES", "2,3")
+    plan = tiny_plan(tmp_path, splits)
+    out = tmp_path / "run"
+    assert main(["experiment", "run", str(plan), "--out", str(out), "--gpus", "0,2"]) == 2
+    err = capsys.readouterr().err
+    assert "--gpus 0,2: GPU 2 is not among those this process sees (CUDA_VISIBLE_DEVICES='2,3': GPUs 0 to 1" in err
+    assert not out.exists()
+
+
 def test_a_cell_asking_for_more_gpus_than_given_is_refused(splits, tmp_path, capsys):
     plan = tiny_plan(tmp_path, splits)
     out = tmp_path / "run"
@@ -164,3 +185,13 @@ def test_cells_run_as_local_submitit_jobs_and_are_not_resubmitted(splits, tmp_pa
     assert main(["experiment", "run", str(plan), "--out", str(out), "--executor", "local"]) == 0
     assert "1 of 1 cells already finished" in capsys.readouterr().err
     assert sorted(p.name for p in (out / "jobs").iterdir()) == jobs_before  # nothing submitted
+
+
+def test_a_cell_job_that_fails_is_named_with_its_log(splits, tmp_path, capsys):
+    pytest.importorskip("submitit")
+    plan = tiny_plan(tmp_path, splits)
+    plan.write_text(plan.read_text().replace("deit_tiny_patch16_224", "no_such_vit"))  # ul14 train refuses it
+    out = tmp_path / "run"
+    main(["experiment", "run", str(plan), "--out", str(out), "--executor", "local"])
+    err = capsys.readouterr().err
+    assert "fpi-seed0: train failed (exit 2) in job " in err and f"see {out / 'cells' / 'fpi-seed0' / 'log.txt'}" in err

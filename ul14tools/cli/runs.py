@@ -34,7 +34,8 @@ def fill_experiment_run(q) -> None:
     q.add_argument("--jobs", type=ranged(WORKERS),
                    help="cells run side by side (default: 1; with --executor local or slurm, every cell)")
     q.add_argument("--gpus", type=_gpu_list, metavar="0,1,...",
-                   help="the GPUs that cells side by side take turns on, as CUDA_VISIBLE_DEVICES names them: "
+                   help="the GPUs that cells side by side take turns on, numbered as this process sees them (inside "
+                        "CUDA_VISIBLE_DEVICES=2,3, 0 is GPU 2): "
                         "each running cell gets its own (round-robin; more jobs than GPUs share them) "
                         "(default: every GPU present; where there is none, the children's environment is left as it is)")
     q.add_argument("--gpus-per-cell", type=ranged(WORKERS), default=param_default(run_plan, "gpus_per_cell"), metavar="K",

@@ -224,6 +224,10 @@ def run_as_jobs(runner, cells: list, train: Path, test: Path, total: int) -> Non
             return
         if record.get("done"):
             runner.report_done(cell, record, total)
+        else:  # the job's own lines went to its log: say here which cell did not finish
+            failed = next((s for s in record.get("steps", []) if s.get("exit") != 0), None)
+            what = f"{failed['step']} failed (exit {failed['exit']})" if failed else "not finished"
+            runner.say(f"  {cell.name}: {what} in job {job.job_id}; see {runner.cell_dir(cell) / 'log.txt'}")
 
     with ThreadPoolExecutor(runner.jobs) as pool:
         list(pool.map(one, cells))

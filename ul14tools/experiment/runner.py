@@ -387,12 +387,28 @@ def _claim(out: Path, plan: Plan):
     return lock
 
 
+def through_visible(gpus: tuple[str, ...], env: dict) -> tuple[str, ...]:
+    """``--gpus`` as the children's CUDA_VISIBLE_DEVICES must name them: where this process has
+    that variable (an allocation's GPUs 2,3), ``--gpus 0,1`` are its 0th and 1st entries (2 and
+    3), as torch numbers them here; without it, the numbers themselves."""
+    if env.get("CUDA_VISIBLE_DEVICES") is None:
+        return gpus
+    visible, given = visible_gpus(env), env["CUDA_VISIBLE_DEVICES"]
+    beyond = [g for g in gpus if not g.isdigit() or int(g) >= len(visible)]
+    if beyond:
+        sees = f"GPUs 0 to {len(visible) - 1}" if visible else "no GPU"
+        raise ExperimentError([f"--gpus {','.join(gpus)}: GPU {beyond[0]} is not among those this process sees "
+                               f"(CUDA_VISIBLE_DEVICES={given!r}: {sees} here)"])
+    return tuple(visible[int(g)] for g in gpus)
+
+
 def check_gpus(gpus: tuple[str, ...] | None, gpus_per_cell: int) -> tuple[str, ...] | None:
-    """The GPUs to hand out (``--gpus``, else those this process sees; None where there are none:
-    the children's environment is left as it is), refused if a cell asks for more than there are."""
+    """The GPUs to hand out (``--gpus``, numbered as this process sees them, else all it sees;
+    None where there are none: the children's environment is left as it is), as the children's
+    CUDA_VISIBLE_DEVICES names them; refused if a cell asks for more than there are."""
     if gpus is not None and len(set(gpus)) != len(gpus):
         raise ExperimentError([f"--gpus {','.join(gpus)}: names a GPU twice"])
-    present = gpus if gpus is not None else visible_gpus(os.environ)
+    present = through_visible(gpus, os.environ) if gpus is not None else visible_gpus(os.environ)
     if present and gpus_per_cell > len(present):
         raise ExperimentError([f"--gpus-per-cell {gpus_per_cell}: there are {len(present)} GPU(s) to hand out "
                                f"({','.join(present)})"])
