@@ -77,6 +77,21 @@ class Payload:
 
 # --- predicting from a checkpoint -------------------------------------------------------------
 
+def test_training_writes_its_checkpoint_and_history_durably(splits, tmp_path, monkeypatch):
+    """A machine that crashes mid-run keeps the last epoch's checkpoint whole: each epoch's
+    last.pt and history.json are synced before they replace the old ones, and the folder after."""
+    from test_outputs import record_syncs
+    out = tmp_path / "run"
+    events = record_syncs(monkeypatch)
+    assert _train(splits, out) == 0
+    for name in ("last.pt", "history.json"):
+        at = [i for i, event in enumerate(events) if event == ("replace", name)]
+        assert at, f"{name} was not written by a rename: {events}"
+        for i in at:
+            assert events[i - 1][0] == "fsync" and Path(events[i - 1][1]).name.startswith(f".{name}."), events
+            assert events[i + 1] == ("fsync", str(out)), events
+
+
 def test_predict_refuses_to_write_its_predictions_over_the_checkpoint(wamf_run, splits, tmp_path, capsys):
     ckpt = tmp_path / "X.pt"
     shutil.copy(wamf_run / "last.pt", ckpt)

@@ -83,7 +83,7 @@ def cell_plan(tmp_path: Path, splits, epochs: int = 1) -> Path:
     return path
 
 
-def test_a_resumed_training_keeps_every_attempt_and_their_seconds(splits, tmp_path):
+def test_a_resumed_training_keeps_every_attempt_and_their_seconds(splits, tmp_path, monkeypatch):
     pytest.importorskip("torch")
     pytest.importorskip("timm")
     import json
@@ -102,8 +102,17 @@ def test_a_resumed_training_keeps_every_attempt_and_their_seconds(splits, tmp_pa
     old = {"step": "train", "command": ["ul14", *argv], "seconds": 5.0, "exit": 1}
     (folder / "cell.json").write_text(json.dumps({"name": cell.name, "done": False, "steps": [old]}))
     (out / PLAN_RECORD).write_text(json.dumps(plan.as_dict()))  # the folder is this plan's
+    from test_outputs import record_syncs
+    events = record_syncs(monkeypatch)
     assert main(["experiment", "run", str(plan.path), "--out", str(out)]) == 0
     record = json.loads((folder / "cell.json").read_text())
+    # the record of hours of work survives a crash of the machine: every write of it is synced
+    # before its rename, and its folder after
+    renames = [i for i, event in enumerate(events) if event == ("replace", "cell.json")]
+    assert len(renames) >= 3, events
+    for i in renames:
+        assert events[i - 1][0] == "fsync" and Path(events[i - 1][1]).name.startswith(".cell.json."), events
+        assert events[i + 1] == ("fsync", str(folder)), events
     train = record["steps"][0]
     assert [a["exit"] for a in train["attempts"]] == [1, 0]
     assert {k: train["attempts"][0][k] for k in old if k != "step"} == {k: v for k, v in old.items() if k != "step"}

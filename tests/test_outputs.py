@@ -286,6 +286,49 @@ def test_atomic_replace_keeps_an_existing_files_mode(tmp_path, umask_022):
     assert mode(target) == 0o664 and target.read_text() == "new"
 
 
+def record_syncs(monkeypatch) -> list[tuple[str, str]]:
+    """Every fsync and replace from now on, in order: ("fsync", what the descriptor names) and
+    ("replace", the new name)."""
+    events: list[tuple[str, str]] = []
+    real_fsync, real_replace = os.fsync, os.replace
+
+    def fsync(fd):
+        events.append(("fsync", os.readlink(f"/proc/self/fd/{fd}")))
+        return real_fsync(fd)
+
+    def replace(src, dst, **kw):
+        events.append(("replace", os.fspath(dst)))
+        return real_replace(src, dst, **kw)
+
+    monkeypatch.setattr(os, "fsync", fsync)
+    monkeypatch.setattr(os, "replace", replace)
+    return events
+
+
+@pytest.mark.skipif(not Path("/proc/self/fd").is_dir(), reason="names descriptors through /proc")
+@pytest.mark.parametrize("write", ["write_text", "atomic_path"])
+def test_a_durable_write_syncs_the_file_before_the_rename_and_the_folder_after(write, tmp_path, monkeypatch):
+    target = tmp_path / "last.pt"
+    target.write_text("old")
+    events = record_syncs(monkeypatch)
+    if write == "write_text":
+        atomic.write_text(target, "new", durable=True)
+    else:
+        with atomic.atomic_path(target, durable=True) as tmp:
+            tmp.write_text("new")
+    assert target.read_text() == "new"
+    assert [kind for kind, _ in events] == ["fsync", "replace", "fsync"], events
+    synced_file, renamed, synced_folder = (name for _, name in events)
+    assert Path(synced_file).parent == tmp_path and Path(synced_file).name.startswith(".last.pt.")
+    assert renamed == "last.pt" and synced_folder == str(tmp_path)
+
+
+def test_a_plain_atomic_write_does_not_sync(tmp_path, monkeypatch):
+    events = record_syncs(monkeypatch)
+    atomic.write_text(tmp_path / "a.txt", "x")
+    assert [kind for kind, _ in events] == ["replace"]
+
+
 @pytest.mark.parametrize("syscall", ["renameat2", "check then rename"])
 @pytest.mark.parametrize("taken_by", ["empty folder", "file"])
 def test_rename_new_never_replaces_what_took_the_name(syscall, taken_by, tmp_path, monkeypatch):

@@ -111,8 +111,14 @@ def _check_replaceable(folder: _Folder, name: str, target) -> None:
 
 
 @contextlib.contextmanager
-def atomic_path(target: str | os.PathLike, mode: int | None = None):
+def atomic_path(target: str | os.PathLike, mode: int | None = None, durable: bool = False):
     """Yield a temporary path beside ``target``; rename it onto ``target`` only on success.
+
+    ``durable``: the file's bytes reach the disk before the rename and the rename before the
+    return (fsync of the file, then of its folder), so that after a power loss or a kernel crash
+    ``target`` is the old file or the new one whole, never an empty or torn file. Without it a
+    reader never sees a half-written file either, but a crash soon after may leave one; the
+    files worth that cost are those whose loss loses hours (a training checkpoint).
 
     The temporary file is made with mode 0600; before the rename it gets ``mode`` if given (a
     private file: 0o600), else the mode the target would have had from a plain ``open()`` (the
@@ -135,7 +141,11 @@ def atomic_path(target: str | os.PathLike, mode: int | None = None):
             yield folder.named(tmp)
             _check_replaceable(folder, name, target)  # it may have appeared meanwhile
             os.chmod(tmp, folder.mode(name) if mode is None else mode, dir_fd=folder.fd)
+            if durable:
+                os.fsync(held)  # the file, whichever descriptor wrote it
             os.replace(tmp, name, src_dir_fd=folder.fd, dst_dir_fd=folder.fd)
+            if durable:
+                os.fsync(folder.fd)  # the rename itself
         except BaseException:
             with contextlib.suppress(FileNotFoundError):
                 os.unlink(tmp, dir_fd=folder.fd)
@@ -174,18 +184,19 @@ def _send(target: Path, data: bytes) -> None:
         stream.write(data)
 
 
-def write_text(target: str | os.PathLike, text: str) -> None:
-    """Atomically write ``text`` (UTF-8) to ``target``."""
-    write_bytes(target, text.encode("utf-8"))
+def write_text(target: str | os.PathLike, text: str, durable: bool = False) -> None:
+    """Atomically write ``text`` (UTF-8) to ``target`` (``durable``: see :func:`atomic_path`)."""
+    write_bytes(target, text.encode("utf-8"), durable=durable)
 
 
-def write_bytes(target: str | os.PathLike, data: bytes) -> None:
-    """Atomically write ``data`` to ``target`` (a stream output: in place)."""
+def write_bytes(target: str | os.PathLike, data: bytes, durable: bool = False) -> None:
+    """Atomically write ``data`` to ``target`` (a stream output: in place; ``durable``: see
+    :func:`atomic_path`)."""
     approval = outputs.approved(target)
     if approval is not None and approval.stream:
         _send(Path(target), data)
         return
-    with atomic_path(target) as tmp:
+    with atomic_path(target, durable=durable) as tmp:
         tmp.write_bytes(data)
 
 

@@ -272,17 +272,17 @@ class Runner:
             if "CUDA_VISIBLE_DEVICES" in env:
                 attempt["gpus"] = env["CUDA_VISIBLE_DEVICES"]
             record["steps"].append(step_entry(step, [*earlier, attempt]))
-            atomic.write_text(folder / CELL_RECORD, json.dumps(record, indent=2) + "\n")
+            atomic.write_text(folder / CELL_RECORD, json.dumps(record, indent=2) + "\n", durable=True)
             code, seconds = run_command(argv, folder / "log.txt", env, processes)
             attempt.update(seconds=round(seconds, 3), exit=code)
             record["steps"][-1] = step_entry(step, [*earlier, attempt])
-            atomic.write_text(folder / CELL_RECORD, json.dumps(record, indent=2) + "\n")
+            atomic.write_text(folder / CELL_RECORD, json.dumps(record, indent=2) + "\n", durable=True)
             if code != 0:
                 self.say(f"  {cell.name}: {step} failed (exit {code}); see {folder / 'log.txt'}")
                 return record
         record["done"] = True
         record["seconds"] = round(sum(s["seconds"] for s in record["steps"]), 3)
-        atomic.write_text(folder / CELL_RECORD, json.dumps(record, indent=2) + "\n")
+        atomic.write_text(folder / CELL_RECORD, json.dumps(record, indent=2) + "\n", durable=True)
         return record
 
     def report_done(self, cell: Cell, record: dict, total: int) -> None:

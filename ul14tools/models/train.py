@@ -141,7 +141,8 @@ def save_checkpoint(path: Path, model: torch.nn.Module, opt: torch.optim.Optimiz
     state = {"format": FORMAT, "config": asdict(cfg), "epoch": epoch, "step": step, "world": world,
              "model": model.state_dict(), "optimizer": opt.state_dict(), "scheduler": sched.state_dict(),
              "scaler": scaler.state_dict() if scaler is not None else None, "history": history}
-    with atomic.atomic_path(path) as tmp:
+    # durable: a crash of the machine must not cost the run its checkpoint, and with it hours
+    with atomic.atomic_path(path, durable=True) as tmp:
         torch.save(state, tmp)
 
 
@@ -382,7 +383,7 @@ def train(cfg: TrainConfig, resume: bool = False, overwrite: bool = False, show_
         history.append(record)
         if rank == 0:
             save_checkpoint(ckpt, model, opt, sched, scaler, epoch + 1, step, recorded, history, world)
-            atomic.write_text(out / HISTORY, json.dumps(history, indent=2) + "\n")
+            atomic.write_text(out / HISTORY, json.dumps(history, indent=2) + "\n", durable=True)
             written += [ckpt, out / HISTORY]
             if epoch_log:
                 print(epoch_line(cfg, record, lr), file=sys.stderr, flush=True)
