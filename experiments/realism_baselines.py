@@ -23,6 +23,8 @@ import sys
 import time
 from pathlib import Path
 
+from kept import report  # experiments/kept.py, beside this script
+
 ROOT = Path(__file__).resolve().parents[1]
 METHODS = ("center", "random", "ncc", "sift")
 SHOWN_MA = (5, 20, 50)
@@ -176,15 +178,7 @@ def main() -> int:
     table = measure(args.work, names, args.resamples)
     table["seconds"] = seconds
     table["switches"] = {n: WORLDS[n] for n in names}
-    text = markdown(table, args)
-    print(text)
-    if args.out:
-        from ul14tools import atomic
-
-        args.out.mkdir(parents=True, exist_ok=True)
-        atomic.write_text(args.out / "results.json", json.dumps(table, indent=2) + "\n")
-        atomic.write_text(args.out / "summary.md", text)
-        print(f"wrote {args.out}/results.json and summary.md")
+    report(table, markdown(table, args), args.out)
     return 0
 
 
