@@ -136,7 +136,12 @@ def main() -> int:
     parser.add_argument("--out", type=Path, help="folder for results.json and summary.md")
     parser.add_argument("--resamples", type=int, default=10000)
     args = parser.parse_args()
-    table = measure(args)
+    from ul14tools.errors import ProblemsError
+
+    try:
+        table = measure(args)
+    except (ProblemsError, OSError) as e:  # a split or a predictions file that does not fit: no traceback
+        raise SystemExit(f"FAILED: {e}") from None
     report(table, markdown(table), args.out)
     return 0
 

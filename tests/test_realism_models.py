@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from ul14tools.cli import main
-from ul14tools.fixtures import write_predictions_csv
+from ul14tools.fixtures import DEFAULT_PLACES, write_predictions_csv
 from ul14tools.layout import read_test_split
 
 SCRIPT = Path(__file__).resolve().parents[1] / "experiments" / "realism_models.py"
@@ -96,4 +96,16 @@ def test_a_run_missing_a_file_is_refused_naming_it(small_split_dir, small_truth,
     monkeypatch.setattr(sys, "argv", ["realism_models.py", "--data", str(small_split_dir), "--flat", str(flat),
                                       "--ul14", str(ul14), "--resamples", "100"])
     with pytest.raises(SystemExit, match=r"ncc\.csv: no predictions of ncc"):
+        load_script(monkeypatch).main()
+
+
+def test_predictions_of_another_split_are_refused_naming_the_file(small_split_dir, small_truth, make_split,
+                                                                   tmp_path, monkeypatch):
+    split = read_test_split(small_split_dir)
+    spread = dict.fromkeys(("center", "random", "ncc", "sift", "fpi", "wamf-fpi"), 5.0)
+    runs = [kept_run(tmp_path / w, split, small_truth, np.random.default_rng(0), spread) for w in ("flat", "ul14")]
+    other = make_split(seed=7, places=DEFAULT_PLACES[2:4])  # other places: no pair in common
+    monkeypatch.setattr(sys, "argv", ["realism_models.py", "--data", str(other.root), "--flat", str(runs[0]),
+                                      "--ul14", str(runs[1]), "--resamples", "100"])
+    with pytest.raises(SystemExit, match=r"(?s)FAILED: invalid submission.*flat/baselines/center\.csv: line 2"):
         load_script(monkeypatch).main()
