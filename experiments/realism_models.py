@@ -142,7 +142,7 @@ def main() -> int:
         table = measure(args)
     except (ProblemsError, OSError) as e:  # a split or a predictions file that does not fit: no traceback
         raise SystemExit(f"FAILED: {e}") from None
-    report(table, markdown(table), args.out)
+    report(table, markdown(table), args.out, inputs=[args.data, args.flat, args.ul14])
     return 0
 
 

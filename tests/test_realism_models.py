@@ -109,3 +109,17 @@ def test_predictions_of_another_split_are_refused_naming_the_file(small_split_di
                                       "--ul14", str(runs[1]), "--resamples", "100"])
     with pytest.raises(SystemExit, match=r"(?s)FAILED: invalid submission.*flat/baselines/center\.csv: line 2"):
         load_script(monkeypatch).main()
+
+
+def test_an_out_inside_a_kept_run_is_refused_and_its_results_stay(small_split_dir, small_truth, tmp_path,
+                                                                  monkeypatch):
+    split = read_test_split(small_split_dir)
+    spread = dict.fromkeys(("center", "random", "ncc", "sift", "fpi", "wamf-fpi"), 5.0)
+    runs = [kept_run(tmp_path / w, split, small_truth, np.random.default_rng(0), spread) for w in ("flat", "ul14")]
+    (runs[0] / "results.json").write_text("the plan's own results")
+    monkeypatch.setattr(sys, "argv", ["realism_models.py", "--data", str(small_split_dir), "--flat", str(runs[0]),
+                                      "--ul14", str(runs[1]), "--out", str(runs[0]), "--resamples", "100"])
+    with pytest.raises(SystemExit, match="FAILED: refusing to write"):
+        load_script(monkeypatch).main()
+    assert (runs[0] / "results.json").read_text() == "the plan's own results"
+    assert not (runs[0] / "summary.md").exists()
